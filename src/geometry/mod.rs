@@ -1,0 +1,18 @@
+//! Layer 1: geometry. Cameras, distortion, stereo rigs, epipolar geometry, rectification,
+//! triangulation and rigid transforms. Pure math on nalgebra: no I/O, no images, no robot.
+
+pub mod camera;
+pub mod distortion;
+pub mod epipolar;
+pub mod rectify;
+pub mod rig;
+pub mod transform;
+pub mod triangulate;
+
+pub use camera::{CameraError, ImageSize, PinholeCamera};
+pub use distortion::{Distortion, DistortionError, UndistortConfig};
+pub use rectify::{Rectification, RectificationMap, Side};
+pub use rig::{RigError, StereoRig};
+pub use triangulate::{
+    triangulate_in_left, Method, Rejection, TriangulatedPoint, TriangulationConfig,
+};

@@ -1,0 +1,15 @@
+//! stereograsp: a stereo grasping controller for mobile manipulators, whose perception core also
+//! ranges boats from an unmanned surface vehicle.
+//!
+//! The modules are layers; a lower layer never imports a higher one (see `ARCHITECTURE.md`):
+//! 1. [`geometry`]: cameras, rigs, epipolar geometry, triangulation, transforms;
+//! 2. [`perception`]: images (and later features, detection, localisation);
+//! 3. robot (later issues);
+//! 4. [`io`] (calibration and truth files) and [`sim`] (the ground-truth scene renderer);
+//! 5. the binary (`src/main.rs`, `src/cli/`).
+//!
+//! Conventions, written once: camera optical frames are x right, y down, z forward; pixel
+//! coordinates are x right, y down with the centre of the top-left pixel at (0, 0); transforms are
+//! named `to_from_from`; stereo extrinsics are `right_from_left` (OpenCV's R, T).
+
+pub mod geometry;
