@@ -13,3 +13,4 @@
 //! named `to_from_from`; stereo extrinsics are `right_from_left` (OpenCV's R, T).
 
 pub mod geometry;
+pub mod io;

@@ -1,0 +1,37 @@
+//! Subcommands of the `stereograsp` binary. Each lives in its own module with its clap arguments
+//! and a `run` function.
+
+pub mod calib;
+pub mod experiment;
+pub mod render;
+
+use clap::{Parser, Subcommand};
+
+/// Stereo grasping controller for mobile manipulators (and the USV's stereo ranging core).
+#[derive(Debug, Parser)]
+#[command(name = "stereograsp", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Read, print and convert stereo calibration files (project TOML, OpenCV YAML, ROS
+    /// camera_info, Middlebury calib.txt).
+    #[command(subcommand)]
+    Calib(calib::CalibCommand),
+    /// Render a ground-truth stereo scene: left.png, right.png, rig.toml, truth.json.
+    Render(render::RenderArgs),
+    /// Repeatable experiments that write tables of figures.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Calib(c) => calib::run(c),
+        Command::Render(a) => render::run(a),
+        Command::Experiment(c) => experiment::run(c),
+    }
+}
