@@ -12,5 +12,7 @@
 //! coordinates are x right, y down with the centre of the top-left pixel at (0, 0); transforms are
 //! named `to_from_from`; stereo extrinsics are `right_from_left` (OpenCV's R, T).
 
+pub mod experiment;
 pub mod geometry;
 pub mod io;
+pub mod perception;

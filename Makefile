@@ -1,0 +1,44 @@
+# The two commands: `make demo` runs the main job, `make test` runs every check.
+# Both install what they need first (tools/setup.sh) and are safe to run twice.
+
+CARGO ?= cargo
+DEMO_OUT ?= out/demo
+SEED ?= 1
+
+.PHONY: all setup build test demo bench experiment fmt clean
+
+all: build
+
+setup:
+	@bash tools/setup.sh
+
+build: setup
+	$(CARGO) build --release
+
+test: setup
+	$(CARGO) fmt --check
+	$(CARGO) clippy --all-targets -- -D warnings
+	$(CARGO) test --all-targets
+	$(CARGO) test --doc
+
+# Until later issues give it the pick-and-place job, the demo renders a ground-truth stereo
+# scene, shows its calibration, and prints the full-rig vs parallel-rig triangulation table.
+demo: build
+	./target/release/stereograsp render --scene config/scenes/tabletop.toml --seed $(SEED) --out "$(DEMO_OUT)" --depth --labels
+	./target/release/stereograsp calib show "$(DEMO_OUT)/rig.toml"
+	./target/release/stereograsp experiment rig-model --points 200 --json "$(DEMO_OUT)/rig_model.json" --markdown "$(DEMO_OUT)/rig_model.md"
+	@echo "demo: wrote $(DEMO_OUT)/ (left.png right.png rig.toml truth.json depth_*.pfm labels_*.png rig_model.json rig_model.md)"
+
+# Full-size experiment tables and benchmarks (not part of `make test`).
+experiment: build
+	./target/release/stereograsp experiment rig-model --json out/experiments/rig_model.json --markdown out/experiments/rig_model.md
+
+bench: setup
+	$(CARGO) bench
+
+fmt:
+	$(CARGO) fmt
+
+clean:
+	$(CARGO) clean
+	rm -rf out

@@ -1,0 +1,3 @@
+//! Layer 4: repeatable experiments that produce tables of figures (seeded, written as JSON).
+
+pub mod rig_model;

@@ -1,0 +1,335 @@
+//! Images as users have them: PNG or JPEG, grey or colour, 8 or 16 bit, loaded into one
+//! floating-point grey representation for the vision code, with errors that name the file.
+//!
+//! Pixel convention: `data[y * width + x]` is the pixel whose centre is at image coordinates
+//! `(x, y)`; x right, y down, the centre of the top-left pixel at `(0, 0)`.
+
+use std::path::{Path, PathBuf};
+
+use crate::geometry::rectify::RectificationMap;
+use crate::geometry::ImageSize;
+
+/// Why an image could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    #[error("{}: cannot read image: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: not a PNG or JPEG image this build can decode: {message}", path.display())]
+    Decode { path: PathBuf, message: String },
+    #[error("{}: image is {found}, expected {expected} ({reason})", path.display())]
+    Size {
+        path: PathBuf,
+        found: ImageSize,
+        expected: ImageSize,
+        reason: String,
+    },
+    #[error("{}: image is empty (0 pixels)", path.display())]
+    Empty { path: PathBuf },
+}
+
+/// A single-channel floating-point image, intensities in `[0, 1]` whatever the source depth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrayImage {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl GrayImage {
+    /// A constant image.
+    pub fn new(width: usize, height: usize, value: f32) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![value; width * height],
+        }
+    }
+
+    pub fn size(&self) -> ImageSize {
+        ImageSize::new(self.width as u32, self.height as u32)
+    }
+
+    /// The pixel at integer coordinates, `None` outside.
+    pub fn get(&self, x: usize, y: usize) -> Option<f32> {
+        (x < self.width && y < self.height).then(|| self.data[y * self.width + x])
+    }
+
+    /// Bilinear sample at image coordinates (pixel centres at integers). `None` outside
+    /// `[0, width-1] x [0, height-1]`.
+    pub fn sample_bilinear(&self, x: f64, y: f64) -> Option<f32> {
+        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64)
+        {
+            return None;
+        }
+        let x0 = (x.floor() as usize).min(self.width.saturating_sub(2));
+        let y0 = (y.floor() as usize).min(self.height.saturating_sub(2));
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let at = |xx: usize, yy: usize| self.data[yy * self.width + xx];
+        let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+        let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+        Some(top * (1.0 - fy) + bottom * fy)
+    }
+
+    /// Converts a decoded image of any layout and depth to grey, with the ITU-R BT.601 luma
+    /// weights on colour (as OpenCV's `COLOR_RGB2GRAY`), keeping 16-bit precision.
+    pub fn from_dynamic(image: &image::DynamicImage) -> Self {
+        let width = image.width() as usize;
+        let height = image.height() as usize;
+        let data = match image {
+            image::DynamicImage::ImageLuma8(g) => {
+                g.as_raw().iter().map(|&v| v as f32 / 255.0).collect()
+            }
+            image::DynamicImage::ImageLuma16(g) => {
+                g.as_raw().iter().map(|&v| v as f32 / 65535.0).collect()
+            }
+            image::DynamicImage::ImageLumaA8(_) | image::DynamicImage::ImageLumaA16(_) => image
+                .to_luma16()
+                .as_raw()
+                .iter()
+                .map(|&v| v as f32 / 65535.0)
+                .collect(),
+            other => {
+                let rgb = other.to_rgb32f();
+                rgb.pixels()
+                    .map(|p| (0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]).clamp(0.0, 1.0))
+                    .collect()
+            }
+        };
+        Self {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// 8-bit grey image of this one (rounded, clamped), for writing.
+    pub fn to_luma8(&self) -> image::GrayImage {
+        let raw = self
+            .data
+            .iter()
+            .map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8)
+            .collect();
+        image::GrayImage::from_raw(self.width as u32, self.height as u32, raw)
+            .unwrap_or_else(|| image::GrayImage::new(self.width as u32, self.height as u32))
+    }
+
+    /// Resamples the image through a rectification map (bilinear), like OpenCV's `remap`.
+    /// Rectified pixels whose source lies outside the image get `fill`.
+    pub fn remap(&self, map: &RectificationMap, fill: f32) -> GrayImage {
+        let data = map
+            .map_x_px
+            .iter()
+            .zip(&map.map_y_px)
+            .map(|(&x, &y)| self.sample_bilinear(x as f64, y as f64).unwrap_or(fill))
+            .collect();
+        GrayImage {
+            width: map.size.width_px as usize,
+            height: map.size.height_px as usize,
+            data,
+        }
+    }
+}
+
+/// Decodes an image file, detecting the format from its content (not the extension).
+pub fn load_dynamic(path: &Path) -> Result<image::DynamicImage, ImageError> {
+    let reader = image::ImageReader::open(path).map_err(|source| ImageError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|source| ImageError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    let image = reader.decode().map_err(|e| ImageError::Decode {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    if image.width() == 0 || image.height() == 0 {
+        return Err(ImageError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(image)
+}
+
+/// Loads any supported image as grey `[0, 1]`.
+pub fn load_gray(path: &Path) -> Result<GrayImage, ImageError> {
+    Ok(GrayImage::from_dynamic(&load_dynamic(path)?))
+}
+
+/// Loads a stereo pair as grey and checks both have the same size and, when given, the size the
+/// calibration expects.
+pub fn load_stereo_pair(
+    left: &Path,
+    right: &Path,
+    expected: Option<ImageSize>,
+) -> Result<(GrayImage, GrayImage), ImageError> {
+    let l = load_gray(left)?;
+    let r = load_gray(right)?;
+    if let Some(expected) = expected {
+        for (path, image) in [(left, &l), (right, &r)] {
+            if image.size() != expected {
+                return Err(ImageError::Size {
+                    path: path.to_path_buf(),
+                    found: image.size(),
+                    expected,
+                    reason: "the calibration's image size".to_string(),
+                });
+            }
+        }
+    }
+    if l.size() != r.size() {
+        return Err(ImageError::Size {
+            path: right.to_path_buf(),
+            found: r.size(),
+            expected: l.size(),
+            reason: format!("the size of the left image {}", left.display()),
+        });
+    }
+    Ok((l, r))
+}
+
+/// A disparity map: `data[y * width + x]` is `u_left - u_right` in pixels for the left pixel
+/// `(x, y)`, NaN where unknown.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisparityMap {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl DisparityMap {
+    /// Reads a ground-truth disparity PNG (8 or 16 bit grey) where `disparity = value / scale`
+    /// and `value == 0` means unknown (Middlebury's convention: scale 1 for full-size 8-bit maps,
+    /// 4 for quarter size, 256 for KITTI's 16-bit maps).
+    pub fn from_png(path: &Path, levels_per_px: f32) -> Result<Self, ImageError> {
+        let image = load_dynamic(path)?;
+        let width = image.width() as usize;
+        let height = image.height() as usize;
+        let values: Vec<f32> = match &image {
+            image::DynamicImage::ImageLuma16(g) => g.as_raw().iter().map(|&v| v as f32).collect(),
+            other => other
+                .to_luma8()
+                .as_raw()
+                .iter()
+                .map(|&v| v as f32)
+                .collect(),
+        };
+        let data = values
+            .into_iter()
+            .map(|v| {
+                if v == 0.0 {
+                    f32::NAN
+                } else {
+                    v / levels_per_px
+                }
+            })
+            .collect();
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// The disparity at a pixel, `None` outside or where unknown.
+    pub fn get(&self, x: usize, y: usize) -> Option<f32> {
+        if x >= self.width || y >= self.height {
+            return None;
+        }
+        let d = self.data[y * self.width + x];
+        d.is_finite().then_some(d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn all_depths_and_layouts_load_to_the_same_grey() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (8u32, 4u32);
+        let g8 = image::GrayImage::from_fn(w, h, |x, y| image::Luma([(x * 30 + y * 5) as u8]));
+        let g16 = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| {
+            image::Luma([((x * 30 + y * 5) as u16) * 257])
+        });
+        let rgb = image::RgbImage::from_fn(w, h, |x, y| {
+            let v = (x * 30 + y * 5) as u8;
+            image::Rgb([v, v, v])
+        });
+        let paths = [
+            dir.path().join("g8.png"),
+            dir.path().join("g16.png"),
+            dir.path().join("rgb.png"),
+        ];
+        g8.save(&paths[0]).unwrap();
+        g16.save(&paths[1]).unwrap();
+        rgb.save(&paths[2]).unwrap();
+        let images: Vec<GrayImage> = paths.iter().map(|p| load_gray(p).unwrap()).collect();
+        for img in &images[1..] {
+            for (a, b) in images[0].data.iter().zip(&img.data) {
+                assert!((a - b).abs() < 1e-6);
+            }
+        }
+        // JPEG with a misleading extension: the content decides.
+        let jpeg_as_png = dir.path().join("photo with space.png");
+        rgb.save_with_format(&jpeg_as_png, image::ImageFormat::Jpeg)
+            .unwrap();
+        assert_eq!(
+            load_gray(&jpeg_as_png).unwrap().size(),
+            ImageSize::new(w, h)
+        );
+    }
+
+    #[test]
+    fn bad_files_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("missing.png");
+        assert!(load_gray(&missing)
+            .unwrap_err()
+            .to_string()
+            .contains("missing.png"));
+        let garbage = dir.path().join("garbage.png");
+        std::fs::write(&garbage, b"not an image at all").unwrap();
+        let e = load_gray(&garbage).unwrap_err().to_string();
+        assert!(e.contains("garbage.png"), "{e}");
+    }
+
+    #[test]
+    fn pair_size_mismatch_is_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        let l = dir.path().join("l.png");
+        let r = dir.path().join("r.png");
+        image::GrayImage::new(8, 4).save(&l).unwrap();
+        image::GrayImage::new(6, 4).save(&r).unwrap();
+        let e = load_stereo_pair(&l, &r, None).unwrap_err().to_string();
+        assert!(
+            e.contains("r.png") && e.contains("6x4") && e.contains("8x4"),
+            "{e}"
+        );
+        let e = load_stereo_pair(&l, &l, Some(ImageSize::new(640, 480)))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("640x480"), "{e}");
+    }
+
+    #[test]
+    fn bilinear_sampling_interpolates() {
+        let img = GrayImage {
+            width: 2,
+            height: 2,
+            data: vec![0.0, 1.0, 2.0, 3.0],
+        };
+        assert_eq!(img.sample_bilinear(0.5, 0.5), Some(1.5));
+        assert_eq!(img.sample_bilinear(1.0, 1.0), Some(3.0));
+        assert_eq!(img.sample_bilinear(1.01, 0.0), None);
+    }
+}

@@ -1,0 +1,4 @@
+//! Layer 2: perception. Images now; features, matching, detection and object localisation in
+//! later issues. Uses only the geometry layer.
+
+pub mod image;

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs what `make test` and `make demo` need on a fresh Debian machine, and nothing twice.
+# System packages come from apt; the Rust toolchain (cargo, rustfmt, clippy) is the machine's.
+# Later issues add: libopencv-dev clang libclang-dev (opencv feature) and the ONNX Runtime
+# library from the PyPI onnxruntime wheel into .deps/ (onnx feature).
+set -euo pipefail
+
+APT_PACKAGES=(pkg-config)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+    dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
+done
+if ((${#missing[@]})); then
+    echo "setup: installing ${missing[*]} with apt-get"
+    if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; else SUDO=; fi
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
+fi
+
+for tool in cargo rustfmt cargo-clippy; do
+    if ! command -v "$tool" >/dev/null 2>&1; then
+        echo "setup: $tool not found; install the Rust toolchain (rustup) with the rustfmt and clippy components" >&2
+        exit 1
+    fi
+done
+echo "setup: ok"
