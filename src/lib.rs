@@ -4,7 +4,7 @@
 //! The modules are layers; a lower layer never imports a higher one (see `ARCHITECTURE.md`):
 //! 1. [`geometry`]: cameras, rigs, epipolar geometry, triangulation, transforms;
 //! 2. [`perception`]: images (and later features, detection, localisation);
-//! 3. robot (later issues);
+//! 3. [`robot`]: URDF models, forward kinematics and Jacobians (through `k`), inverse kinematics;
 //! 4. [`io`] (calibration and truth files) and [`sim`] (the ground-truth scene renderer);
 //! 5. the binary (`src/main.rs`, `src/cli/`).
 //!
@@ -16,3 +16,4 @@ pub mod experiment;
 pub mod geometry;
 pub mod io;
 pub mod perception;
+pub mod sim;

@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use stereograsp::experiment::rig_model;
-use stereograsp::io::calib::rig_toml;
+use stereograsp::io::calib::{read_rig, ReadOptions};
 
 #[derive(Debug, Subcommand)]
 pub enum ExperimentCommand {
@@ -23,9 +23,10 @@ pub struct RigModelArgs {
     /// Also write the table as Markdown here.
     #[arg(long)]
     pub markdown: Option<PathBuf>,
-    /// Measure on this rig (project rig TOML) instead of the two built-in rigs.
-    #[arg(long)]
-    pub calib: Option<PathBuf>,
+    /// Measure on this rig instead of the two built-in rigs: any calibration format the project
+    /// reads (give two files for a ROS left/right pair).
+    #[arg(long, num_args = 1..=2, value_name = "FILE")]
+    pub calib: Vec<PathBuf>,
     /// Depths in metres, comma separated.
     #[arg(
         long,
@@ -60,16 +61,12 @@ fn run_rig_model(args: RigModelArgs) -> anyhow::Result<()> {
     if let Some(bad) = args.depths_m.iter().find(|d| !(**d > 0.0)) {
         anyhow::bail!("--depths-m must all be positive, found {bad}");
     }
-    let rigs = match &args.calib {
-        Some(path) => {
-            let rig = rig_toml::read(path)?;
-            vec![(
-                path.display().to_string(),
-                format!("from {}", path.display()),
-                rig,
-            )]
-        }
-        None => rig_model::builtin_rigs()?,
+    let rigs = if args.calib.is_empty() {
+        rig_model::builtin_rigs()?
+    } else {
+        let rig = read_rig(&args.calib, &ReadOptions::default())?;
+        let name = args.calib.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" + ");
+        vec![(name.clone(), format!("from {name}"), rig)]
     };
     let config = rig_model::RigModelConfig {
         depths_m: args.depths_m,

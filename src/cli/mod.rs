@@ -3,6 +3,7 @@
 
 pub mod calib;
 pub mod experiment;
+pub mod features;
 pub mod render;
 
 use clap::{Parser, Subcommand};
@@ -23,6 +24,9 @@ pub enum Command {
     Calib(calib::CalibCommand),
     /// Render a ground-truth stereo scene: left.png, right.png, rig.toml, truth.json.
     Render(render::RenderArgs),
+    /// SURF-style features inside regions of interest, matched under the epipolar constraint
+    /// (or by brute force) and refined to sub-pixel.
+    Features(features::FeaturesArgs),
     /// Repeatable experiments that write tables of figures.
     #[command(subcommand)]
     Experiment(experiment::ExperimentCommand),
@@ -33,5 +37,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calib(c) => calib::run(c),
         Command::Render(a) => render::run(a),
         Command::Experiment(c) => experiment::run(c),
+        Command::Features(a) => features::run(a),
     }
 }

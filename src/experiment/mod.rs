@@ -1,3 +1,4 @@
 //! Layer 4: repeatable experiments that produce tables of figures (seeded, written as JSON).
 
+pub mod features;
 pub mod rig_model;

@@ -1,0 +1,250 @@
+//! The stereo feature pipeline: SURF inside paired regions of interest, matching (epipolar or
+//! brute force) and sub-pixel refinement, with counts of what was rejected and why.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use nalgebra::Point2;
+
+use super::integral::PixelRect;
+use super::matching::{match_brute_force, BruteForceConfig, DescriptorMatch, EpipolarConfig, EpipolarMatcher};
+use super::refine::{refine_match, RefineConfig};
+use super::surf::{detect_and_describe, Keypoint, SurfConfig};
+use crate::geometry::epipolar::sampson_distance_px;
+use crate::geometry::rectify::{RectifyError, Side};
+use crate::geometry::StereoRig;
+use crate::perception::image::GrayImage;
+
+/// Which matcher to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MatcherKind {
+    Epipolar,
+    BruteForce,
+}
+
+/// Settings of the whole pipeline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StereoFeatureConfig {
+    pub surf: SurfConfig,
+    pub matcher: MatcherKind,
+    pub epipolar: EpipolarConfig,
+    pub brute_force: BruteForceConfig,
+    pub refine: RefineConfig,
+    /// Depth range of the scene, in metres: sets the disparity range of the epipolar matcher and
+    /// the right-image search regions.
+    pub min_depth_m: f64,
+    pub max_depth_m: f64,
+}
+
+impl Default for StereoFeatureConfig {
+    fn default() -> Self {
+        Self {
+            surf: SurfConfig::stereo(),
+            matcher: MatcherKind::Epipolar,
+            epipolar: EpipolarConfig::default(),
+            brute_force: BruteForceConfig::default(),
+            refine: RefineConfig::default(),
+            min_depth_m: 0.15,
+            max_depth_m: 10.0,
+        }
+    }
+}
+
+/// A refined stereo correspondence.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct StereoMatch {
+    /// Indices into the keypoint lists.
+    pub left: usize,
+    pub right: usize,
+    /// The left keypoint, image pixels.
+    pub left_px: [f64; 2],
+    /// The refined right point (on the left point's epipolar line), image pixels.
+    pub right_px: [f64; 2],
+    /// The right keypoint before refinement.
+    pub right_keypoint_px: [f64; 2],
+    pub distance: f32,
+    pub ratio: f32,
+    /// Sampson distance of the keypoint pair before refinement, undistorted pixels.
+    pub epipolar_px: f64,
+    /// Sampson distance of the refined pair (zero up to rounding: refinement stays on the line).
+    pub refined_epipolar_px: f64,
+    /// Rectified disparity after refinement, pixels.
+    pub disparity_px: f64,
+    pub disparity_sigma_px: f64,
+    pub zncc: f32,
+    /// How far refinement moved the right point along the line, pixels.
+    pub refinement_shift_px: f64,
+}
+
+/// Everything the pipeline found.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StereoFeatures {
+    pub matcher: MatcherKind,
+    pub rois_left: Vec<PixelRect>,
+    pub rois_right: Vec<PixelRect>,
+    pub keypoints_left: Vec<Keypoint>,
+    pub keypoints_right: Vec<Keypoint>,
+    /// Descriptor matches before refinement.
+    pub descriptor_matches: Vec<DescriptorMatch>,
+    pub matches: Vec<StereoMatch>,
+    /// Descriptor matches refused by the refinement, by reason.
+    pub refinement_rejected: BTreeMap<String, usize>,
+    pub detect_ms: f64,
+    pub match_ms: f64,
+    pub refine_ms: f64,
+}
+
+/// Detects keypoints in several regions, without duplicates where regions overlap.
+pub fn detect_in_rois(image: &GrayImage, rois: &[PixelRect], config: &SurfConfig) -> Vec<Keypoint> {
+    let mut all: Vec<Keypoint> = Vec::new();
+    for roi in rois {
+        for kp in detect_and_describe(image, roi, config) {
+            if !all.iter().any(|k| k.x_px == kp.x_px && k.y_px == kp.y_px && k.scale_px == kp.scale_px) {
+                all.push(kp);
+            }
+        }
+    }
+    all
+}
+
+/// The right-image region where the scene seen in `left_roi` can appear, for a disparity range:
+/// the left region's corners moved along their epipolar lines by the disparity range, in the
+/// rectified frame, and back into the right image, plus `margin_px`.
+pub fn right_search_roi(
+    matcher: &EpipolarMatcher,
+    left_roi: &PixelRect,
+    min_disparity_px: f64,
+    max_disparity_px: f64,
+    margin_px: f64,
+) -> Option<PixelRect> {
+    let rect = &matcher.rectification;
+    let t = rect.rectified.right_from_left.translation.vector;
+    let sign = if (if rect.vertical { t.y } else { t.x }) < 0.0 { -1.0 } else { 1.0 };
+    let (x0, y0) = (left_roi.x as f64 - 0.5, left_roi.y as f64 - 0.5);
+    let (x1, y1) = (x0 + left_roi.width as f64, y0 + left_roi.height as f64);
+    let mut lo = Point2::new(f64::INFINITY, f64::INFINITY);
+    let mut hi = Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let n = 8;
+    for k in 0..=n {
+        let f = k as f64 / n as f64;
+        for corner in [
+            Point2::new(x0 + f * (x1 - x0), y0),
+            Point2::new(x0 + f * (x1 - x0), y1),
+            Point2::new(x0, y0 + f * (y1 - y0)),
+            Point2::new(x1, y0 + f * (y1 - y0)),
+        ] {
+            let r = rect.rectify_pixel(Side::Left, &corner)?;
+            for d in [min_disparity_px, max_disparity_px] {
+                let shifted = if rect.vertical { Point2::new(r.x, r.y + sign * d) } else { Point2::new(r.x + sign * d, r.y) };
+                if let Some(p) = rect.source_pixel(Side::Right, &shifted) {
+                    lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+                    hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+                }
+            }
+        }
+    }
+    if !(lo.x.is_finite() && hi.x.is_finite()) {
+        return None;
+    }
+    let x = (lo.x - margin_px).floor() as i64;
+    let y = (lo.y - margin_px).floor() as i64;
+    Some(PixelRect::new(
+        x,
+        y,
+        (hi.x + margin_px).ceil() as i64 - x + 1,
+        (hi.y + margin_px).ceil() as i64 - y + 1,
+    ))
+}
+
+/// Runs the pipeline. `rois_left` empty means the whole image; `rois_right` empty means the
+/// search region of each left region ([`right_search_roi`]).
+pub fn stereo_features(
+    left: &GrayImage,
+    right: &GrayImage,
+    rig: &StereoRig,
+    rois_left: &[PixelRect],
+    rois_right: &[PixelRect],
+    config: &StereoFeatureConfig,
+) -> Result<StereoFeatures, RectifyError> {
+    let matcher = EpipolarMatcher::new(rig)?;
+    let epipolar = config
+        .epipolar
+        .with_depth_range(&matcher.rectification, config.min_depth_m, config.max_depth_m);
+    let rois_left: Vec<PixelRect> = if rois_left.is_empty() {
+        vec![PixelRect::full(left.width, left.height)]
+    } else {
+        rois_left.to_vec()
+    };
+    let rois_right: Vec<PixelRect> = if !rois_right.is_empty() {
+        rois_right.to_vec()
+    } else if rois_left.len() == 1 && rois_left[0] == PixelRect::full(left.width, left.height) {
+        vec![PixelRect::full(right.width, right.height)]
+    } else {
+        rois_left
+            .iter()
+            .filter_map(|r| {
+                right_search_roi(&matcher, r, epipolar.min_disparity_px, epipolar.max_disparity_px, 2.0 * epipolar.band_px)
+            })
+            .filter_map(|r| r.clip(right.width, right.height))
+            .collect()
+    };
+    let t0 = Instant::now();
+    let keypoints_left = detect_in_rois(left, &rois_left, &config.surf);
+    let keypoints_right = detect_in_rois(right, &rois_right, &config.surf);
+    let detect_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let t1 = Instant::now();
+    let descriptor_matches: Vec<DescriptorMatch> = match config.matcher {
+        MatcherKind::Epipolar => matcher.match_keypoints(&keypoints_left, &keypoints_right, &epipolar),
+        MatcherKind::BruteForce => match_brute_force(&keypoints_left, &keypoints_right, &config.brute_force),
+    };
+    let match_ms = t1.elapsed().as_secs_f64() * 1e3;
+    let t2 = Instant::now();
+    let f = rig.fundamental();
+    let mut matches = Vec::new();
+    let mut refinement_rejected = BTreeMap::new();
+    for m in &descriptor_matches {
+        let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
+        let lp = Point2::new(l.x_px, l.y_px);
+        let rp = Point2::new(r.x_px, r.y_px);
+        match refine_match(&matcher.rectification, left, right, &lp, &rp, &config.refine) {
+            Ok(refined) => {
+                let ideal = |cam: &crate::geometry::PinholeCamera, p: &Point2<f64>| cam.undistort_pixel(p);
+                let epi = |a: &Point2<f64>, b: &Point2<f64>| match (ideal(&rig.left, a), ideal(&rig.right, b)) {
+                    (Some(ua), Some(ub)) => sampson_distance_px(&f, &ua, &ub),
+                    _ => f64::NAN,
+                };
+                matches.push(StereoMatch {
+                    left: m.left,
+                    right: m.right,
+                    left_px: [lp.x, lp.y],
+                    right_px: [refined.right_px.x, refined.right_px.y],
+                    right_keypoint_px: [rp.x, rp.y],
+                    distance: m.distance,
+                    ratio: m.ratio,
+                    epipolar_px: m.epipolar_px.unwrap_or_else(|| epi(&lp, &rp)),
+                    refined_epipolar_px: epi(&lp, &refined.right_px),
+                    disparity_px: refined.disparity_px,
+                    disparity_sigma_px: refined.disparity_sigma_px,
+                    zncc: refined.zncc,
+                    refinement_shift_px: refined.shift_px,
+                });
+            }
+            Err(reason) => *refinement_rejected.entry(reason.to_string()).or_insert(0) += 1,
+        }
+    }
+    let refine_ms = t2.elapsed().as_secs_f64() * 1e3;
+    Ok(StereoFeatures {
+        matcher: config.matcher,
+        rois_left,
+        rois_right,
+        keypoints_left,
+        keypoints_right,
+        descriptor_matches,
+        matches,
+        refinement_rejected,
+        detect_ms,
+        match_ms,
+        refine_ms,
+    })
+}

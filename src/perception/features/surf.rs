@@ -1,0 +1,702 @@
+//! SURF-style keypoints and descriptors (Bay, Ess, Tuytelaars, Van Gool: "Speeded-Up Robust
+//! Features", CVIU 2008), computed inside regions of interest only.
+//!
+//! Detector (Fast-Hessian): at each sample point and filter size `L` (9, 15, 21, 27 in the first
+//! octave, then 15, 27, 39, 51, ...; `L = 3 (2^(o+1) (i+1) + 1)`), box-filter approximations of the
+//! second derivatives give `det H = Dxx Dyy - (0.9 Dxy)^2`, each lobe normalised by its area as in
+//! OpenCV, so thresholds read in OpenCV's units (grey levels 0-255). Sample steps double per octave.
+//! Maxima above the threshold in a 3x3x3 neighbourhood (space and scale) are kept and refined to
+//! sub-pixel and sub-scale by a quadratic fit: `offset = -H^-1 g` over the 3x3x3 cube. The scale of
+//! a keypoint is `s = 1.2 L / 9` pixels; the sign of `Dxx + Dyy` (the Laplacian) is kept.
+//!
+//! Orientation: Haar responses of side `4s` at the points of radius up to `6s` (step `s`),
+//! Gaussian-weighted (`sigma = 2.5 s`), summed in a window of 60 degrees slid in 5 degree steps; the
+//! longest sum gives the angle. Upright SURF (U-SURF) skips it (angle 0), which is what rectified
+//! or near-parallel stereo wants.
+//!
+//! Descriptor: a square of side `20s` around the keypoint, turned by the orientation, split into
+//! 4x4 sub-regions of 5x5 samples (spacing `s`); Haar responses of side `2s`, Gaussian-weighted
+//! (`sigma = 3.3 s`), expressed along and across the orientation, give per sub-region
+//! `(sum du, sum dv, sum |du|, sum |dv|)` (64-d) or, extended, those sums split by the sign of the
+//! other response (128-d). The vector is normalised to unit length.
+//!
+//! Keypoints are kept only where the descriptor square lies wholly inside the integral image
+//! (the region of interest plus the filter margin), so every descriptor is made of real pixels.
+
+use super::integral::{IntegralImage, PixelRect};
+use crate::perception::image::GrayImage;
+
+/// Detector and descriptor settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SurfConfig {
+    /// Threshold on the Hessian determinant (OpenCV units: grey levels 0-255, lobe-area
+    /// normalised). OpenCV's samples use 100-800.
+    pub hessian_threshold: f32,
+    /// Number of octaves (filter sizes double per octave).
+    pub octaves: usize,
+    /// Sample step of the first octave in pixels (1 as OpenCV, 2 as Bay et al.'s speed setting).
+    pub initial_step_px: usize,
+    /// Upright SURF: no orientation (angle 0).
+    pub upright: bool,
+    /// 128-d extended descriptor instead of 64-d.
+    pub extended: bool,
+    /// Keep at most this many keypoints per region of interest (the strongest).
+    pub max_keypoints: usize,
+}
+
+impl Default for SurfConfig {
+    fn default() -> Self {
+        Self::stereo()
+    }
+}
+
+impl SurfConfig {
+    /// For rectified or near-parallel stereo: U-SURF, 64-d, three octaves, step 1.
+    pub fn stereo() -> Self {
+        Self {
+            hessian_threshold: 100.0,
+            octaves: 3,
+            initial_step_px: 1,
+            upright: true,
+            extended: false,
+            max_keypoints: 2000,
+        }
+    }
+
+    /// Rotation-invariant SURF as in the paper: four octaves, oriented, 64-d.
+    pub fn oriented() -> Self {
+        Self {
+            octaves: 4,
+            upright: false,
+            ..Self::stereo()
+        }
+    }
+
+    /// Faster: first-octave step 2 (Bay et al.'s setting), U-SURF.
+    pub fn fast() -> Self {
+        Self {
+            initial_step_px: 2,
+            ..Self::stereo()
+        }
+    }
+
+    /// Descriptor length.
+    pub fn descriptor_len(&self) -> usize {
+        if self.extended {
+            128
+        } else {
+            64
+        }
+    }
+
+    /// Filter size of layer `layer` (0..4) of octave `octave`.
+    pub fn filter_size(octave: usize, layer: usize) -> usize {
+        3 * ((1usize << (octave + 1)) * (layer + 1) + 1)
+    }
+
+    /// Pixels around a region of interest that the filters of the last octave reach.
+    pub fn filter_margin_px(&self) -> i64 {
+        (Self::filter_size(self.octaves.max(1) - 1, 3) / 2 + 1) as i64
+    }
+}
+
+/// A keypoint with its descriptor.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Keypoint {
+    /// Position, image coordinates (pixel centres at integers).
+    pub x_px: f64,
+    pub y_px: f64,
+    /// SURF scale `s = 1.2 L / 9`, in pixels.
+    pub scale_px: f64,
+    /// Orientation in radians (0 for U-SURF), image axes (x right, y down).
+    pub angle_rad: f64,
+    /// Hessian determinant at the keypoint.
+    pub response: f32,
+    /// Sign of the Laplacian `Dxx + Dyy`: true for positive (a dark blob on bright).
+    pub laplacian_positive: bool,
+    #[serde(skip)]
+    pub descriptor: Vec<f32>,
+}
+
+/// One box of a box filter, relative to the filter window's top-left pixel.
+#[derive(Debug, Clone, Copy)]
+struct FilterBox {
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+    weight: f32,
+}
+
+/// The Dxx, Dyy, Dxy boxes of a filter of size `size` (odd, multiple of 3), weights divided by
+/// box area.
+fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]) {
+    let l = size / 3;
+    let c = size / 2;
+    let area_xx = (l * (2 * l - 1)) as f32;
+    let ylo = c + 1 - l; // c - (l - 1)
+    let yhi = c + l;
+    let dxx = [
+        FilterBox { x0: 0, y0: ylo, x1: l, y1: yhi, weight: 1.0 / area_xx },
+        FilterBox { x0: l, y0: ylo, x1: 2 * l, y1: yhi, weight: -2.0 / area_xx },
+        FilterBox { x0: 2 * l, y0: ylo, x1: 3 * l, y1: yhi, weight: 1.0 / area_xx },
+    ];
+    let dyy = dxx.map(|b| FilterBox { x0: b.y0, y0: b.x0, x1: b.y1, y1: b.x1, weight: b.weight });
+    let area_xy = (l * l) as f32;
+    let (a0, a1, b0, b1) = (c - l, c, c + 1, c + 1 + l);
+    let dxy = [
+        FilterBox { x0: a0, y0: a0, x1: a1, y1: a1, weight: 1.0 / area_xy },
+        FilterBox { x0: b0, y0: a0, x1: b1, y1: a1, weight: -1.0 / area_xy },
+        FilterBox { x0: a0, y0: b0, x1: a1, y1: b1, weight: -1.0 / area_xy },
+        FilterBox { x0: b0, y0: b0, x1: b1, y1: b1, weight: 1.0 / area_xy },
+    ];
+    (dxx, dyy, dxy)
+}
+
+/// A box as four corner offsets (relative to the window's top-left corner index) and a weight.
+#[derive(Debug, Clone, Copy)]
+struct BoxOffsets {
+    a: usize,
+    b: usize,
+    c: usize,
+    d: usize,
+    weight: f32,
+}
+
+impl BoxOffsets {
+    fn new(b: &FilterBox, stride: usize) -> Self {
+        Self {
+            a: b.y0 * stride + b.x0,
+            b: b.y0 * stride + b.x1,
+            c: b.y1 * stride + b.x0,
+            d: b.y1 * stride + b.x1,
+            weight: b.weight,
+        }
+    }
+}
+
+/// Adds one weighted box of a filter to a row of samples: `acc[i] += w * box(base + i * step)`.
+/// The step-1 case is written over plain slices so it vectorises.
+#[inline]
+fn accumulate_box(acc: &mut [f32], data: &[u32], base: usize, b: &BoxOffsets, step: usize) {
+    let n = acc.len();
+    if n == 0 {
+        return;
+    }
+    let span = (n - 1) * step + 1;
+    let (Some(a), Some(bb), Some(c), Some(d)) = (
+        data.get(base + b.a..base + b.a + span),
+        data.get(base + b.b..base + b.b + span),
+        data.get(base + b.c..base + b.c + span),
+        data.get(base + b.d..base + b.d + span),
+    ) else {
+        return;
+    };
+    let w = b.weight;
+    if step == 1 {
+        for ((((o, &a), &bb), &c), &d) in acc.iter_mut().zip(a).zip(bb).zip(c).zip(d) {
+            *o += w * d.wrapping_sub(bb).wrapping_sub(c).wrapping_add(a) as f32;
+        }
+    } else {
+        for (((((o, &a), &bb), &c), &d), _) in acc
+            .iter_mut()
+            .zip(a.iter().step_by(step))
+            .zip(bb.iter().step_by(step))
+            .zip(c.iter().step_by(step))
+            .zip(d.iter().step_by(step))
+            .zip(0..n)
+        {
+            *o += w * d.wrapping_sub(bb).wrapping_sub(c).wrapping_add(a) as f32;
+        }
+    }
+}
+
+/// Hessian responses of one layer on the octave's sample grid.
+struct Layer {
+    size: usize,
+    response: Vec<f32>,
+    laplacian_positive: Vec<bool>,
+}
+
+/// Detects keypoints inside `roi` (clipped to the image) and describes them. An empty, tiny,
+/// uniform or saturated region gives no keypoints.
+pub fn detect_and_describe(image: &GrayImage, roi: &PixelRect, config: &SurfConfig) -> Vec<Keypoint> {
+    let Some(roi) = roi.clip(image.width, image.height) else {
+        return Vec::new();
+    };
+    let margin = config.filter_margin_px();
+    let Some(integral) = IntegralImage::new(image, &roi.grow(margin)) else {
+        return Vec::new();
+    };
+    let mut keypoints = detect(&integral, &roi, config);
+    keypoints.sort_by(|a, b| b.response.total_cmp(&a.response).then(a.y_px.total_cmp(&b.y_px)).then(a.x_px.total_cmp(&b.x_px)));
+    let mut described = Vec::with_capacity(keypoints.len().min(config.max_keypoints));
+    for mut kp in keypoints {
+        if described.len() >= config.max_keypoints {
+            break;
+        }
+        if !config.upright {
+            kp.angle_rad = orientation(&integral, &kp);
+        }
+        if let Some(d) = descriptor(&integral, &kp, config.extended) {
+            kp.descriptor = d;
+            described.push(kp);
+        }
+    }
+    described
+}
+
+/// Fast-Hessian detection over the region `roi` of the integral image.
+fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec<Keypoint> {
+    let mut out = Vec::new();
+    let dom = integral.domain;
+    let stride = integral.stride();
+    let data = integral.raw();
+    for octave in 0..config.octaves {
+        let step = config.initial_step_px.max(1) << octave;
+        let max_size = SurfConfig::filter_size(octave, 3);
+        let half = (max_size / 2) as i64;
+        // Sample points on a grid aligned with the image origin, inside the roi, whose largest
+        // filter of this octave lies inside the integral domain.
+        let lo_x = (roi.x).max(dom.x + half);
+        let hi_x = (roi.x + roi.width - 1).min(dom.x + dom.width - 1 - half);
+        let lo_y = (roi.y).max(dom.y + half);
+        let hi_y = (roi.y + roi.height - 1).min(dom.y + dom.height - 1 - half);
+        if hi_x < lo_x || hi_y < lo_y {
+            continue;
+        }
+        let s = step as i64;
+        let gx0 = (lo_x + s - 1) / s; // first grid index >= lo_x
+        let gy0 = (lo_y + s - 1) / s;
+        let gx1 = hi_x / s;
+        let gy1 = hi_y / s;
+        if gx1 < gx0 + 2 || gy1 < gy0 + 2 {
+            continue; // too small for 3x3 suppression
+        }
+        let gw = (gx1 - gx0 + 1) as usize;
+        let gh = (gy1 - gy0 + 1) as usize;
+        let layers: Vec<Layer> = (0..4)
+            .map(|layer| {
+                let size = SurfConfig::filter_size(octave, layer);
+                let (dxx, dyy, dxy) = hessian_boxes(size);
+                let dxx = dxx.map(|b| BoxOffsets::new(&b, stride));
+                let dyy = dyy.map(|b| BoxOffsets::new(&b, stride));
+                let dxy = dxy.map(|b| BoxOffsets::new(&b, stride));
+                let hs = (size / 2) as i64;
+                let mut response = vec![0f32; gw * gh];
+                let mut laplacian_positive = vec![false; gw * gh];
+                let (mut xx, mut yy, mut xy) = (vec![0f32; gw], vec![0f32; gw], vec![0f32; gw]);
+                // Window top-left corner of the first sample of the row, domain-relative.
+                let wx = ((gx0 * s) - hs - dom.x) as usize;
+                for j in 0..gh {
+                    let cy = (gy0 + j as i64) * s;
+                    let wy = (cy - hs - dom.y) as usize;
+                    let base = integral.corner_index(wx, wy);
+                    xx.iter_mut().chain(yy.iter_mut()).chain(xy.iter_mut()).for_each(|v| *v = 0.0);
+                    for b in &dxx {
+                        accumulate_box(&mut xx, data, base, b, step);
+                    }
+                    for b in &dyy {
+                        accumulate_box(&mut yy, data, base, b, step);
+                    }
+                    for b in &dxy {
+                        accumulate_box(&mut xy, data, base, b, step);
+                    }
+                    let row = &mut response[j * gw..(j + 1) * gw];
+                    let lap = &mut laplacian_positive[j * gw..(j + 1) * gw];
+                    for ((((r, l), &a), &b), &c) in row.iter_mut().zip(lap.iter_mut()).zip(&xx).zip(&yy).zip(&xy) {
+                        *r = a * b - 0.81 * c * c;
+                        *l = a + b >= 0.0;
+                    }
+                }
+                Layer {
+                    size,
+                    response,
+                    laplacian_positive,
+                }
+            })
+            .collect();
+        for mid in 1..3 {
+            let (below, here, above) = (&layers[mid - 1], &layers[mid], &layers[mid + 1]);
+            for j in 1..gh - 1 {
+                for i in 1..gw - 1 {
+                    let v = here.response[j * gw + i];
+                    if v <= config.hessian_threshold {
+                        continue;
+                    }
+                    let mut is_max = true;
+                    'cube: for layer in [below, here, above] {
+                        for dj in 0..3 {
+                            for di in 0..3 {
+                                let idx = (j + dj - 1) * gw + (i + di - 1);
+                                if std::ptr::eq(layer, here) && dj == 1 && di == 1 {
+                                    continue;
+                                }
+                                if layer.response[idx] >= v {
+                                    is_max = false;
+                                    break 'cube;
+                                }
+                            }
+                        }
+                    }
+                    if !is_max {
+                        continue;
+                    }
+                    let r = |l: &Layer, dj: isize, di: isize| {
+                        l.response[((j as isize + dj) as usize) * gw + (i as isize + di) as usize] as f64
+                    };
+                    // Quadratic fit over the 3x3x3 cube: gradient and Hessian by central differences.
+                    let g = nalgebra::Vector3::new(
+                        (r(here, 0, 1) - r(here, 0, -1)) / 2.0,
+                        (r(here, 1, 0) - r(here, -1, 0)) / 2.0,
+                        (r(above, 0, 0) - r(below, 0, 0)) / 2.0,
+                    );
+                    let c = r(here, 0, 0);
+                    let dxx = r(here, 0, 1) + r(here, 0, -1) - 2.0 * c;
+                    let dyy = r(here, 1, 0) + r(here, -1, 0) - 2.0 * c;
+                    let dss = r(above, 0, 0) + r(below, 0, 0) - 2.0 * c;
+                    let dxy = (r(here, 1, 1) - r(here, 1, -1) - r(here, -1, 1) + r(here, -1, -1)) / 4.0;
+                    let dxs = (r(above, 0, 1) - r(above, 0, -1) - r(below, 0, 1) + r(below, 0, -1)) / 4.0;
+                    let dys = (r(above, 1, 0) - r(above, -1, 0) - r(below, 1, 0) + r(below, -1, 0)) / 4.0;
+                    let h = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
+                    let Some(offset) = h.lu().solve(&(-g)) else { continue };
+                    if offset.iter().any(|o| !o.is_finite() || o.abs() > 1.0) {
+                        continue;
+                    }
+                    let x_px = ((gx0 + i as i64) * s) as f64 + offset.x * step as f64;
+                    let y_px = ((gy0 + j as i64) * s) as f64 + offset.y * step as f64;
+                    let size_step = (above.size - here.size) as f64;
+                    let size = here.size as f64 + offset.z * size_step;
+                    if !roi.contains(x_px, y_px) {
+                        continue;
+                    }
+                    out.push(Keypoint {
+                        x_px,
+                        y_px,
+                        scale_px: 1.2 * size / 9.0,
+                        angle_rad: 0.0,
+                        response: v,
+                        laplacian_positive: here.laplacian_positive[j * gw + i],
+                        descriptor: Vec::new(),
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Haar responses `(dx, dy)` of side `2 * half` centred at pixel `(x, y)` (a 2h x 2h square:
+/// right half minus left half, bottom half minus top half), from the 3x3 corner grid.
+#[inline]
+fn haar(integral: &IntegralImage, x: i64, y: i64, half: i64) -> (f32, f32) {
+    let x0 = x - half;
+    let y0 = y - half;
+    let q00 = integral.box_sum(x0, y0, half, half);
+    let q01 = integral.box_sum(x, y0, half, half);
+    let q10 = integral.box_sum(x0, y, half, half);
+    let q11 = integral.box_sum(x, y, half, half);
+    ((q01 + q11) - (q00 + q10), (q10 + q11) - (q00 + q01))
+}
+
+/// [`haar`] without clipping, from the 3x3 corner grid: the caller guarantees the square lies
+/// inside the domain.
+#[inline]
+fn haar_inside(integral: &IntegralImage, x: i64, y: i64, half: i64) -> (f32, f32) {
+    let data = integral.raw();
+    let stride = integral.stride();
+    let x0 = (x - half - integral.domain.x) as usize;
+    let y0 = (y - half - integral.domain.y) as usize;
+    let h = half as usize;
+    let r0 = y0 * stride + x0;
+    let r1 = r0 + h * stride;
+    let r2 = r1 + h * stride;
+    let (Some(t), Some(m), Some(bt)) = (data.get(r0..=r0 + 2 * h), data.get(r1..=r1 + 2 * h), data.get(r2..=r2 + 2 * h))
+    else {
+        return (0.0, 0.0);
+    };
+    let (t0, t1, t2) = (t[0], t[h], t[2 * h]);
+    let (m0, m1, m2) = (m[0], m[h], m[2 * h]);
+    let (b0, b1, b2) = (bt[0], bt[h], bt[2 * h]);
+    let q = |a: u32, b: u32, c: u32, d: u32| d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as f32;
+    let q00 = q(t0, t1, m0, m1);
+    let q01 = q(t1, t2, m1, m2);
+    let q10 = q(m0, m1, b0, b1);
+    let q11 = q(m1, m2, b1, b2);
+    (((q01 + q11) - (q00 + q10)) / 16.0, ((q10 + q11) - (q00 + q01)) / 16.0)
+}
+
+/// Gaussian weights of the descriptor's 20x20 samples (`sigma = 3.3 s`; independent of `s` in
+/// sample units).
+fn descriptor_weights() -> &'static [f32; 400] {
+    static WEIGHTS: std::sync::OnceLock<[f32; 400]> = std::sync::OnceLock::new();
+    WEIGHTS.get_or_init(|| {
+        let mut w = [0f32; 400];
+        for v in 0..20 {
+            for u in 0..20 {
+                let (ou, ov) = (u as f64 - 9.5, v as f64 - 9.5);
+                w[v * 20 + u] = (-(ou * ou + ov * ov) / (2.0 * 3.3 * 3.3)).exp() as f32;
+            }
+        }
+        w
+    })
+}
+
+/// Upright Haar responses on the descriptor's 20x20 sample grid, from one shared grid of
+/// integral-image corners: with the sample spacing and the Haar half-size both rounded to
+/// `h = round(s)`, the 2h x 2h Haar squares of neighbouring samples share their corners, so the
+/// 400 samples need 22 x 22 corner reads instead of 400 x 9. Returns `(dx, dy)` row-major
+/// (`v * 20 + u`), or `None` when the grid leaves the domain.
+fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<([f32; 400], [f32; 400])> {
+    let h = (kp.scale_px.round() as i64).max(1);
+    // Sample centres: c_i = c_0 + i h, centred on the keypoint.
+    let c0x = (kp.x_px - 9.5 * h as f64).round() as i64;
+    let c0y = (kp.y_px - 9.5 * h as f64).round() as i64;
+    // Corner k sits at c_0 - h + k h, k = 0..=21, in domain-relative corner coordinates.
+    let kx0 = c0x - h - integral.domain.x;
+    let ky0 = c0y - h - integral.domain.y;
+    let span = 21 * h;
+    if kx0 < 0 || ky0 < 0 || kx0 + span > integral.domain.width || ky0 + span > integral.domain.height {
+        return None;
+    }
+    let data = integral.raw();
+    let stride = integral.stride();
+    let mut corners = [0u32; 22 * 22];
+    for l in 0..22usize {
+        let row = (ky0 as usize + l * h as usize) * stride + kx0 as usize;
+        let line = data.get(row..=row + span as usize)?;
+        for k in 0..22usize {
+            corners[l * 22 + k] = line[k * h as usize];
+        }
+    }
+    // Quadrant sums between corners (k, l) and (k + 1, l + 1).
+    let mut quad = [0f32; 21 * 21];
+    for l in 0..21 {
+        for k in 0..21 {
+            let a = corners[l * 22 + k];
+            let b = corners[l * 22 + k + 1];
+            let c = corners[(l + 1) * 22 + k];
+            let d = corners[(l + 1) * 22 + k + 1];
+            quad[l * 21 + k] = d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as f32 / 16.0;
+        }
+    }
+    let mut dx = [0f32; 400];
+    let mut dy = [0f32; 400];
+    for v in 0..20 {
+        for u in 0..20 {
+            let (q00, q01) = (quad[v * 21 + u], quad[v * 21 + u + 1]);
+            let (q10, q11) = (quad[(v + 1) * 21 + u], quad[(v + 1) * 21 + u + 1]);
+            dx[v * 20 + u] = (q01 + q11) - (q00 + q10);
+            dy[v * 20 + u] = (q10 + q11) - (q00 + q01);
+        }
+    }
+    Some((dx, dy))
+}
+
+/// Dominant orientation of a keypoint (see the module doc).
+fn orientation(integral: &IntegralImage, kp: &Keypoint) -> f64 {
+    let s = kp.scale_px;
+    let half = ((2.0 * s).round() as i64).max(1); // Haar side 4s
+    let sigma = 2.5 * s;
+    let mut samples: Vec<(f64, f64, f64)> = Vec::with_capacity(113);
+    for j in -6i64..=6 {
+        for i in -6i64..=6 {
+            if i * i + j * j > 36 {
+                continue;
+            }
+            let x = (kp.x_px + i as f64 * s).round() as i64;
+            let y = (kp.y_px + j as f64 * s).round() as i64;
+            let w = (-((i * i + j * j) as f64) * s * s / (2.0 * sigma * sigma)).exp();
+            let (dx, dy) = haar(integral, x, y, half);
+            let (dx, dy) = (dx as f64 * w, dy as f64 * w);
+            if dx != 0.0 || dy != 0.0 {
+                samples.push((dy.atan2(dx), dx, dy));
+            }
+        }
+    }
+    let window = std::f64::consts::PI / 3.0;
+    let mut best = (0.0, 0.0, -1.0);
+    for k in 0..72 {
+        let start = (k as f64 * 5.0).to_radians() - std::f64::consts::PI;
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for &(a, dx, dy) in &samples {
+            let mut d = a - start;
+            if d < 0.0 {
+                d += 2.0 * std::f64::consts::PI;
+            }
+            if d < window {
+                sx += dx;
+                sy += dy;
+            }
+        }
+        let n = sx * sx + sy * sy;
+        if n > best.2 {
+            best = (sx, sy, n);
+        }
+    }
+    best.1.atan2(best.0)
+}
+
+/// The descriptor of a keypoint, `None` when its square leaves the integral domain.
+fn descriptor(integral: &IntegralImage, kp: &Keypoint, extended: bool) -> Option<Vec<f32>> {
+    let s = kp.scale_px;
+    let half = (s.round() as i64).max(1); // Haar side 2s
+    let (sin, cos) = kp.angle_rad.sin_cos();
+    // The rotated 20s square, plus the Haar half-size, must fit in the domain.
+    let reach = (10.0 * s * (sin.abs() + cos.abs()) + half as f64 + 1.0).ceil() as i64;
+    let (cx, cy) = (kp.x_px.round() as i64, kp.y_px.round() as i64);
+    if !integral.contains_box(cx - reach, cy - reach, 2 * reach + 1, 2 * reach + 1) {
+        return None;
+    }
+    let len = if extended { 128 } else { 64 };
+    let mut d = vec![0f32; len];
+    let weights = descriptor_weights();
+    let (sinf, cosf) = (sin as f32, cos as f32);
+    let upright = kp.angle_rad == 0.0;
+    let grid = if upright { Some(upright_haar_grid(integral, kp)?) } else { None };
+    for sj in 0..4 {
+        for si in 0..4 {
+            let mut acc = [0f32; 8];
+            for v in 0..5 {
+                for u in 0..5 {
+                    let (gu, gv) = (si * 5 + u, sj * 5 + v);
+                    let (dx, dy) = match &grid {
+                        Some((gx, gy)) => (gx[gv * 20 + gu], gy[gv * 20 + gu]),
+                        None => {
+                            // Sample offsets in units of s, centred: -9.5 .. 9.5, turned.
+                            let ou = gu as f64 - 9.5;
+                            let ov = gv as f64 - 9.5;
+                            let px = kp.x_px + s * (ou * cos - ov * sin);
+                            let py = kp.y_px + s * (ou * sin + ov * cos);
+                            haar_inside(integral, px.round() as i64, py.round() as i64, half)
+                        }
+                    };
+                    let w = weights[gv * 20 + gu];
+                    // Along (du) and across (dv) the orientation.
+                    let du = w * (dx * cosf + dy * sinf);
+                    let dv = w * (-dx * sinf + dy * cosf);
+                    if extended {
+                        if dv >= 0.0 {
+                            acc[0] += du;
+                            acc[1] += du.abs();
+                        } else {
+                            acc[2] += du;
+                            acc[3] += du.abs();
+                        }
+                        if du >= 0.0 {
+                            acc[4] += dv;
+                            acc[5] += dv.abs();
+                        } else {
+                            acc[6] += dv;
+                            acc[7] += dv.abs();
+                        }
+                    } else {
+                        acc[0] += du;
+                        acc[1] += dv;
+                        acc[2] += du.abs();
+                        acc[3] += dv.abs();
+                    }
+                }
+            }
+            let k = if extended { 8 } else { 4 };
+            let base = (sj * 4 + si) * k;
+            d[base..base + k].copy_from_slice(&acc[..k]);
+        }
+    }
+    let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if !(norm > 0.0) {
+        return None;
+    }
+    d.iter_mut().for_each(|v| *v /= norm);
+    Some(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth random texture: sum of a few sinusoids plus blobs, values in [0, 1].
+    pub(crate) fn texture(width: usize, height: usize, seed: u64) -> GrayImage {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let blobs: Vec<(f64, f64, f64, f64)> = (0..(width * height / 400))
+            .map(|_| {
+                (
+                    rng.gen_range(0.0..width as f64),
+                    rng.gen_range(0.0..height as f64),
+                    rng.gen_range(1.5..6.0),
+                    rng.gen_range(-0.5..0.5),
+                )
+            })
+            .collect();
+        let mut data = vec![0.5f32; width * height];
+        for &(bx, by, r, a) in &blobs {
+            let reach = (3.0 * r) as i64;
+            for y in (by as i64 - reach).max(0)..(by as i64 + reach).min(height as i64) {
+                for x in (bx as i64 - reach).max(0)..(bx as i64 + reach).min(width as i64) {
+                    let d2 = (x as f64 - bx).powi(2) + (y as f64 - by).powi(2);
+                    data[y as usize * width + x as usize] += (a * (-d2 / (2.0 * r * r)).exp()) as f32;
+                }
+            }
+        }
+        data.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
+        GrayImage { width, height, data }
+    }
+
+    #[test]
+    fn finds_keypoints_on_texture_and_is_deterministic() {
+        let img = texture(320, 240, 3);
+        let roi = PixelRect::full(320, 240);
+        let a = detect_and_describe(&img, &roi, &SurfConfig::stereo());
+        let b = detect_and_describe(&img, &roi, &SurfConfig::stereo());
+        assert!(a.len() > 100, "only {} keypoints", a.len());
+        assert_eq!(a, b);
+        for kp in &a {
+            assert_eq!(kp.descriptor.len(), 64);
+            let n: f32 = kp.descriptor.iter().map(|v| v * v).sum();
+            assert!((n - 1.0).abs() < 1e-4);
+        }
+        let ext = detect_and_describe(&img, &roi, &SurfConfig { extended: true, ..SurfConfig::oriented() });
+        assert!(ext.iter().all(|k| k.descriptor.len() == 128));
+    }
+
+    #[test]
+    fn degenerate_rois_give_no_keypoints() {
+        let img = texture(320, 240, 3);
+        let config = SurfConfig::stereo();
+        for roi in [
+            PixelRect::new(10, 10, 0, 0),
+            PixelRect::new(10, 10, 5, 5),
+            PixelRect::new(400, 400, 50, 50),
+            PixelRect::new(-100, -100, 50, 50),
+        ] {
+            assert!(detect_and_describe(&img, &roi, &config).is_empty(), "{roi:?}");
+        }
+        for value in [0.0, 0.5, 1.0] {
+            let flat = GrayImage::new(200, 200, value);
+            assert!(detect_and_describe(&flat, &PixelRect::full(200, 200), &config).is_empty());
+        }
+        let tiny = GrayImage::new(5, 5, 0.3);
+        assert!(detect_and_describe(&tiny, &PixelRect::full(5, 5), &config).is_empty());
+    }
+
+    #[test]
+    fn rois_partly_outside_are_clipped_and_match_the_full_image() {
+        let img = texture(320, 240, 5);
+        let config = SurfConfig::stereo();
+        let full = detect_and_describe(&img, &PixelRect::full(320, 240), &config);
+        let roi = PixelRect::new(200, 120, 300, 300); // runs off the bottom-right corner
+        let inside = detect_and_describe(&img, &roi, &config);
+        assert!(!inside.is_empty());
+        let clipped = roi.clip(320, 240).unwrap();
+        for kp in &inside {
+            assert!(clipped.contains(kp.x_px, kp.y_px));
+            // The same keypoint, with the same descriptor, is found on the full image.
+            let twin = full
+                .iter()
+                .find(|f| (f.x_px - kp.x_px).abs() < 1e-9 && (f.y_px - kp.y_px).abs() < 1e-9)
+                .unwrap();
+            assert_eq!(twin.descriptor, kp.descriptor);
+        }
+    }
+}
