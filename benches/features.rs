@@ -15,9 +15,15 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use serde_json::json;
-use stereograsp::experiment::features::{count, disparity_truth, evaluate_rendered, ideal_rectified_rig, MatchCounts};
-use stereograsp::perception::features::matching::{match_brute_force, BruteForceConfig, EpipolarConfig, EpipolarMatcher};
-use stereograsp::perception::features::pipeline::{stereo_features, MatcherKind, StereoFeatureConfig};
+use stereograsp::experiment::features::{
+    count, disparity_truth, evaluate_rendered, ideal_rectified_rig, MatchCounts,
+};
+use stereograsp::perception::features::matching::{
+    match_brute_force, BruteForceConfig, EpipolarConfig, EpipolarMatcher,
+};
+use stereograsp::perception::features::pipeline::{
+    stereo_features, MatcherKind, StereoFeatureConfig,
+};
 use stereograsp::perception::features::{detect_and_describe, Keypoint, PixelRect, SurfConfig};
 use stereograsp::perception::image::{load_gray, DisparityMap, GrayImage};
 use stereograsp::sim::config::SceneConfig;
@@ -40,19 +46,31 @@ fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn gray_of(scene: &RenderedScene, right: bool) -> GrayImage {
-    let img = if right { &scene.right.image } else { &scene.left.image };
+    let img = if right {
+        &scene.right.image
+    } else {
+        &scene.left.image
+    };
     GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(img.clone()))
 }
 
 fn scene(name: &str, seed: u64) -> RenderedScene {
-    let config = SceneConfig::read(&root().join("config/scenes").join(format!("{name}.toml"))).unwrap();
+    let config =
+        SceneConfig::read(&root().join("config/scenes").join(format!("{name}.toml"))).unwrap();
     render_scene(&config, seed).unwrap()
 }
 
 /// Three 200x200 regions centred on the three largest target objects of the scene.
 fn object_rois(scene: &RenderedScene) -> Vec<PixelRect> {
-    let mut boxes: Vec<[f64; 4]> = scene.truth.objects.iter().filter_map(|o| o.box_left_px).collect();
-    boxes.sort_by(|a, b| ((b[2] - b[0]) * (b[3] - b[1])).total_cmp(&((a[2] - a[0]) * (a[3] - a[1]))));
+    let mut boxes: Vec<[f64; 4]> = scene
+        .truth
+        .objects
+        .iter()
+        .filter_map(|o| o.box_left_px)
+        .collect();
+    boxes.sort_by(|a, b| {
+        ((b[2] - b[0]) * (b[3] - b[1])).total_cmp(&((a[2] - a[0]) * (a[3] - a[1])))
+    });
     boxes
         .iter()
         .take(3)
@@ -67,7 +85,10 @@ fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let reps = if full { 21 } else { 1 };
     let seeds: Vec<u64> = if full { (1..=10).collect() } else { vec![1] };
-    rayon::ThreadPoolBuilder::new().num_threads(1).build_global().ok();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build_global()
+        .ok();
 
     // --- detect + describe -------------------------------------------------------------
     let leuven = load_gray(&root().join("tests/data/opencv_essential_leuven/leuvenA.jpg")).unwrap();
@@ -76,19 +97,48 @@ fn main() {
     let table_left = gray_of(&tabletop, false);
     let rois = object_rois(&tabletop);
     let images: Vec<(&str, &GrayImage, Vec<PixelRect>)> = vec![
-        ("leuven_640x480", &leuven_640, vec![PixelRect::full(640, 480)]),
+        (
+            "leuven_640x480",
+            &leuven_640,
+            vec![PixelRect::full(640, 480)],
+        ),
         ("tabletop_1280x720_3rois_200", &table_left, rois.clone()),
-        ("tabletop_1280x720_full", &table_left, vec![PixelRect::full(1280, 720)]),
+        (
+            "tabletop_1280x720_full",
+            &table_left,
+            vec![PixelRect::full(1280, 720)],
+        ),
     ];
     for (image_name, image, rois) in &images {
         for (preset, config) in [
-            ("usurf_stereo", SurfConfig { max_keypoints: usize::MAX, ..SurfConfig::stereo() }),
-            ("surf_oriented", SurfConfig { max_keypoints: usize::MAX, ..SurfConfig::oriented() }),
-            ("usurf_fast", SurfConfig { max_keypoints: usize::MAX, ..SurfConfig::fast() }),
+            (
+                "usurf_stereo",
+                SurfConfig {
+                    max_keypoints: usize::MAX,
+                    ..SurfConfig::stereo()
+                },
+            ),
+            (
+                "surf_oriented",
+                SurfConfig {
+                    max_keypoints: usize::MAX,
+                    ..SurfConfig::oriented()
+                },
+            ),
+            (
+                "usurf_fast",
+                SurfConfig {
+                    max_keypoints: usize::MAX,
+                    ..SurfConfig::fast()
+                },
+            ),
         ] {
             let mut n = 0;
             let ms = median_ms(reps, || {
-                n = rois.iter().map(|r| detect_and_describe(image, r, &config).len()).sum();
+                n = rois
+                    .iter()
+                    .map(|r| detect_and_describe(image, r, &config).len())
+                    .sum();
             });
             println!(
                 "{}",
@@ -103,16 +153,24 @@ fn main() {
     // --- matching 1000 x 1000 ------------------------------------------------------------
     let table_right = gray_of(&tabletop, true);
     let strongest = |img: &GrayImage| -> Vec<Keypoint> {
-        let config = SurfConfig { max_keypoints: 1000, hessian_threshold: 20.0, ..SurfConfig::stereo() };
+        let config = SurfConfig {
+            max_keypoints: 1000,
+            hessian_threshold: 20.0,
+            ..SurfConfig::stereo()
+        };
         detect_and_describe(img, &PixelRect::full(img.width, img.height), &config)
     };
     let (kl, kr) = (strongest(&table_left), strongest(&table_right));
     let matcher = EpipolarMatcher::new(&tabletop.rig).unwrap();
     let epi_config = EpipolarConfig::default().with_depth_range(&matcher.rectification, 0.15, 10.0);
     let mut n_bf = 0;
-    let bf_ms = median_ms(reps, || n_bf = match_brute_force(&kl, &kr, &BruteForceConfig::default()).len());
+    let bf_ms = median_ms(reps, || {
+        n_bf = match_brute_force(&kl, &kr, &BruteForceConfig::default()).len()
+    });
     let mut n_epi = 0;
-    let epi_ms = median_ms(reps, || n_epi = matcher.match_keypoints(&kl, &kr, &epi_config).len());
+    let epi_ms = median_ms(reps, || {
+        n_epi = matcher.match_keypoints(&kl, &kr, &epi_config).len()
+    });
     println!(
         "{}",
         json!({"row": "match_1000x1000", "left": kl.len(), "right": kr.len(),
@@ -125,8 +183,14 @@ fn main() {
         let mut totals = [MatchCounts::default(), MatchCounts::default()];
         for &seed in &seeds {
             let s = scene(name, seed);
-            for (i, kind) in [MatcherKind::Epipolar, MatcherKind::BruteForce].into_iter().enumerate() {
-                let config = StereoFeatureConfig { matcher: kind, ..Default::default() };
+            for (i, kind) in [MatcherKind::Epipolar, MatcherKind::BruteForce]
+                .into_iter()
+                .enumerate()
+            {
+                let config = StereoFeatureConfig {
+                    matcher: kind,
+                    ..Default::default()
+                };
                 totals[i].add(&evaluate_rendered(&s, &config).unwrap());
             }
         }
@@ -141,12 +205,23 @@ fn main() {
 
     // --- precision on Middlebury Aloe ---------------------------------------------------------
     let aloe = root().join("tests/data/middlebury2006_aloe_opencv");
-    let (al, ar) = (load_gray(&aloe.join("aloeL.jpg")).unwrap(), load_gray(&aloe.join("aloeR.jpg")).unwrap());
+    let (al, ar) = (
+        load_gray(&aloe.join("aloeL.jpg")).unwrap(),
+        load_gray(&aloe.join("aloeR.jpg")).unwrap(),
+    );
     let disparity = DisparityMap::from_png(&aloe.join("aloeGT.png"), 1.0).unwrap();
     // f b = 1000 px * 0.1 m: depths 0.38 m .. 1e4 m cover disparities 0 .. 263 px (GT: 0 .. 211).
     let rig = ideal_rectified_rig(al.size(), 1000.0, 0.1).unwrap();
-    for (kind, name) in [(MatcherKind::Epipolar, "epipolar"), (MatcherKind::BruteForce, "brute_force")] {
-        let config = StereoFeatureConfig { matcher: kind, min_depth_m: 0.38, max_depth_m: 1e4, ..Default::default() };
+    for (kind, name) in [
+        (MatcherKind::Epipolar, "epipolar"),
+        (MatcherKind::BruteForce, "brute_force"),
+    ] {
+        let config = StereoFeatureConfig {
+            matcher: kind,
+            min_depth_m: 0.38,
+            max_depth_m: 1e4,
+            ..Default::default()
+        };
         let result = stereo_features(&al, &ar, &rig, &[], &[], &config).unwrap();
         let c = count(&result, |p| disparity_truth(&disparity, p));
         println!(
@@ -158,9 +233,23 @@ fn main() {
 
 /// Area-averaging resize (for the 640x480 test image).
 fn resize(img: &GrayImage, w: usize, h: usize) -> GrayImage {
-    let src = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_raw(img.width as u32, img.height as u32, img.data.clone()).unwrap();
-    let out = image::imageops::resize(&src, w as u32, h as u32, image::imageops::FilterType::Triangle);
-    GrayImage { width: w, height: h, data: out.into_raw() }
+    let src = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_raw(
+        img.width as u32,
+        img.height as u32,
+        img.data.clone(),
+    )
+    .unwrap();
+    let out = image::imageops::resize(
+        &src,
+        w as u32,
+        h as u32,
+        image::imageops::FilterType::Triangle,
+    );
+    GrayImage {
+        width: w,
+        height: h,
+        data: out.into_raw(),
+    }
 }
 
 #[cfg(feature = "opencv")]
@@ -171,8 +260,14 @@ mod opencv_rows {
     use opencv::prelude::*;
 
     fn to_mat(img: &GrayImage) -> Mat {
-        let bytes: Vec<u8> = img.data.iter().map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8).collect();
-        let mut m = Mat::new_rows_cols_with_default(img.height as i32, img.width as i32, CV_8UC1, 0.into()).unwrap();
+        let bytes: Vec<u8> = img
+            .data
+            .iter()
+            .map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8)
+            .collect();
+        let mut m =
+            Mat::new_rows_cols_with_default(img.height as i32, img.width as i32, CV_8UC1, 0.into())
+                .unwrap();
         m.data_bytes_mut().unwrap().copy_from_slice(&bytes);
         m
     }
@@ -182,7 +277,22 @@ mod opencv_rows {
         let mat = to_mat(image);
         let mut detectors: Vec<(&str, Ptr<opencv::features2d::Feature2D>)> = vec![
             ("opencv_sift", SIFT::create_def().unwrap().into()),
-            ("opencv_orb_1000", ORB::create(1000, 1.2, 8, 31, 0, 2, opencv::features2d::ORB_ScoreType::HARRIS_SCORE, 31, 20).unwrap().into()),
+            (
+                "opencv_orb_1000",
+                ORB::create(
+                    1000,
+                    1.2,
+                    8,
+                    31,
+                    0,
+                    2,
+                    opencv::features2d::ORB_ScoreType::HARRIS_SCORE,
+                    31,
+                    20,
+                )
+                .unwrap()
+                .into(),
+            ),
             ("opencv_akaze", AKAZE::create_def().unwrap().into()),
         ];
         for (name, det) in detectors.iter_mut() {
@@ -190,11 +300,18 @@ mod opencv_rows {
             let ms = median_ms(reps, || {
                 n = 0;
                 for r in rois {
-                    let Some(c) = r.clip(image.width, image.height) else { continue };
-                    let sub = Mat::roi(&mat, Rect::new(c.x as i32, c.y as i32, c.width as i32, c.height as i32)).unwrap();
+                    let Some(c) = r.clip(image.width, image.height) else {
+                        continue;
+                    };
+                    let sub = Mat::roi(
+                        &mat,
+                        Rect::new(c.x as i32, c.y as i32, c.width as i32, c.height as i32),
+                    )
+                    .unwrap();
                     let mut kps = Vector::new();
                     let mut desc = Mat::default();
-                    det.detect_and_compute(&sub, &Mat::default(), &mut kps, &mut desc, false).unwrap();
+                    det.detect_and_compute(&sub, &Mat::default(), &mut kps, &mut desc, false)
+                        .unwrap();
                     n += kps.len();
                 }
             });

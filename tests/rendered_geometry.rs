@@ -13,29 +13,40 @@ use std::path::PathBuf;
 
 use nalgebra::{Point2, Point3};
 use stereograsp::geometry::epipolar::sampson_distance_px;
-use stereograsp::geometry::{triangulate_in_left, Method, Rectification, Side, TriangulationConfig};
+use stereograsp::geometry::{
+    triangulate_in_left, Method, Rectification, Side, TriangulationConfig,
+};
 use stereograsp::sim::config::SceneConfig;
 use stereograsp::sim::render::{render_scene, RenderedScene};
 
 fn scene(name: &str, seed: u64) -> RenderedScene {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/scenes").join(format!("{name}.toml"));
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config/scenes")
+        .join(format!("{name}.toml"));
     let config = SceneConfig::read(&path).unwrap();
     render_scene(&config, seed).unwrap()
 }
 
 /// Exact correspondences: left pixel centres with a depth, their 3D points, and the right pixel
 /// where the right camera sees the same point unoccluded.
-fn correspondences(scene: &RenderedScene, stride: u32) -> Vec<(Point2<f64>, Point2<f64>, Point3<f64>)> {
+fn correspondences(
+    scene: &RenderedScene,
+    stride: u32,
+) -> Vec<(Point2<f64>, Point2<f64>, Point3<f64>)> {
     let (w, h) = (scene.left.width_px(), scene.left.height_px());
     let mut out = Vec::new();
     for y in (0..h).step_by(stride as usize) {
         for x in (0..w).step_by(stride as usize) {
-            let Some(z) = scene.left.depth_at(x, y) else { continue };
+            let Some(z) = scene.left.depth_at(x, y) else {
+                continue;
+            };
             let ul = Point2::new(x as f64, y as f64);
             let xn = scene.rig.left.normalized_from_pixel(&ul).unwrap();
             let p = Point3::new(xn.x * z as f64, xn.y * z as f64, z as f64);
             let p_in_right = scene.rig.right_from_left * p;
-            let Some(ur) = scene.rig.right.project(&p_in_right) else { continue };
+            let Some(ur) = scene.rig.right.project(&p_in_right) else {
+                continue;
+            };
             if !scene.rig.image_size().contains(&ur) {
                 continue;
             }
@@ -51,7 +62,11 @@ fn fundamental_matrix_holds_on_rendered_correspondences() {
         let s = scene(name, 4);
         let f = s.rig.fundamental();
         let pairs = correspondences(&s, 7);
-        assert!(pairs.len() > 1000, "{name}: {} correspondences", pairs.len());
+        assert!(
+            pairs.len() > 1000,
+            "{name}: {} correspondences",
+            pairs.len()
+        );
         let worst = pairs
             .iter()
             .map(|(ul, ur, _)| {
@@ -68,7 +83,10 @@ fn fundamental_matrix_holds_on_rendered_correspondences() {
 fn rectification_keeps_epipolar_lines_horizontal() {
     for name in ["converging_rig", "tabletop"] {
         let s = scene(name, 5);
-        assert!(s.rig.convergence_deg() > 0.1, "{name} should not be an ideal parallel rig");
+        assert!(
+            s.rig.convergence_deg() > 0.1,
+            "{name} should not be an ideal parallel rig"
+        );
         let rect = Rectification::new(&s.rig).unwrap();
         let pairs = correspondences(&s, 5);
         let mut worst = 0.0f64;
@@ -77,7 +95,11 @@ fn rectification_keeps_epipolar_lines_horizontal() {
             let rr = rect.rectify_pixel(Side::Right, ur).unwrap();
             worst = worst.max((rl.y - rr.y).abs());
         }
-        assert!(worst < 0.01, "{name}: worst row difference {worst} px over {} points", pairs.len());
+        assert!(
+            worst < 0.01,
+            "{name}: worst row difference {worst} px over {} points",
+            pairs.len()
+        );
     }
 }
 
@@ -89,6 +111,10 @@ fn triangulating_exact_correspondences_returns_the_rendered_points() {
     for (ul, ur, p) in pairs.iter().step_by(3) {
         let t = triangulate_in_left(&s.rig, ul, ur, Method::Optimal, &config).unwrap();
         // Depths are stored as f32: relative precision 6e-8.
-        assert!((t.p_in_left - p).norm() < 1e-6 * p.z.max(1.0), "{} vs {p}", t.p_in_left);
+        assert!(
+            (t.p_in_left - p).norm() < 1e-6 * p.z.max(1.0),
+            "{} vs {p}",
+            t.p_in_left
+        );
     }
 }

@@ -65,7 +65,12 @@ fn run_rig_model(args: RigModelArgs) -> anyhow::Result<()> {
         rig_model::builtin_rigs()?
     } else {
         let rig = read_rig(&args.calib, &ReadOptions::default())?;
-        let name = args.calib.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" + ");
+        let name = args
+            .calib
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" + ");
         vec![(name.clone(), format!("from {name}"), rig)]
     };
     let config = rig_model::RigModelConfig {

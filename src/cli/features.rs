@@ -12,7 +12,9 @@ use imageproc::rect::Rect;
 use stereograsp::geometry::epipolar::epipolar_line_in_right;
 use stereograsp::geometry::StereoRig;
 use stereograsp::io::calib::{read_rig, ReadOptions};
-use stereograsp::perception::features::pipeline::{stereo_features, MatcherKind, StereoFeatureConfig, StereoFeatures};
+use stereograsp::perception::features::pipeline::{
+    stereo_features, MatcherKind, StereoFeatureConfig, StereoFeatures,
+};
 use stereograsp::perception::features::{PixelRect, SurfConfig};
 use stereograsp::perception::image::{load_dynamic, GrayImage};
 
@@ -81,7 +83,11 @@ pub struct FeaturesArgs {
 fn parse_roi(s: &str) -> Result<PixelRect, String> {
     let v: Vec<i64> = s
         .split(',')
-        .map(|p| p.trim().parse::<i64>().map_err(|e| format!("`{p}` in `{s}`: {e}")))
+        .map(|p| {
+            p.trim()
+                .parse::<i64>()
+                .map_err(|e| format!("`{p}` in `{s}`: {e}"))
+        })
         .collect::<Result<_, _>>()?;
     match v[..] {
         [x, y, w, h] if w > 0 && h > 0 => Ok(PixelRect::new(x, y, w, h)),
@@ -91,7 +97,9 @@ fn parse_roi(s: &str) -> Result<PixelRect, String> {
 }
 
 fn parse_size(s: &str) -> Result<stereograsp::geometry::ImageSize, String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
     let w: u32 = w.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
     let h: u32 = h.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
     Ok(stereograsp::geometry::ImageSize::new(w, h))
@@ -105,7 +113,12 @@ pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
             args.max_depth_m
         );
     }
-    let rig = read_rig(&args.calib, &ReadOptions { image_size: args.image_size })?;
+    let rig = read_rig(
+        &args.calib,
+        &ReadOptions {
+            image_size: args.image_size,
+        },
+    )?;
     let left_dyn = load_dynamic(&args.left)?;
     let right_dyn = load_dynamic(&args.right)?;
     let left = GrayImage::from_dynamic(&left_dyn);
@@ -163,9 +176,12 @@ pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.overlay {
         let overlay = draw_overlay(&left_dyn.to_rgb8(), &right_dyn.to_rgb8(), &rig, &result);
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating folder {}", dir.display()))?;
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating folder {}", dir.display()))?;
         }
-        overlay.save(path).with_context(|| format!("writing {}", path.display()))?;
+        overlay
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
     Ok(())
@@ -173,7 +189,8 @@ pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
 
 fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating folder {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating folder {}", dir.display()))?;
     }
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
@@ -181,7 +198,12 @@ fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
 /// The two images side by side with regions (blue), keypoints (grey), matches (green lines from
 /// left to right) and, for up to eight matches, the left point's epipolar line in the right image
 /// (yellow).
-fn draw_overlay(left: &RgbImage, right: &RgbImage, rig: &StereoRig, result: &StereoFeatures) -> RgbImage {
+fn draw_overlay(
+    left: &RgbImage,
+    right: &RgbImage,
+    rig: &StereoRig,
+    result: &StereoFeatures,
+) -> RgbImage {
     let (w, h) = (left.width(), left.height());
     let mut out = RgbImage::new(w * 2, h.max(right.height()));
     image::imageops::overlay(&mut out, left, 0, 0);
@@ -193,13 +215,26 @@ fn draw_overlay(left: &RgbImage, right: &RgbImage, rig: &StereoRig, result: &Ste
     for (rois, dx) in [(&result.rois_left, 0i64), (&result.rois_right, w as i64)] {
         for r in rois {
             if r.width > 0 && r.height > 0 {
-                draw_hollow_rect_mut(&mut out, Rect::at((r.x + dx) as i32, r.y as i32).of_size(r.width as u32, r.height as u32), blue);
+                draw_hollow_rect_mut(
+                    &mut out,
+                    Rect::at((r.x + dx) as i32, r.y as i32)
+                        .of_size(r.width as u32, r.height as u32),
+                    blue,
+                );
             }
         }
     }
-    for (kps, dx) in [(&result.keypoints_left, 0.0), (&result.keypoints_right, w as f64)] {
+    for (kps, dx) in [
+        (&result.keypoints_left, 0.0),
+        (&result.keypoints_right, w as f64),
+    ] {
         for k in kps {
-            draw_hollow_circle_mut(&mut out, ((k.x_px + dx) as i32, k.y_px as i32), (2.0 * k.scale_px).max(2.0) as i32, grey);
+            draw_hollow_circle_mut(
+                &mut out,
+                ((k.x_px + dx) as i32, k.y_px as i32),
+                (2.0 * k.scale_px).max(2.0) as i32,
+                grey,
+            );
         }
     }
     for m in &result.matches {
@@ -213,8 +248,15 @@ fn draw_overlay(left: &RgbImage, right: &RgbImage, rig: &StereoRig, result: &Ste
     let f = rig.fundamental();
     let step = (result.matches.len() / 8).max(1);
     for m in result.matches.iter().step_by(step).take(8) {
-        let Some(ul) = rig.left.undistort_pixel(&nalgebra::Point2::new(m.left_px[0], m.left_px[1])) else { continue };
-        let Some(line) = epipolar_line_in_right(&f, &ul) else { continue };
+        let Some(ul) = rig
+            .left
+            .undistort_pixel(&nalgebra::Point2::new(m.left_px[0], m.left_px[1]))
+        else {
+            continue;
+        };
+        let Some(line) = epipolar_line_in_right(&f, &ul) else {
+            continue;
+        };
         // The line lives in undistorted pixels: draw it as a polyline through the distortion.
         let mut prev: Option<(f32, f32)> = None;
         for i in 0..=64 {
@@ -232,7 +274,12 @@ fn draw_overlay(left: &RgbImage, right: &RgbImage, rig: &StereoRig, result: &Ste
             }
             prev = Some(q);
         }
-        draw_hollow_circle_mut(&mut out, (m.left_px[0] as i32, m.left_px[1] as i32), 6, yellow);
+        draw_hollow_circle_mut(
+            &mut out,
+            (m.left_px[0] as i32, m.left_px[1] as i32),
+            6,
+            yellow,
+        );
     }
     out
 }

@@ -83,7 +83,13 @@ impl MatchCounts {
         refined.sort_by(f64::total_cmp);
         let mut raw = self.raw_errors_px.clone();
         raw.sort_by(f64::total_cmp);
-        let ratio = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+        let ratio = |a: usize, b: usize| {
+            if b == 0 {
+                f64::NAN
+            } else {
+                a as f64 / b as f64
+            }
+        };
         MatchSummary {
             keypoints_left: self.keypoints_left,
             keypoints_right: self.keypoints_right,
@@ -104,7 +110,10 @@ impl MatchCounts {
 }
 
 /// Counts a pipeline result against a truth function (left pixel -> true right pixel).
-pub fn count(result: &StereoFeatures, truth: impl Fn(&Point2<f64>) -> Option<Point2<f64>>) -> MatchCounts {
+pub fn count(
+    result: &StereoFeatures,
+    truth: impl Fn(&Point2<f64>) -> Option<Point2<f64>>,
+) -> MatchCounts {
     let mut c = MatchCounts {
         keypoints_left: result.keypoints_left.len(),
         keypoints_right: result.keypoints_right.len(),
@@ -159,19 +168,28 @@ pub fn rendered_truth(scene: &RenderedScene, left_px: &Point2<f64>) -> Option<Po
     }
     // The depth at the sub-pixel position, from the plane through the pixel and its neighbours.
     let z0 = scene.left.depth_at(x as u32, y as u32)? as f64;
-    let zx = (scene.left.depth_at((x + 1) as u32, y as u32)? - scene.left.depth_at((x - 1) as u32, y as u32)?) as f64 / 2.0;
-    let zy = (scene.left.depth_at(x as u32, (y + 1) as u32)? - scene.left.depth_at(x as u32, (y - 1) as u32)?) as f64 / 2.0;
+    let zx = (scene.left.depth_at((x + 1) as u32, y as u32)?
+        - scene.left.depth_at((x - 1) as u32, y as u32)?) as f64
+        / 2.0;
+    let zy = (scene.left.depth_at(x as u32, (y + 1) as u32)?
+        - scene.left.depth_at(x as u32, (y - 1) as u32)?) as f64
+        / 2.0;
     let z = z0 + zx * (left_px.x - x as f64) + zy * (left_px.y - y as f64);
     let xn = scene.rig.left.normalized_from_pixel(left_px)?;
     let p_in_left = Point3::new(xn.x * z, xn.y * z, z);
     let p_in_right = scene.rig.right_from_left * p_in_left;
     let ur = scene.rig.right.project(&p_in_right)?;
-    let dr = scene.right.depth_at(ur.x.round().max(0.0) as u32, ur.y.round().max(0.0) as u32)? as f64;
+    let dr = scene
+        .right
+        .depth_at(ur.x.round().max(0.0) as u32, ur.y.round().max(0.0) as u32)? as f64;
     ((dr - p_in_right.z).abs() <= 0.01 * p_in_right.z).then_some(ur)
 }
 
 /// Runs the pipeline on a rendered scene and counts against its truth.
-pub fn evaluate_rendered(scene: &RenderedScene, config: &StereoFeatureConfig) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
+pub fn evaluate_rendered(
+    scene: &RenderedScene,
+    config: &StereoFeatureConfig,
+) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
     let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
     let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
     let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
@@ -181,12 +199,20 @@ pub fn evaluate_rendered(scene: &RenderedScene, config: &StereoFeatureConfig) ->
 /// An ideal rectified rig for a pair known only by its disparity (Middlebury 2006 gives no
 /// calibration): identical distortion-free cameras, right at `+x`. Only the row alignment
 /// matters to the matcher; `f b` sets the depth-to-disparity scale.
-pub fn ideal_rectified_rig(size: ImageSize, focal_px: f64, baseline_m: f64) -> Result<StereoRig, RigError> {
+pub fn ideal_rectified_rig(
+    size: ImageSize,
+    focal_px: f64,
+    baseline_m: f64,
+) -> Result<StereoRig, RigError> {
     let cx = (size.width_px as f64 - 1.0) / 2.0;
     let cy = (size.height_px as f64 - 1.0) / 2.0;
     let cam = PinholeCamera::new(focal_px, focal_px, cx, cy, Distortion::NONE, size)
         .map_err(|_| RigError::NoBaseline { baseline_m })?;
-    StereoRig::new(cam, cam, nalgebra::Isometry3::translation(-baseline_m, 0.0, 0.0))
+    StereoRig::new(
+        cam,
+        cam,
+        nalgebra::Isometry3::translation(-baseline_m, 0.0, 0.0),
+    )
 }
 
 /// The true right pixel of a left pixel on a rectified pair with a ground-truth disparity map:
@@ -208,6 +234,9 @@ pub fn disparity_truth(disparity: &DisparityMap, left_px: &Point2<f64>) -> Optio
         return None;
     }
     let (fx, fy) = (left_px.x - x0, left_px.y - y0);
-    let d = d00 * (1.0 - fx) * (1.0 - fy) + d10 * fx * (1.0 - fy) + d01 * (1.0 - fx) * fy + d11 * fx * fy;
+    let d = d00 * (1.0 - fx) * (1.0 - fy)
+        + d10 * fx * (1.0 - fy)
+        + d01 * (1.0 - fx) * fy
+        + d11 * fx * fy;
     Some(Point2::new(left_px.x - d, left_px.y))
 }

@@ -24,7 +24,12 @@ pub struct PixelRect {
 
 impl PixelRect {
     pub fn new(x: i64, y: i64, width: i64, height: i64) -> Self {
-        Self { x, y, width, height }
+        Self {
+            x,
+            y,
+            width,
+            height,
+        }
     }
 
     /// The whole image.
@@ -43,7 +48,12 @@ impl PixelRect {
 
     /// Grown by `margin` pixels on every side.
     pub fn grow(&self, margin: i64) -> Self {
-        Self::new(self.x - margin, self.y - margin, self.width + 2 * margin, self.height + 2 * margin)
+        Self::new(
+            self.x - margin,
+            self.y - margin,
+            self.width + 2 * margin,
+            self.height + 2 * margin,
+        )
     }
 
     /// Whether the pixel position `(x, y)` (pixel centres at integers) lies inside.
@@ -87,7 +97,11 @@ impl IntegralImage {
                 out[x + 1] = above[x + 1].wrapping_add(row_sum);
             }
         }
-        Some(Self { domain, stride, data })
+        Some(Self {
+            domain,
+            stride,
+            data,
+        })
     }
 
     /// Flat index of the corner `(x, y)` in domain-relative corner coordinates
@@ -148,7 +162,9 @@ mod tests {
         let image = GrayImage {
             width: w,
             height: h,
-            data: (0..w * h).map(|i| ((i * 7919) % 256) as f32 / 255.0).collect(),
+            data: (0..w * h)
+                .map(|i| ((i * 7919) % 256) as f32 / 255.0)
+                .collect(),
         };
         let rect = PixelRect::new(5, 3, 20, 15);
         let ii = IntegralImage::new(&image, &rect).unwrap();
@@ -156,13 +172,18 @@ mod tests {
             let mut direct = 0.0f64;
             for yy in y..y + bh {
                 for xx in x..x + bw {
-                    if rect.contains(xx as f64, yy as f64) && (xx as usize) < w && (yy as usize) < h {
-                        direct += (image.data[yy as usize * w + xx as usize] * 255.0).round() as f64;
+                    if rect.contains(xx as f64, yy as f64) && (xx as usize) < w && (yy as usize) < h
+                    {
+                        direct +=
+                            (image.data[yy as usize * w + xx as usize] * 255.0).round() as f64;
                     }
                 }
             }
             let s = ii.box_sum(x, y, bw, bh) as f64;
-            assert!((s - direct).abs() < 1e-3 * direct.max(1.0), "box ({x},{y},{bw},{bh}): {s} vs {direct}");
+            assert!(
+                (s - direct).abs() < 1e-3 * direct.max(1.0),
+                "box ({x},{y},{bw},{bh}): {s} vs {direct}"
+            );
         }
     }
 
@@ -179,6 +200,9 @@ mod tests {
         let image = GrayImage::new(10, 10, 0.5);
         assert!(IntegralImage::new(&image, &PixelRect::new(20, 20, 5, 5)).is_none());
         assert!(IntegralImage::new(&image, &PixelRect::new(2, 2, 0, 5)).is_none());
-        assert_eq!(PixelRect::new(-5, -5, 10, 10).clip(10, 10), Some(PixelRect::new(0, 0, 5, 5)));
+        assert_eq!(
+            PixelRect::new(-5, -5, 10, 10).clip(10, 10),
+            Some(PixelRect::new(0, 0, 5, 5))
+        );
     }
 }

@@ -85,7 +85,12 @@ impl Default for EpipolarConfig {
 impl EpipolarConfig {
     /// The disparity range for a depth range on a rig (rectified focal length times baseline
     /// over depth), with one pixel of slack on each side.
-    pub fn with_depth_range(self, rect: &Rectification, min_depth_m: f64, max_depth_m: f64) -> Self {
+    pub fn with_depth_range(
+        self,
+        rect: &Rectification,
+        min_depth_m: f64,
+        max_depth_m: f64,
+    ) -> Self {
         let fb = rect.camera().fx_px * rect.rectified.baseline_m();
         Self {
             min_disparity_px: (fb / max_depth_m.max(1e-9) - 1.0).max(0.0),
@@ -101,7 +106,10 @@ fn distance2(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// Best and second-best squared distances and the best index over `candidates`.
-fn best_two<'a>(query: &[f32], candidates: impl Iterator<Item = (usize, &'a [f32])>) -> Option<(usize, f32, f32)> {
+fn best_two<'a>(
+    query: &[f32],
+    candidates: impl Iterator<Item = (usize, &'a [f32])>,
+) -> Option<(usize, f32, f32)> {
     let mut best = (usize::MAX, f32::INFINITY);
     let mut second = f32::INFINITY;
     for (i, d) in candidates {
@@ -122,27 +130,50 @@ fn accept(best2: f32, second2: f32, ratio: f32, max_distance: f32) -> Option<(f3
     if best > max_distance {
         return None;
     }
-    let r = if second.is_finite() && second > 0.0 { best / second } else { 0.0 };
+    let r = if second.is_finite() && second > 0.0 {
+        best / second
+    } else {
+        0.0
+    };
     (r < ratio).then_some((best, r))
 }
 
 /// Brute force: every left descriptor against every right one.
-pub fn match_brute_force(left: &[Keypoint], right: &[Keypoint], config: &BruteForceConfig) -> Vec<DescriptorMatch> {
+pub fn match_brute_force(
+    left: &[Keypoint],
+    right: &[Keypoint],
+    config: &BruteForceConfig,
+) -> Vec<DescriptorMatch> {
     let back: Vec<Option<usize>> = if config.mutual {
         right
             .iter()
-            .map(|r| best_two(&r.descriptor, left.iter().enumerate().map(|(i, k)| (i, k.descriptor.as_slice()))).map(|b| b.0))
+            .map(|r| {
+                best_two(
+                    &r.descriptor,
+                    left.iter()
+                        .enumerate()
+                        .map(|(i, k)| (i, k.descriptor.as_slice())),
+                )
+                .map(|b| b.0)
+            })
             .collect()
     } else {
         Vec::new()
     };
     let mut out = Vec::new();
     for (li, l) in left.iter().enumerate() {
-        let Some((ri, b, s)) = best_two(&l.descriptor, right.iter().enumerate().map(|(i, k)| (i, k.descriptor.as_slice())))
-        else {
+        let Some((ri, b, s)) = best_two(
+            &l.descriptor,
+            right
+                .iter()
+                .enumerate()
+                .map(|(i, k)| (i, k.descriptor.as_slice())),
+        ) else {
             continue;
         };
-        let Some((distance, ratio)) = accept(b, s, config.ratio, config.max_distance) else { continue };
+        let Some((distance, ratio)) = accept(b, s, config.ratio, config.max_distance) else {
+            continue;
+        };
         if config.mutual && back.get(ri).copied().flatten() != Some(li) {
             continue;
         }
@@ -202,13 +233,15 @@ impl Buckets {
         let r1 = ((across + band) / self.bucket_px).floor() as i64 - self.first_row;
         let n = self.rows.len() as i64;
         let range = r0.clamp(0, n)..(r1 + 1).clamp(0, n);
-        self.rows[range.start as usize..range.end as usize].iter().flat_map(move |row| {
-            let start = row.partition_point(|p| p.along < lo);
-            row[start..]
-                .iter()
-                .take_while(move |p| p.along <= hi)
-                .filter(move |p| (p.across - across).abs() <= band)
-        })
+        self.rows[range.start as usize..range.end as usize]
+            .iter()
+            .flat_map(move |row| {
+                let start = row.partition_point(|p| p.along < lo);
+                row[start..]
+                    .iter()
+                    .take_while(move |p| p.along <= hi)
+                    .filter(move |p| (p.across - across).abs() <= band)
+            })
     }
 }
 
@@ -239,7 +272,11 @@ impl EpipolarMatcher {
                 let uv = Point2::new(k.x_px, k.y_px);
                 let r = self.rectification.rectify_pixel(side, &uv)?;
                 let undistorted = cam.undistort_pixel(&uv)?;
-                let (along, across) = if self.rectification.vertical { (r.y, r.x) } else { (r.x, r.y) };
+                let (along, across) = if self.rectification.vertical {
+                    (r.y, r.x)
+                } else {
+                    (r.x, r.y)
+                };
                 Some(Placed {
                     index,
                     along,
@@ -251,7 +288,12 @@ impl EpipolarMatcher {
     }
 
     /// Matches left and right keypoints under the epipolar constraint (see the module doc).
-    pub fn match_keypoints(&self, left: &[Keypoint], right: &[Keypoint], config: &EpipolarConfig) -> Vec<DescriptorMatch> {
+    pub fn match_keypoints(
+        &self,
+        left: &[Keypoint],
+        right: &[Keypoint],
+        config: &EpipolarConfig,
+    ) -> Vec<DescriptorMatch> {
         let placed_left = self.place(Side::Left, left);
         let placed_right = self.place(Side::Right, right);
         // Rows are searched with a band a little wider than the Sampson band (rectification
@@ -263,24 +305,34 @@ impl EpipolarMatcher {
         // Disparity is u_left - u_right along the epipolar direction, so a right point at
         // `along_r` pairs with left points at `along_r + [dmin, dmax]`.
         let (dmin, dmax) = (config.min_disparity_px, config.max_disparity_px);
-        let sign = if self.rectification.rectified.right_from_left.translation.vector[if self.rectification.vertical {
-            1
-        } else {
-            0
-        }] < 0.0
+        let sign = if self
+            .rectification
+            .rectified
+            .right_from_left
+            .translation
+            .vector[if self.rectification.vertical { 1 } else { 0 }]
+            < 0.0
         {
             1.0
         } else {
             -1.0
         };
-        let (lo_off, hi_off) = if sign > 0.0 { (-dmax, -dmin) } else { (dmin, dmax) };
-        let compatible = |l: &Keypoint, r: &Keypoint| !config.same_laplacian || l.laplacian_positive == r.laplacian_positive;
+        let (lo_off, hi_off) = if sign > 0.0 {
+            (-dmax, -dmin)
+        } else {
+            (dmin, dmax)
+        };
+        let compatible = |l: &Keypoint, r: &Keypoint| {
+            !config.same_laplacian || l.laplacian_positive == r.laplacian_positive
+        };
         let best_right_of = |pl: &Placed| {
             let l = &left[pl.index];
             let cands = right_buckets
                 .query(pl.across, row_band, pl.along + lo_off, pl.along + hi_off)
                 .filter(|pr| compatible(l, &right[pr.index]))
-                .filter(|pr| sampson_distance_px(f, &pl.undistorted, &pr.undistorted) <= config.band_px)
+                .filter(|pr| {
+                    sampson_distance_px(f, &pl.undistorted, &pr.undistorted) <= config.band_px
+                })
                 .map(|pr| (pr.index, right[pr.index].descriptor.as_slice()));
             best_two(&l.descriptor, cands)
         };
@@ -289,16 +341,25 @@ impl EpipolarMatcher {
             let cands = left_buckets
                 .query(pr.across, row_band, pr.along - hi_off, pr.along - lo_off)
                 .filter(|pl| compatible(&left[pl.index], r))
-                .filter(|pl| sampson_distance_px(f, &pl.undistorted, &pr.undistorted) <= config.band_px)
+                .filter(|pl| {
+                    sampson_distance_px(f, &pl.undistorted, &pr.undistorted) <= config.band_px
+                })
                 .map(|pl| (pl.index, left[pl.index].descriptor.as_slice()));
             best_two(&r.descriptor, cands).map(|b| b.0)
         };
-        let right_by_index: std::collections::HashMap<usize, &Placed> = placed_right.iter().map(|p| (p.index, p)).collect();
+        let right_by_index: std::collections::HashMap<usize, &Placed> =
+            placed_right.iter().map(|p| (p.index, p)).collect();
         let mut out = Vec::new();
         for pl in &placed_left {
-            let Some((ri, b, s)) = best_right_of(pl) else { continue };
-            let Some((distance, ratio)) = accept(b, s, config.ratio, config.max_distance) else { continue };
-            let Some(pr) = right_by_index.get(&ri) else { continue };
+            let Some((ri, b, s)) = best_right_of(pl) else {
+                continue;
+            };
+            let Some((distance, ratio)) = accept(b, s, config.ratio, config.max_distance) else {
+                continue;
+            };
+            let Some(pr) = right_by_index.get(&ri) else {
+                continue;
+            };
             if config.mutual && best_left_of(pr) != Some(pl.index) {
                 continue;
             }

@@ -7,7 +7,9 @@ use std::time::Instant;
 use nalgebra::Point2;
 
 use super::integral::PixelRect;
-use super::matching::{match_brute_force, BruteForceConfig, DescriptorMatch, EpipolarConfig, EpipolarMatcher};
+use super::matching::{
+    match_brute_force, BruteForceConfig, DescriptorMatch, EpipolarConfig, EpipolarMatcher,
+};
 use super::refine::{refine_match, RefineConfig};
 use super::surf::{detect_and_describe, Keypoint, SurfConfig};
 use crate::geometry::epipolar::sampson_distance_px;
@@ -100,7 +102,10 @@ pub fn detect_in_rois(image: &GrayImage, rois: &[PixelRect], config: &SurfConfig
     let mut all: Vec<Keypoint> = Vec::new();
     for roi in rois {
         for kp in detect_and_describe(image, roi, config) {
-            if !all.iter().any(|k| k.x_px == kp.x_px && k.y_px == kp.y_px && k.scale_px == kp.scale_px) {
+            if !all
+                .iter()
+                .any(|k| k.x_px == kp.x_px && k.y_px == kp.y_px && k.scale_px == kp.scale_px)
+            {
                 all.push(kp);
             }
         }
@@ -120,7 +125,11 @@ pub fn right_search_roi(
 ) -> Option<PixelRect> {
     let rect = &matcher.rectification;
     let t = rect.rectified.right_from_left.translation.vector;
-    let sign = if (if rect.vertical { t.y } else { t.x }) < 0.0 { -1.0 } else { 1.0 };
+    let sign = if (if rect.vertical { t.y } else { t.x }) < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
     let (x0, y0) = (left_roi.x as f64 - 0.5, left_roi.y as f64 - 0.5);
     let (x1, y1) = (x0 + left_roi.width as f64, y0 + left_roi.height as f64);
     let mut lo = Point2::new(f64::INFINITY, f64::INFINITY);
@@ -136,7 +145,11 @@ pub fn right_search_roi(
         ] {
             let r = rect.rectify_pixel(Side::Left, &corner)?;
             for d in [min_disparity_px, max_disparity_px] {
-                let shifted = if rect.vertical { Point2::new(r.x, r.y + sign * d) } else { Point2::new(r.x + sign * d, r.y) };
+                let shifted = if rect.vertical {
+                    Point2::new(r.x, r.y + sign * d)
+                } else {
+                    Point2::new(r.x + sign * d, r.y)
+                };
                 if let Some(p) = rect.source_pixel(Side::Right, &shifted) {
                     lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
                     hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
@@ -168,9 +181,11 @@ pub fn stereo_features(
     config: &StereoFeatureConfig,
 ) -> Result<StereoFeatures, RectifyError> {
     let matcher = EpipolarMatcher::new(rig)?;
-    let epipolar = config
-        .epipolar
-        .with_depth_range(&matcher.rectification, config.min_depth_m, config.max_depth_m);
+    let epipolar = config.epipolar.with_depth_range(
+        &matcher.rectification,
+        config.min_depth_m,
+        config.max_depth_m,
+    );
     let rois_left: Vec<PixelRect> = if rois_left.is_empty() {
         vec![PixelRect::full(left.width, left.height)]
     } else {
@@ -184,7 +199,13 @@ pub fn stereo_features(
         rois_left
             .iter()
             .filter_map(|r| {
-                right_search_roi(&matcher, r, epipolar.min_disparity_px, epipolar.max_disparity_px, 2.0 * epipolar.band_px)
+                right_search_roi(
+                    &matcher,
+                    r,
+                    epipolar.min_disparity_px,
+                    epipolar.max_disparity_px,
+                    2.0 * epipolar.band_px,
+                )
             })
             .filter_map(|r| r.clip(right.width, right.height))
             .collect()
@@ -195,8 +216,12 @@ pub fn stereo_features(
     let detect_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();
     let descriptor_matches: Vec<DescriptorMatch> = match config.matcher {
-        MatcherKind::Epipolar => matcher.match_keypoints(&keypoints_left, &keypoints_right, &epipolar),
-        MatcherKind::BruteForce => match_brute_force(&keypoints_left, &keypoints_right, &config.brute_force),
+        MatcherKind::Epipolar => {
+            matcher.match_keypoints(&keypoints_left, &keypoints_right, &epipolar)
+        }
+        MatcherKind::BruteForce => {
+            match_brute_force(&keypoints_left, &keypoints_right, &config.brute_force)
+        }
     };
     let match_ms = t1.elapsed().as_secs_f64() * 1e3;
     let t2 = Instant::now();
@@ -207,10 +232,21 @@ pub fn stereo_features(
         let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
         let lp = Point2::new(l.x_px, l.y_px);
         let rp = Point2::new(r.x_px, r.y_px);
-        match refine_match(&matcher.rectification, left, right, &lp, &rp, &config.refine) {
+        match refine_match(
+            &matcher.rectification,
+            left,
+            right,
+            &lp,
+            &rp,
+            &config.refine,
+        ) {
             Ok(refined) => {
-                let ideal = |cam: &crate::geometry::PinholeCamera, p: &Point2<f64>| cam.undistort_pixel(p);
-                let epi = |a: &Point2<f64>, b: &Point2<f64>| match (ideal(&rig.left, a), ideal(&rig.right, b)) {
+                let ideal =
+                    |cam: &crate::geometry::PinholeCamera, p: &Point2<f64>| cam.undistort_pixel(p);
+                let epi = |a: &Point2<f64>, b: &Point2<f64>| match (
+                    ideal(&rig.left, a),
+                    ideal(&rig.right, b),
+                ) {
                     (Some(ua), Some(ub)) => sampson_distance_px(&f, &ua, &ub),
                     _ => f64::NAN,
                 };

@@ -97,11 +97,21 @@ impl Sampler<'_> {
 
     /// Samples `image` (of `side`) at the rectified positions `(along + i, across + j)` for the
     /// patch offsets, or `None` when any sample falls outside.
-    fn patch(&self, image: &GrayImage, side: Side, along: f64, across: f64, h: i64, out: &mut Vec<f32>) -> Option<()> {
+    fn patch(
+        &self,
+        image: &GrayImage,
+        side: Side,
+        along: f64,
+        across: f64,
+        h: i64,
+        out: &mut Vec<f32>,
+    ) -> Option<()> {
         out.clear();
         for j in -h..=h {
             for i in -h..=h {
-                let src = self.rect.source_pixel(side, &self.rect_point(along + i as f64, across + j as f64))?;
+                let src = self
+                    .rect
+                    .source_pixel(side, &self.rect_point(along + i as f64, across + j as f64))?;
                 out.push(image.sample_bilinear(src.x, src.y)?);
             }
         }
@@ -138,9 +148,21 @@ pub fn refine_match(
         rect,
         vertical: rect.vertical,
     };
-    let split = |p: Point2<f64>| if rect.vertical { (p.y, p.x) } else { (p.x, p.y) };
-    let (al, cl) = split(rect.rectify_pixel(Side::Left, left_px).ok_or(RefineFailure::OutsideImage)?);
-    let (ar, _) = split(rect.rectify_pixel(Side::Right, right_px).ok_or(RefineFailure::OutsideImage)?);
+    let split = |p: Point2<f64>| {
+        if rect.vertical {
+            (p.y, p.x)
+        } else {
+            (p.x, p.y)
+        }
+    };
+    let (al, cl) = split(
+        rect.rectify_pixel(Side::Left, left_px)
+            .ok_or(RefineFailure::OutsideImage)?,
+    );
+    let (ar, _) = split(
+        rect.rectify_pixel(Side::Right, right_px)
+            .ok_or(RefineFailure::OutsideImage)?,
+    );
     let h = config.half_window_px as i64;
     let mut left_patch = Vec::new();
     sampler
@@ -150,12 +172,23 @@ pub fn refine_match(
     // Integer search along the line.
     let mut scores = Vec::new();
     for k in -config.search_px..=config.search_px {
-        let ok = sampler.patch(right_image, Side::Right, ar + k as f64, cl, h, &mut right_patch);
+        let ok = sampler.patch(
+            right_image,
+            Side::Right,
+            ar + k as f64,
+            cl,
+            h,
+            &mut right_patch,
+        );
         let score = ok.and_then(|_| zncc(&left_patch, &right_patch));
         scores.push(score);
     }
     if scores.iter().all(Option::is_none) {
-        return Err(if scores.is_empty() { RefineFailure::OutsideImage } else { RefineFailure::Textureless });
+        return Err(if scores.is_empty() {
+            RefineFailure::OutsideImage
+        } else {
+            RefineFailure::Textureless
+        });
     }
     let (best_k, best) = scores
         .iter()
@@ -170,7 +203,11 @@ pub fn refine_match(
         return Err(RefineFailure::PeakAtEdge);
     };
     let curvature = sm - 2.0 * best + sp;
-    let parabola = if curvature < 0.0 { 0.5 * (sm - sp) / curvature } else { 0.0 };
+    let parabola = if curvature < 0.0 {
+        0.5 * (sm - sp) / curvature
+    } else {
+        0.0
+    };
     let mut delta = (best_k as i32 - config.search_px) as f64 + parabola.clamp(-0.5, 0.5) as f64;
     // Gauss-Newton on L = a R(delta) + b.
     let (mut a, mut b) = (1.0f64, 0.0f64);
@@ -181,7 +218,14 @@ pub fn refine_match(
     for _ in 0..config.max_iterations {
         let e = 0.25;
         sampler
-            .patch(right_image, Side::Right, ar + delta, cl, h, &mut right_patch)
+            .patch(
+                right_image,
+                Side::Right,
+                ar + delta,
+                cl,
+                h,
+                &mut right_patch,
+            )
             .ok_or(RefineFailure::OutsideImage)?;
         sampler
             .patch(right_image, Side::Right, ar + delta + e, cl, h, &mut plus)
@@ -220,7 +264,14 @@ pub fn refine_match(
         return Err(RefineFailure::NoConvergence);
     }
     sampler
-        .patch(right_image, Side::Right, ar + delta, cl, h, &mut right_patch)
+        .patch(
+            right_image,
+            Side::Right,
+            ar + delta,
+            cl,
+            h,
+            &mut right_patch,
+        )
         .ok_or(RefineFailure::OutsideImage)?;
     let score = zncc(&left_patch, &right_patch).ok_or(RefineFailure::Textureless)?;
     if score < config.min_zncc {
@@ -235,12 +286,18 @@ pub fn refine_match(
         / n)
         .sqrt();
     let sigma_i = residual.max(config.noise_floor_grey / 255.0);
-    let disparity_sigma_px = if gradient_energy > 0.0 { sigma_i / gradient_energy.sqrt() } else { f64::INFINITY };
+    let disparity_sigma_px = if gradient_energy > 0.0 {
+        sigma_i / gradient_energy.sqrt()
+    } else {
+        f64::INFINITY
+    };
     if disparity_sigma_px > config.max_disparity_sigma_px {
         return Err(RefineFailure::Aperture);
     }
     let right_rect = sampler.rect_point(ar + delta, cl);
-    let right_refined = rect.source_pixel(Side::Right, &right_rect).ok_or(RefineFailure::OutsideImage)?;
+    let right_refined = rect
+        .source_pixel(Side::Right, &right_rect)
+        .ok_or(RefineFailure::OutsideImage)?;
     Ok(Refined {
         left_px: *left_px,
         right_px: right_refined,

@@ -137,18 +137,66 @@ fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]
     let ylo = c + 1 - l; // c - (l - 1)
     let yhi = c + l;
     let dxx = [
-        FilterBox { x0: 0, y0: ylo, x1: l, y1: yhi, weight: 1.0 / area_xx },
-        FilterBox { x0: l, y0: ylo, x1: 2 * l, y1: yhi, weight: -2.0 / area_xx },
-        FilterBox { x0: 2 * l, y0: ylo, x1: 3 * l, y1: yhi, weight: 1.0 / area_xx },
+        FilterBox {
+            x0: 0,
+            y0: ylo,
+            x1: l,
+            y1: yhi,
+            weight: 1.0 / area_xx,
+        },
+        FilterBox {
+            x0: l,
+            y0: ylo,
+            x1: 2 * l,
+            y1: yhi,
+            weight: -2.0 / area_xx,
+        },
+        FilterBox {
+            x0: 2 * l,
+            y0: ylo,
+            x1: 3 * l,
+            y1: yhi,
+            weight: 1.0 / area_xx,
+        },
     ];
-    let dyy = dxx.map(|b| FilterBox { x0: b.y0, y0: b.x0, x1: b.y1, y1: b.x1, weight: b.weight });
+    let dyy = dxx.map(|b| FilterBox {
+        x0: b.y0,
+        y0: b.x0,
+        x1: b.y1,
+        y1: b.x1,
+        weight: b.weight,
+    });
     let area_xy = (l * l) as f32;
     let (a0, a1, b0, b1) = (c - l, c, c + 1, c + 1 + l);
     let dxy = [
-        FilterBox { x0: a0, y0: a0, x1: a1, y1: a1, weight: 1.0 / area_xy },
-        FilterBox { x0: b0, y0: a0, x1: b1, y1: a1, weight: -1.0 / area_xy },
-        FilterBox { x0: a0, y0: b0, x1: a1, y1: b1, weight: -1.0 / area_xy },
-        FilterBox { x0: b0, y0: b0, x1: b1, y1: b1, weight: 1.0 / area_xy },
+        FilterBox {
+            x0: a0,
+            y0: a0,
+            x1: a1,
+            y1: a1,
+            weight: 1.0 / area_xy,
+        },
+        FilterBox {
+            x0: b0,
+            y0: a0,
+            x1: b1,
+            y1: a1,
+            weight: -1.0 / area_xy,
+        },
+        FilterBox {
+            x0: a0,
+            y0: b0,
+            x1: a1,
+            y1: b1,
+            weight: -1.0 / area_xy,
+        },
+        FilterBox {
+            x0: b0,
+            y0: b0,
+            x1: b1,
+            y1: b1,
+            weight: 1.0 / area_xy,
+        },
     ];
     (dxx, dyy, dxy)
 }
@@ -220,7 +268,11 @@ struct Layer {
 
 /// Detects keypoints inside `roi` (clipped to the image) and describes them. An empty, tiny,
 /// uniform or saturated region gives no keypoints.
-pub fn detect_and_describe(image: &GrayImage, roi: &PixelRect, config: &SurfConfig) -> Vec<Keypoint> {
+pub fn detect_and_describe(
+    image: &GrayImage,
+    roi: &PixelRect,
+    config: &SurfConfig,
+) -> Vec<Keypoint> {
     let Some(roi) = roi.clip(image.width, image.height) else {
         return Vec::new();
     };
@@ -229,7 +281,12 @@ pub fn detect_and_describe(image: &GrayImage, roi: &PixelRect, config: &SurfConf
         return Vec::new();
     };
     let mut keypoints = detect(&integral, &roi, config);
-    keypoints.sort_by(|a, b| b.response.total_cmp(&a.response).then(a.y_px.total_cmp(&b.y_px)).then(a.x_px.total_cmp(&b.x_px)));
+    keypoints.sort_by(|a, b| {
+        b.response
+            .total_cmp(&a.response)
+            .then(a.y_px.total_cmp(&b.y_px))
+            .then(a.x_px.total_cmp(&b.x_px))
+    });
     let mut described = Vec::with_capacity(keypoints.len().min(config.max_keypoints));
     for mut kp in keypoints {
         if described.len() >= config.max_keypoints {
@@ -292,7 +349,10 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     let cy = (gy0 + j as i64) * s;
                     let wy = (cy - hs - dom.y) as usize;
                     let base = integral.corner_index(wx, wy);
-                    xx.iter_mut().chain(yy.iter_mut()).chain(xy.iter_mut()).for_each(|v| *v = 0.0);
+                    xx.iter_mut()
+                        .chain(yy.iter_mut())
+                        .chain(xy.iter_mut())
+                        .for_each(|v| *v = 0.0);
                     for b in &dxx {
                         accumulate_box(&mut xx, data, base, b, step);
                     }
@@ -304,7 +364,13 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     }
                     let row = &mut response[j * gw..(j + 1) * gw];
                     let lap = &mut laplacian_positive[j * gw..(j + 1) * gw];
-                    for ((((r, l), &a), &b), &c) in row.iter_mut().zip(lap.iter_mut()).zip(&xx).zip(&yy).zip(&xy) {
+                    for ((((r, l), &a), &b), &c) in row
+                        .iter_mut()
+                        .zip(lap.iter_mut())
+                        .zip(&xx)
+                        .zip(&yy)
+                        .zip(&xy)
+                    {
                         *r = a * b - 0.81 * c * c;
                         *l = a + b >= 0.0;
                     }
@@ -343,7 +409,8 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                         continue;
                     }
                     let r = |l: &Layer, dj: isize, di: isize| {
-                        l.response[((j as isize + dj) as usize) * gw + (i as isize + di) as usize] as f64
+                        l.response[((j as isize + dj) as usize) * gw + (i as isize + di) as usize]
+                            as f64
                     };
                     // Quadratic fit over the 3x3x3 cube: gradient and Hessian by central differences.
                     let g = nalgebra::Vector3::new(
@@ -355,11 +422,16 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     let dxx = r(here, 0, 1) + r(here, 0, -1) - 2.0 * c;
                     let dyy = r(here, 1, 0) + r(here, -1, 0) - 2.0 * c;
                     let dss = r(above, 0, 0) + r(below, 0, 0) - 2.0 * c;
-                    let dxy = (r(here, 1, 1) - r(here, 1, -1) - r(here, -1, 1) + r(here, -1, -1)) / 4.0;
-                    let dxs = (r(above, 0, 1) - r(above, 0, -1) - r(below, 0, 1) + r(below, 0, -1)) / 4.0;
-                    let dys = (r(above, 1, 0) - r(above, -1, 0) - r(below, 1, 0) + r(below, -1, 0)) / 4.0;
+                    let dxy =
+                        (r(here, 1, 1) - r(here, 1, -1) - r(here, -1, 1) + r(here, -1, -1)) / 4.0;
+                    let dxs =
+                        (r(above, 0, 1) - r(above, 0, -1) - r(below, 0, 1) + r(below, 0, -1)) / 4.0;
+                    let dys =
+                        (r(above, 1, 0) - r(above, -1, 0) - r(below, 1, 0) + r(below, -1, 0)) / 4.0;
                     let h = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
-                    let Some(offset) = h.lu().solve(&(-g)) else { continue };
+                    let Some(offset) = h.lu().solve(&(-g)) else {
+                        continue;
+                    };
                     if offset.iter().any(|o| !o.is_finite() || o.abs() > 1.0) {
                         continue;
                     }
@@ -411,19 +483,26 @@ fn haar_inside(integral: &IntegralImage, x: i64, y: i64, half: i64) -> (f32, f32
     let r0 = y0 * stride + x0;
     let r1 = r0 + h * stride;
     let r2 = r1 + h * stride;
-    let (Some(t), Some(m), Some(bt)) = (data.get(r0..=r0 + 2 * h), data.get(r1..=r1 + 2 * h), data.get(r2..=r2 + 2 * h))
-    else {
+    let (Some(t), Some(m), Some(bt)) = (
+        data.get(r0..=r0 + 2 * h),
+        data.get(r1..=r1 + 2 * h),
+        data.get(r2..=r2 + 2 * h),
+    ) else {
         return (0.0, 0.0);
     };
     let (t0, t1, t2) = (t[0], t[h], t[2 * h]);
     let (m0, m1, m2) = (m[0], m[h], m[2 * h]);
     let (b0, b1, b2) = (bt[0], bt[h], bt[2 * h]);
-    let q = |a: u32, b: u32, c: u32, d: u32| d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as f32;
+    let q =
+        |a: u32, b: u32, c: u32, d: u32| d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as f32;
     let q00 = q(t0, t1, m0, m1);
     let q01 = q(t1, t2, m1, m2);
     let q10 = q(m0, m1, b0, b1);
     let q11 = q(m1, m2, b1, b2);
-    (((q01 + q11) - (q00 + q10)) / 16.0, ((q10 + q11) - (q00 + q01)) / 16.0)
+    (
+        ((q01 + q11) - (q00 + q10)) / 16.0,
+        ((q10 + q11) - (q00 + q01)) / 16.0,
+    )
 }
 
 /// Gaussian weights of the descriptor's 20x20 samples (`sigma = 3.3 s`; independent of `s` in
@@ -456,7 +535,11 @@ fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<([f32; 4
     let kx0 = c0x - h - integral.domain.x;
     let ky0 = c0y - h - integral.domain.y;
     let span = 21 * h;
-    if kx0 < 0 || ky0 < 0 || kx0 + span > integral.domain.width || ky0 + span > integral.domain.height {
+    if kx0 < 0
+        || ky0 < 0
+        || kx0 + span > integral.domain.width
+        || ky0 + span > integral.domain.height
+    {
         return None;
     }
     let data = integral.raw();
@@ -553,7 +636,11 @@ fn descriptor(integral: &IntegralImage, kp: &Keypoint, extended: bool) -> Option
     let weights = descriptor_weights();
     let (sinf, cosf) = (sin as f32, cos as f32);
     let upright = kp.angle_rad == 0.0;
-    let grid = if upright { Some(upright_haar_grid(integral, kp)?) } else { None };
+    let grid = if upright {
+        Some(upright_haar_grid(integral, kp)?)
+    } else {
+        None
+    };
     for sj in 0..4 {
         for si in 0..4 {
             let mut acc = [0f32; 8];
@@ -635,12 +722,17 @@ mod tests {
             for y in (by as i64 - reach).max(0)..(by as i64 + reach).min(height as i64) {
                 for x in (bx as i64 - reach).max(0)..(bx as i64 + reach).min(width as i64) {
                     let d2 = (x as f64 - bx).powi(2) + (y as f64 - by).powi(2);
-                    data[y as usize * width + x as usize] += (a * (-d2 / (2.0 * r * r)).exp()) as f32;
+                    data[y as usize * width + x as usize] +=
+                        (a * (-d2 / (2.0 * r * r)).exp()) as f32;
                 }
             }
         }
         data.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
-        GrayImage { width, height, data }
+        GrayImage {
+            width,
+            height,
+            data,
+        }
     }
 
     #[test]
@@ -656,7 +748,14 @@ mod tests {
             let n: f32 = kp.descriptor.iter().map(|v| v * v).sum();
             assert!((n - 1.0).abs() < 1e-4);
         }
-        let ext = detect_and_describe(&img, &roi, &SurfConfig { extended: true, ..SurfConfig::oriented() });
+        let ext = detect_and_describe(
+            &img,
+            &roi,
+            &SurfConfig {
+                extended: true,
+                ..SurfConfig::oriented()
+            },
+        );
         assert!(ext.iter().all(|k| k.descriptor.len() == 128));
     }
 
@@ -670,7 +769,10 @@ mod tests {
             PixelRect::new(400, 400, 50, 50),
             PixelRect::new(-100, -100, 50, 50),
         ] {
-            assert!(detect_and_describe(&img, &roi, &config).is_empty(), "{roi:?}");
+            assert!(
+                detect_and_describe(&img, &roi, &config).is_empty(),
+                "{roi:?}"
+            );
         }
         for value in [0.0, 0.5, 1.0] {
             let flat = GrayImage::new(200, 200, value);
