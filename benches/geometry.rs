@@ -5,7 +5,9 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::{Point2, Point3};
 use stereograsp::experiment::rig_model::builtin_rigs;
-use stereograsp::geometry::{triangulate_in_left, Method, Rectification, Side, TriangulationConfig};
+use stereograsp::geometry::{
+    triangulate_in_left, Method, Rectification, Side, TriangulationConfig,
+};
 
 fn bench(c: &mut Criterion) {
     let rigs = builtin_rigs().unwrap();
@@ -14,16 +16,25 @@ fn bench(c: &mut Criterion) {
     let ul = rig.left.project(&p).unwrap();
     let ur = rig.right.project(&(rig.right_from_left * p)).unwrap();
     let config = TriangulationConfig::default();
-    for (name, method) in [("dlt", Method::Dlt), ("midpoint", Method::Midpoint), ("optimal", Method::Optimal)] {
+    for (name, method) in [
+        ("dlt", Method::Dlt),
+        ("midpoint", Method::Midpoint),
+        ("optimal", Method::Optimal),
+    ] {
         c.bench_function(&format!("triangulate_{name}"), |b| {
             b.iter(|| triangulate_in_left(&rig, black_box(&ul), black_box(&ur), method, &config))
         });
     }
     c.bench_function("undistort_pixel", |b| {
-        b.iter(|| rig.left.normalized_from_pixel(black_box(&Point2::new(1100.0, 650.0))))
+        b.iter(|| {
+            rig.left
+                .normalized_from_pixel(black_box(&Point2::new(1100.0, 650.0)))
+        })
     });
     let rect = Rectification::new(&rig).unwrap();
-    c.bench_function("rectification_map_1280x720", |b| b.iter(|| rect.map(black_box(Side::Left))));
+    c.bench_function("rectification_map_1280x720", |b| {
+        b.iter(|| rect.map(black_box(Side::Left)))
+    });
 }
 
 criterion_group!(benches, bench);
