@@ -4,6 +4,7 @@
 CARGO ?= cargo
 DEMO_OUT ?= out/demo
 SEED ?= 1
+BIN := $(or $(CARGO_TARGET_DIR),target)/release/stereograsp
 
 .PHONY: all setup build test demo bench experiment fmt clean
 
@@ -24,14 +25,14 @@ test: setup
 # Until later issues give it the pick-and-place job, the demo renders a ground-truth stereo
 # scene, shows its calibration, and prints the full-rig vs parallel-rig triangulation table.
 demo: build
-	./target/release/stereograsp render --scene config/scenes/tabletop.toml --seed $(SEED) --out "$(DEMO_OUT)" --depth --labels
-	./target/release/stereograsp calib show "$(DEMO_OUT)/rig.toml"
-	./target/release/stereograsp experiment rig-model --points 200 --json "$(DEMO_OUT)/rig_model.json" --markdown "$(DEMO_OUT)/rig_model.md"
+	$(BIN) render --scene config/scenes/tabletop.toml --seed $(SEED) --out "$(DEMO_OUT)" --depth --labels
+	$(BIN) calib show "$(DEMO_OUT)/rig.toml"
+	$(BIN) experiment rig-model --points 200 --json "$(DEMO_OUT)/rig_model.json" --markdown "$(DEMO_OUT)/rig_model.md"
 	@echo "demo: wrote $(DEMO_OUT)/ (left.png right.png rig.toml truth.json depth_*.pfm labels_*.png rig_model.json rig_model.md)"
 
 # Full-size experiment tables and benchmarks (not part of `make test`).
 experiment: build
-	./target/release/stereograsp experiment rig-model --json out/experiments/rig_model.json --markdown out/experiments/rig_model.md
+	$(BIN) experiment rig-model --json out/experiments/rig_model.json --markdown out/experiments/rig_model.md
 
 bench: setup
 	$(CARGO) bench

@@ -343,6 +343,15 @@ pub fn run(
     })
 }
 
+/// Millimetres with three decimals, or `-` when every point was rejected.
+fn mm(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.3}")
+    } else {
+        "-".to_string()
+    }
+}
+
 /// The report as a Markdown table (one line per rig, depth and method).
 pub fn markdown_table(report: &RigModelReport) -> String {
     let mut s = String::from(
@@ -350,16 +359,16 @@ pub fn markdown_table(report: &RigModelReport) -> String {
     );
     for r in &report.rows {
         s.push_str(&format!(
-            "| {} | {:.2} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            "| {} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.rig,
             r.depth_m,
             r.method,
             r.points,
             r.rejected,
-            r.rms_error_mm,
-            r.mean_error_mm,
-            r.p95_error_mm,
-            r.max_error_mm,
+            mm(r.rms_error_mm),
+            mm(r.mean_error_mm),
+            mm(r.p95_error_mm),
+            mm(r.max_error_mm),
             r.predicted_rms_mm
                 .map(|v| format!("{v:.3}"))
                 .unwrap_or_else(|| "-".to_string()),
