@@ -132,6 +132,13 @@ fn main() {
                     ..SurfConfig::fast()
                 },
             ),
+            (
+                "usurf_stereo_strongest_1000",
+                SurfConfig {
+                    max_keypoints: 1000,
+                    ..SurfConfig::stereo()
+                },
+            ),
         ] {
             let mut n = 0;
             let ms = median_ms(reps, || {

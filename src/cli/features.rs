@@ -60,7 +60,7 @@ pub struct FeaturesArgs {
     pub matcher: MatcherArg,
     #[arg(long, value_enum, default_value = "stereo")]
     pub preset: PresetArg,
-    /// Hessian threshold (OpenCV units), overriding the preset.
+    /// Hessian threshold (grey levels 0-255, Bay et al.'s normalisation), overriding the preset.
     #[arg(long)]
     pub threshold: Option<f32>,
     /// Scene depth range in metres (sets the disparity range).

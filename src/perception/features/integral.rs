@@ -4,7 +4,7 @@
 //! 8-bit grey level) and summed in wrapping `u32` arithmetic: a box sum computed from four
 //! wrapped corner values is exact whenever the true sum is below `2^32`, that is for any box of
 //! fewer than a million pixels, whatever the size of the image. Box sums are returned in 8-bit
-//! grey-level units (`/ 16`), so detector thresholds read like OpenCV's.
+//! grey-level units (`/ 16`).
 
 use crate::perception::image::GrayImage;
 

@@ -3,10 +3,11 @@
 //!
 //! Detector (Fast-Hessian): at each sample point and filter size `L` (9, 15, 21, 27 in the first
 //! octave, then 15, 27, 39, 51, ...; `L = 3 (2^(o+1) (i+1) + 1)`), box-filter approximations of the
-//! second derivatives give `det H = Dxx Dyy - (0.9 Dxy)^2`, each lobe normalised by its area as in
-//! OpenCV, so thresholds read in OpenCV's units (grey levels 0-255). Sample steps double per octave.
+//! second derivatives give `det H = Dxx Dyy - (0.9 Dxy)^2`, every lobe normalised by the filter
+//! area `L^2` as in the paper (intensities in grey levels 0-255). Sample steps double per octave.
 //! Maxima above the threshold in a 3x3x3 neighbourhood (space and scale) are kept and refined to
-//! sub-pixel and sub-scale by a quadratic fit: `offset = -H^-1 g` over the 3x3x3 cube. The scale of
+//! sub-pixel and sub-scale by a quadratic fit: `offset = -H^-1 g` over the 3x3x3 cube (in octaves
+//! whose step exceeds one pixel the position is then refitted on the pixel grid). The scale of
 //! a keypoint is `s = 1.2 L / 9` pixels; the sign of `Dxx + Dyy` (the Laplacian) is kept.
 //!
 //! Orientation: Haar responses of side `4s` at the points of radius up to `6s` (step `s`),
@@ -29,8 +30,8 @@ use crate::perception::image::GrayImage;
 /// Detector and descriptor settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SurfConfig {
-    /// Threshold on the Hessian determinant (OpenCV units: grey levels 0-255, lobe-area
-    /// normalised). OpenCV's samples use 100-800.
+    /// Threshold on the Hessian determinant (grey levels 0-255, filter-area normalised as in
+    /// Bay et al.; not OpenCV's lobe-area units).
     pub hessian_threshold: f32,
     /// Number of octaves (filter sizes double per octave).
     pub octaves: usize,
@@ -118,6 +119,9 @@ pub struct Keypoint {
     pub descriptor: Vec<f32>,
 }
 
+/// Square of Bay et al.'s relative weight 0.9 of the Dxy response.
+const DXY_WEIGHT_SQUARED: f64 = 0.81;
+
 /// One box of a box filter, relative to the filter window's top-left pixel.
 #[derive(Debug, Clone, Copy)]
 struct FilterBox {
@@ -133,7 +137,11 @@ struct FilterBox {
 fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]) {
     let l = size / 3;
     let c = size / 2;
-    let area_xx = (l * (2 * l - 1)) as f32;
+    // Bay et al.'s normalisation: every lobe by the filter area, so that the 0.9 weight of Dxy
+    // balances the responses (OpenCV divides each lobe by its own area, which weights Dxy about
+    // 2.7 times more in the determinant and costs rotation invariance: measured here, 36 % against
+    // 53 % repeatability at 30 degrees).
+    let area_xx = (size * size) as f32;
     let ylo = c + 1 - l; // c - (l - 1)
     let yhi = c + l;
     let dxx = [
@@ -166,7 +174,7 @@ fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]
         y1: b.x1,
         weight: b.weight,
     });
-    let area_xy = (l * l) as f32;
+    let area_xy = (size * size) as f32;
     let (a0, a1, b0, b1) = (c - l, c, c + 1, c + 1 + l);
     let dxy = [
         FilterBox {
@@ -371,7 +379,7 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                         .zip(&yy)
                         .zip(&xy)
                     {
-                        *r = a * b - 0.81 * c * c;
+                        *r = a * b - DXY_WEIGHT_SQUARED as f32 * c * c;
                         *l = a + b >= 0.0;
                     }
                 }
@@ -435,8 +443,16 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     if offset.iter().any(|o| !o.is_finite() || o.abs() > 1.0) {
                         continue;
                     }
-                    let x_px = ((gx0 + i as i64) * s) as f64 + offset.x * step as f64;
-                    let y_px = ((gy0 + j as i64) * s) as f64 + offset.y * step as f64;
+                    let mut x_px = ((gx0 + i as i64) * s) as f64 + offset.x * step as f64;
+                    let mut y_px = ((gy0 + j as i64) * s) as f64 + offset.y * step as f64;
+                    if step > 1 {
+                        // The grid of this octave is coarse: refit the position on the pixel grid.
+                        if let Some((x, y)) = refine_on_pixel_grid(integral, x_px, y_px, here.size)
+                        {
+                            x_px = x;
+                            y_px = y;
+                        }
+                    }
                     let size_step = (above.size - here.size) as f64;
                     let size = here.size as f64 + offset.z * size_step;
                     if !roi.contains(x_px, y_px) {
@@ -456,6 +472,83 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
         }
     }
     out
+}
+
+/// Hessian determinant of filter size `size` centred on pixel `(x, y)`, `None` when the filter
+/// leaves the integral domain.
+fn determinant_at(integral: &IntegralImage, x: i64, y: i64, size: usize) -> Option<f64> {
+    let hs = (size / 2) as i64;
+    if !integral.contains_box(x - hs, y - hs, size as i64, size as i64) {
+        return None;
+    }
+    let stride = integral.stride();
+    let data = integral.raw();
+    let base = integral.corner_index(
+        (x - hs - integral.domain.x) as usize,
+        (y - hs - integral.domain.y) as usize,
+    );
+    let (dxx, dyy, dxy) = hessian_boxes(size);
+    let sum = |boxes: &[FilterBox]| -> f64 {
+        boxes
+            .iter()
+            .map(|b| {
+                let o = BoxOffsets::new(b, stride);
+                let v = data[base + o.d]
+                    .wrapping_sub(data[base + o.b])
+                    .wrapping_sub(data[base + o.c])
+                    .wrapping_add(data[base + o.a]);
+                v as f64 * o.weight as f64
+            })
+            .sum()
+    };
+    let (xx, yy, xy) = (sum(&dxx), sum(&dyy), sum(&dxy));
+    Some(xx * yy - DXY_WEIGHT_SQUARED * xy * xy)
+}
+
+/// Refits a keypoint found on a coarse grid (step > 1) on the pixel grid: the determinant at
+/// the 3x3 pixels around it (moving to the strongest for at most two steps) and a quadratic fit.
+/// `None` when the pixel-grid maximum is not found nearby.
+fn refine_on_pixel_grid(
+    integral: &IntegralImage,
+    x_px: f64,
+    y_px: f64,
+    size: usize,
+) -> Option<(f64, f64)> {
+    let (mut cx, mut cy) = (x_px.round() as i64, y_px.round() as i64);
+    for _ in 0..3 {
+        let mut v = [[0f64; 3]; 3];
+        for (j, row) in v.iter_mut().enumerate() {
+            for (i, val) in row.iter_mut().enumerate() {
+                *val = determinant_at(integral, cx + i as i64 - 1, cy + j as i64 - 1, size)?;
+            }
+        }
+        let (mut bi, mut bj) = (1usize, 1usize);
+        for j in 0..3 {
+            for i in 0..3 {
+                if v[j][i] > v[bj][bi] {
+                    bi = i;
+                    bj = j;
+                }
+            }
+        }
+        if (bi, bj) != (1, 1) {
+            cx += bi as i64 - 1;
+            cy += bj as i64 - 1;
+            continue;
+        }
+        let gx = (v[1][2] - v[1][0]) / 2.0;
+        let gy = (v[2][1] - v[0][1]) / 2.0;
+        let hxx = v[1][2] + v[1][0] - 2.0 * v[1][1];
+        let hyy = v[2][1] + v[0][1] - 2.0 * v[1][1];
+        let hxy = (v[2][2] - v[2][0] - v[0][2] + v[0][0]) / 4.0;
+        let h = nalgebra::Matrix2::new(hxx, hxy, hxy, hyy);
+        let o = h.lu().solve(&nalgebra::Vector2::new(-gx, -gy))?;
+        if !(o.x.abs() <= 1.0 && o.y.abs() <= 1.0) {
+            return None;
+        }
+        return Some((cx as f64 + o.x, cy as f64 + o.y));
+    }
+    None
 }
 
 /// Haar responses `(dx, dy)` of side `2 * half` centred at pixel `(x, y)` (a 2h x 2h square:
