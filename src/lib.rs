@@ -3,9 +3,10 @@
 //!
 //! The modules are layers; a lower layer never imports a higher one (see `ARCHITECTURE.md`):
 //! 1. [`geometry`]: cameras, rigs, epipolar geometry, triangulation, transforms;
-//! 2. [`perception`]: images (and later features, detection, localisation);
-//! 3. [`robot`]: URDF models, forward kinematics and Jacobians (through `k`), inverse kinematics;
-//! 4. [`io`] (calibration and truth files) and [`sim`] (the ground-truth scene renderer);
+//! 2. [`perception`]: images, SURF-style features and stereo matching (later detection, localisation);
+//! 3. [`robot`]: URDF models, kinematics (through `k`), IK, collision checks, grasp plans, trajectories;
+//! 4. [`io`] (calibration and truth files), [`sim`] (the ground-truth scene renderer) and
+//!    [`experiment`] (repeatable experiments);
 //! 5. the binary (`src/main.rs`, `src/cli/`).
 //!
 //! Conventions, written once: camera optical frames are x right, y down, z forward; pixel
@@ -16,4 +17,5 @@ pub mod experiment;
 pub mod geometry;
 pub mod io;
 pub mod perception;
+pub mod robot;
 pub mod sim;

@@ -28,7 +28,8 @@ fn scene(name: &str, seed: u64) -> RenderedScene {
 }
 
 /// Exact correspondences: left pixel centres with a depth, their 3D points, and the right pixel
-/// where the right camera sees the same point unoccluded.
+/// where the right camera sees the same point unoccluded (checked against the right render's
+/// own depth map).
 fn correspondences(
     scene: &RenderedScene,
     stride: u32,
@@ -49,6 +50,13 @@ fn correspondences(
             };
             if !scene.rig.image_size().contains(&ur) {
                 continue;
+            }
+            // The right render must see this very point there (not an occluder): its own ray
+            // cast at the nearest pixel gives the same depth, to the 1 % a pixel of slant allows.
+            let (xr, yr) = (ur.x.round() as u32, ur.y.round() as u32);
+            match scene.right.depth_at(xr, yr) {
+                Some(zr) if (zr as f64 - p_in_right.z).abs() <= 0.01 * p_in_right.z => {}
+                _ => continue,
             }
             out.push((ul, ur, p));
         }

@@ -13,7 +13,15 @@ for p in "${APT_PACKAGES[@]}"; do
 done
 if ((${#missing[@]})); then
     echo "setup: installing ${missing[*]} with apt-get"
-    if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; else SUDO=; fi
+    if [ "$(id -u)" -ne 0 ]; then
+        if ! command -v sudo >/dev/null 2>&1; then
+            echo "setup: need root (or sudo) to install ${missing[*]} with apt-get" >&2
+            exit 1
+        fi
+        SUDO=sudo
+    else
+        SUDO=
+    fi
     $SUDO apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
 fi

@@ -5,6 +5,7 @@ pub mod calib;
 pub mod experiment;
 pub mod features;
 pub mod render;
+pub mod robot;
 
 use clap::{Parser, Subcommand};
 
@@ -30,6 +31,12 @@ pub enum Command {
     /// Repeatable experiments that write tables of figures.
     #[command(subcommand)]
     Experiment(experiment::ExperimentCommand),
+    /// Forward kinematics of a URDF: every link's pose as JSON.
+    Fk(robot::FkArgs),
+    /// Inverse kinematics of a URDF chain: joint values that put a link at a pose, as JSON.
+    Ik(robot::IkArgs),
+    /// Plan a grasp of a located object: a collision-checked, time-parameterised trajectory.
+    Plan(robot::PlanArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -37,6 +44,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calib(c) => calib::run(c),
         Command::Render(a) => render::run(a),
         Command::Experiment(c) => experiment::run(c),
+        Command::Fk(a) => robot::run_fk(a),
+        Command::Ik(a) => robot::run_ik(a),
+        Command::Plan(a) => robot::run_plan(a),
         Command::Features(a) => features::run(a),
     }
 }

@@ -45,7 +45,10 @@ impl StereoRig {
     ) -> Result<Self, RigError> {
         let t = right_from_left.translation.vector;
         let q = right_from_left.rotation.coords;
-        if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
+        if !(t.iter().all(|v| v.is_finite())
+            && q.iter().all(|v| v.is_finite())
+            && t.norm().is_finite())
+        {
             return Err(RigError::NonFinite);
         }
         if t.norm() < MIN_BASELINE_M {

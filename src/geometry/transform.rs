@@ -27,12 +27,22 @@ pub enum TransformError {
         determinant: f64,
         tolerance: f64,
     },
+    /// An orthonormal matrix with determinant -1: a mirror, not a rotation.
+    #[error("matrix is orthonormal but a reflection (det = {determinant:.6}), not a rotation (det = +1)")]
+    Reflection { determinant: f64 },
     /// The bottom row of a 4x4 homogeneous matrix is not `[0, 0, 0, 1]`.
     #[error("bottom row of a 4x4 rigid transform must be [0, 0, 0, 1], found {0:?}")]
     BadBottomRow([f64; 4]),
     /// A quaternion has zero or non-finite norm.
     #[error("quaternion {0:?} has no usable norm")]
     BadQuaternion([f64; 4]),
+    /// A quaternion read as a rotation is not of unit length.
+    #[error("quaternion {quaternion:?} has norm {norm:.6}; a rotation needs a unit quaternion (tolerance {tolerance:.0e})")]
+    NotUnitQuaternion {
+        quaternion: [f64; 4],
+        norm: f64,
+        tolerance: f64,
+    },
 }
 
 /// Default tolerance on `|R^T R - I|` (Frobenius) for rotations read from files. Files printed
@@ -55,6 +65,9 @@ pub fn rotation_from_matrix(
     }
     let orthogonality_error = (m.transpose() * m - Matrix3::identity()).norm();
     let determinant = m.determinant();
+    if orthogonality_error <= tolerance && determinant < 0.0 {
+        return Err(TransformError::Reflection { determinant });
+    }
     if orthogonality_error > tolerance || determinant <= 0.0 {
         return Err(TransformError::NotARotation {
             orthogonality_error,
@@ -117,8 +130,13 @@ pub fn matrix4_from_isometry(iso: &Isometry3<f64>) -> Matrix4<f64> {
     iso.to_homogeneous()
 }
 
+/// How far from 1 the norm of a quaternion read from a file may be: four printed decimals
+/// (`[0, 0, 0.7071, 0.7071]`) pass, a scaled or mistyped quaternion does not.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
 /// A rigid transform from a translation in metres and a quaternion `[x, y, z, w]`. The quaternion
-/// is normalised; a zero or non-finite one is refused.
+/// must be of unit length within [`QUATERNION_NORM_TOLERANCE`] and is then normalised; a zero,
+/// non-finite or clearly non-unit one is refused.
 pub fn isometry_from_translation_quaternion(
     translation_m: [f64; 3],
     quaternion_xyzw: [f64; 4],
@@ -136,6 +154,13 @@ pub fn isometry_from_translation_quaternion(
     let norm = (x * x + y * y + z * z + w * w).sqrt();
     if !norm.is_finite() || norm < 1e-12 {
         return Err(TransformError::BadQuaternion(quaternion_xyzw));
+    }
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(TransformError::NotUnitQuaternion {
+            quaternion: quaternion_xyzw,
+            norm,
+            tolerance: QUATERNION_NORM_TOLERANCE,
+        });
     }
     let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
     Ok(Isometry3::from_parts(
@@ -247,13 +272,21 @@ mod tests {
         m[(2, 2)] = -1.0; // a reflection
         assert!(matches!(
             isometry_from_matrix4(&m),
-            Err(TransformError::NotARotation { .. })
+            Err(TransformError::Reflection { .. })
         ));
     }
 
     #[test]
-    fn zero_quaternion_is_refused() {
+    // 0.7071 is the point: a quaternion printed with four decimals.
+    #[allow(clippy::approx_constant)]
+    fn zero_or_non_unit_quaternions_are_refused() {
         assert!(isometry_from_translation_quaternion([0.0; 3], [0.0; 4]).is_err());
+        assert!(matches!(
+            isometry_from_translation_quaternion([0.0; 3], [0.1, 0.2, 0.3, 0.4]),
+            Err(TransformError::NotUnitQuaternion { .. })
+        ));
+        // Four printed decimals are fine.
+        assert!(isometry_from_translation_quaternion([0.0; 3], [0.0, 0.0, 0.7071, 0.7071]).is_ok());
     }
 
     proptest! {

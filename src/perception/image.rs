@@ -12,10 +12,11 @@ use crate::geometry::ImageSize;
 /// Why an image could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ImageError {
-    #[error("{}: cannot read image: {source}", path.display())]
+    // `reason`, not `source`: the message carries it, so a printed error chain does not repeat it.
+    #[error("{}: cannot read image: {reason}", path.display())]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("{}: not a PNG or JPEG image this build can decode: {message}", path.display())]
     Decode { path: PathBuf, message: String },
@@ -139,13 +140,13 @@ impl GrayImage {
 pub fn load_dynamic(path: &Path) -> Result<image::DynamicImage, ImageError> {
     let reader = image::ImageReader::open(path).map_err(|source| ImageError::Read {
         path: path.to_path_buf(),
-        source,
+        reason: source,
     })?;
     let reader = reader
         .with_guessed_format()
         .map_err(|source| ImageError::Read {
             path: path.to_path_buf(),
-            source,
+            reason: source,
         })?;
     let image = reader.decode().map_err(|e| ImageError::Decode {
         path: path.to_path_buf(),

@@ -893,7 +893,7 @@ impl SceneConfig {
             )),
             (Some(file), None) => {
                 let path = self.resolve(file);
-                rig_toml::read(&path).map_err(SimError::Rig)
+                rig_toml::read(&path).map_err(|e| self.field_error("rig_file", e))
             }
             (None, rig) => rig
                 .clone()

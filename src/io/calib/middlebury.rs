@@ -246,6 +246,20 @@ pub fn parse(text: &str, path: &Path) -> Result<MiddleburyCalib, CalibError> {
             ),
         ));
     }
+    // A rectified pair: both cameras share the focal lengths and the principal row.
+    for (r, c, what) in [(0, 0, "fx"), (1, 1, "fy"), (1, 2, "cy")] {
+        let (a, b) = (cam0[(r, c)], cam1[(r, c)]);
+        let tolerance = round0[(r, c)] + round1[(r, c)];
+        if !((a - b).abs() <= tolerance) {
+            return Err(CalibError::field(
+                path,
+                "cam1",
+                format!(
+                    "{what} = {b} differs from cam0's {a}: calib.txt describes a rectified pair, whose                      cameras share fx, fy and cy"
+                ),
+            ));
+        }
+    }
     let optional = |key: &str| get(key).map(|s| s.1);
     Ok(MiddleburyCalib {
         cam0,

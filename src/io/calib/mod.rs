@@ -29,11 +29,12 @@ use crate::geometry::{ImageSize, StereoRig};
 /// Why a calibration file could not be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
-    #[error("{}: cannot {action}: {source}", path.display())]
+    // `reason`, not `source`: the message carries it, so a printed error chain does not repeat it.
+    #[error("{}: cannot {action}: {reason}", path.display())]
     Io {
         path: PathBuf,
         action: &'static str,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("{}: not a valid {format} file: {message}", path.display())]
     Syntax {
@@ -68,7 +69,7 @@ impl CalibError {
         Self::Io {
             path: path.to_path_buf(),
             action,
-            source,
+            reason: source,
         }
     }
 
@@ -128,11 +129,10 @@ pub(crate) fn resolve_image_size(
         (None, Some(given)) => Ok(given),
         (None, None) => Err(CalibError::field(
             path,
-            "image size",
+            "image_width/image_height",
             format!(
-                "missing: {what} records no image size (no image_width/image_height or \
-                 imageSize); give it with ReadOptions::image_size (`--image-size WxH` on the \
-                 command line)"
+                "missing: {what} records no image size (neither image_width/image_height nor \
+                 imageSize); pass it with `--image-size WxH`"
             ),
         )),
     }

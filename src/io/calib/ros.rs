@@ -224,12 +224,44 @@ pub fn parse_camera_info(
         3,
         4,
     )?;
+    let projection = Matrix3x4::from_row_slice(&p);
+    check_projection(path, &projection)?;
     Ok(CameraInfo {
         camera_name: file.camera_name,
         camera,
         rect_from_raw,
-        projection: Matrix3x4::from_row_slice(&p),
+        projection,
     })
+}
+
+/// A camera_info projection matrix is `[fx' 0 cx' Tx; 0 fy' cy' Ty; 0 0 1 0]`: positive focal
+/// lengths, zero skew, bottom row `[0 0 1 0]`.
+fn check_projection(path: &Path, p: &Matrix3x4<f64>) -> Result<(), CalibError> {
+    let bad = |problem: String| Err(CalibError::field(path, "projection_matrix", problem));
+    if p.iter().any(|v| !v.is_finite()) {
+        return bad("has a non-finite entry".to_string());
+    }
+    if !(p[(0, 0)] > 0.0 && p[(1, 1)] > 0.0) {
+        return bad(format!(
+            "focal lengths P[0][0] = {} and P[1][1] = {} must be positive",
+            p[(0, 0)],
+            p[(1, 1)]
+        ));
+    }
+    let bottom = [p[(2, 0)], p[(2, 1)], p[(2, 2)], p[(2, 3)]];
+    // Round-off from the writer that made the file (1e-17 where 0 was meant) is fine.
+    let off = |v: f64, want: f64| (v - want).abs() > 1e-9;
+    let near_zero_bottom = !(off(bottom[0], 0.0) || off(bottom[1], 0.0) || off(bottom[2], 1.0))
+        && bottom[3].abs() <= 1e-9 * p[(0, 3)].abs().max(1.0);
+    if !near_zero_bottom || p[(1, 0)].abs() > 1e-9 * p[(1, 1)] || p[(0, 1)].abs() > 1e-9 * p[(0, 0)]
+    {
+        return bad(format!(
+            "expected [fx' 0 cx' Tx; 0 fy' cy' Ty; 0 0 1 0], found bottom row {bottom:?}, P[0][1] = {}, P[1][0] = {}",
+            p[(0, 1)],
+            p[(1, 0)]
+        ));
+    }
+    Ok(())
 }
 
 /// Reads one camera_info file.
@@ -267,6 +299,27 @@ pub fn rig_from_pair(
                 "the right camera is {size_r} px but the left ({}) is {size_l} px: a stereo pair \
                  has one image size",
                 left_path.display()
+            ),
+        ));
+    }
+    // Both rectified cameras of a pair are one and the same ideal camera.
+    let kl: Matrix3<f64> = left.projection.fixed_view::<3, 3>(0, 0).into_owned();
+    let kr: Matrix3<f64> = right.projection.fixed_view::<3, 3>(0, 0).into_owned();
+    if (kl - kr).abs().max() > 1e-6 * kl[(0, 0)].abs().max(1.0) {
+        return Err(CalibError::field(
+            right_path,
+            "projection_matrix",
+            format!(
+                "its rectified camera [fx' cx' fy' cy'] = [{} {} {} {}] differs from the left's ({}) [{} {} {} {}]:                  a rectified pair shares one camera matrix",
+                kr[(0, 0)],
+                kr[(0, 2)],
+                kr[(1, 1)],
+                kr[(1, 2)],
+                left_path.display(),
+                kl[(0, 0)],
+                kl[(0, 2)],
+                kl[(1, 1)],
+                kl[(1, 2)]
             ),
         ));
     }
