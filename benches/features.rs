@@ -84,7 +84,12 @@ fn object_rois(scene: &RenderedScene) -> Vec<PixelRect> {
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let reps = if full { 21 } else { 1 };
-    let seeds: Vec<u64> = if full { (1..=10).collect() } else { vec![1] };
+    // Held out: the refinement settings were chosen on seeds 1-6.
+    let seeds: Vec<u64> = if full {
+        (101..=110).collect()
+    } else {
+        vec![101]
+    };
     rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build_global()

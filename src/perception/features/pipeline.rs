@@ -10,7 +10,7 @@ use super::integral::PixelRect;
 use super::matching::{
     match_brute_force, BruteForceConfig, DescriptorMatch, EpipolarConfig, EpipolarMatcher,
 };
-use super::refine::{refine_match, RefineConfig};
+use super::refine::{refine_match, RefineConfig, RefineFailure};
 use super::surf::{detect_and_describe, Keypoint, SurfConfig};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::rectify::{RectifyError, Side};
@@ -33,6 +33,11 @@ pub struct StereoFeatureConfig {
     pub epipolar: EpipolarConfig,
     pub brute_force: BruteForceConfig,
     pub refine: RefineConfig,
+    /// Refine a second time with this patch half-size and refuse matches whose two refined
+    /// disparities differ by more than `max_cross_check_px`: a patch straddling an occlusion
+    /// boundary is pulled differently by two windows. `None` disables it.
+    pub cross_check_half_window_px: Option<usize>,
+    pub max_cross_check_px: f64,
     /// Depth range of the scene, in metres: sets the disparity range of the epipolar matcher and
     /// the right-image search regions.
     pub min_depth_m: f64,
@@ -47,6 +52,9 @@ impl Default for StereoFeatureConfig {
             epipolar: EpipolarConfig::default(),
             brute_force: BruteForceConfig::default(),
             refine: RefineConfig::default(),
+            // Chosen on rendered seeds 1-6 (the benchmark measures on seeds 101-110).
+            cross_check_half_window_px: Some(6),
+            max_cross_check_px: 0.3,
             min_depth_m: 0.15,
             max_depth_m: 10.0,
         }
@@ -232,14 +240,30 @@ pub fn stereo_features(
         let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
         let lp = Point2::new(l.x_px, l.y_px);
         let rp = Point2::new(r.x_px, r.y_px);
-        match refine_match(
+        let refined = refine_match(
             &matcher.rectification,
             left,
             right,
             &lp,
             &rp,
             &config.refine,
-        ) {
+        )
+        .and_then(|refined| {
+            let Some(h) = config.cross_check_half_window_px else {
+                return Ok(refined);
+            };
+            let other = RefineConfig {
+                half_window_px: h,
+                ..config.refine
+            };
+            let second = refine_match(&matcher.rectification, left, right, &lp, &rp, &other)?;
+            if (second.disparity_px - refined.disparity_px).abs() > config.max_cross_check_px {
+                Err(RefineFailure::WindowsDisagree)
+            } else {
+                Ok(refined)
+            }
+        });
+        match refined {
             Ok(refined) => {
                 let ideal =
                     |cam: &crate::geometry::PinholeCamera, p: &Point2<f64>| cam.undistort_pixel(p);

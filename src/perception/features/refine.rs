@@ -79,6 +79,8 @@ pub enum RefineFailure {
     NoConvergence,
     #[error("too little texture along the epipolar line (disparity uncertain)")]
     Aperture,
+    #[error("two patch sizes give different disparities (the patch straddles a depth edge)")]
+    WindowsDisagree,
 }
 
 struct Sampler<'a> {

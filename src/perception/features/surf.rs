@@ -134,7 +134,7 @@ struct FilterBox {
 
 /// The Dxx, Dyy, Dxy boxes of a filter of size `size` (odd, multiple of 3), weights divided by
 /// box area.
-fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]) {
+fn hessian_boxes(size: usize) -> ([FilterBox; 2], [FilterBox; 2], [FilterBox; 4]) {
     let l = size / 3;
     let c = size / 2;
     // Bay et al.'s normalisation: every lobe by the filter area, so that the 0.9 weight of Dxy
@@ -144,11 +144,13 @@ fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]
     let area_xx = (size * size) as f32;
     let ylo = c + 1 - l; // c - (l - 1)
     let yhi = c + l;
+    // The lobes (+1, -2, +1) side by side are the whole (+1) minus three times the middle: two
+    // boxes instead of three.
     let dxx = [
         FilterBox {
             x0: 0,
             y0: ylo,
-            x1: l,
+            x1: 3 * l,
             y1: yhi,
             weight: 1.0 / area_xx,
         },
@@ -157,14 +159,7 @@ fn hessian_boxes(size: usize) -> ([FilterBox; 3], [FilterBox; 3], [FilterBox; 4]
             y0: ylo,
             x1: 2 * l,
             y1: yhi,
-            weight: -2.0 / area_xx,
-        },
-        FilterBox {
-            x0: 2 * l,
-            y0: ylo,
-            x1: 3 * l,
-            y1: yhi,
-            weight: 1.0 / area_xx,
+            weight: -3.0 / area_xx,
         },
     ];
     let dyy = dxx.map(|b| FilterBox {
