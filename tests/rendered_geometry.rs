@@ -83,6 +83,10 @@ fn fundamental_matrix_holds_on_rendered_correspondences() {
                 sampson_distance_px(&f, &il, &ir)
             })
             .fold(0.0, f64::max);
+        println!(
+            "{name}: worst Sampson distance {worst:e} px over {} correspondences",
+            pairs.len()
+        );
         assert!(worst < 1e-6, "{name}: worst Sampson distance {worst:e} px");
     }
 }
@@ -103,6 +107,10 @@ fn rectification_keeps_epipolar_lines_horizontal() {
             let rr = rect.rectify_pixel(Side::Right, ur).unwrap();
             worst = worst.max((rl.y - rr.y).abs());
         }
+        println!(
+            "{name}: worst rectified row difference {worst:e} px over {} points",
+            pairs.len()
+        );
         assert!(
             worst < 0.01,
             "{name}: worst row difference {worst} px over {} points",
