@@ -34,8 +34,10 @@ demo: build
 experiment: build
 	$(BIN) experiment rig-model --json out/experiments/rig_model.json --markdown out/experiments/rig_model.md
 
+# The features benchmark's OpenCV rows (SIFT, ORB, AKAZE) need Debian's OpenCV and libclang.
 bench: setup
-	$(CARGO) bench
+	@EXTRA_APT_PACKAGES="libopencv-dev clang libclang-dev" bash tools/setup.sh
+	$(CARGO) bench --features opencv
 
 fmt:
 	$(CARGO) fmt

@@ -319,3 +319,64 @@ fn plan_refusal_exits_with_the_reason() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a located object"));
 }
+
+/// The Panda plans from the command line with every link checked
+/// (robot/franka_panda/panda_primitives.urdf, no --allow-unchecked-links); the vendored
+/// mesh-only file is refused with the links it could not check.
+#[test]
+fn plan_with_the_panda_checks_every_link() {
+    use nalgebra::Vector3;
+    use stereograsp::robot::{plan::object_seen_from, urdf};
+    let dir = tempfile::tempdir().unwrap();
+    let m = urdf::read(&PathBuf::from(repo(
+        "robot/franka_panda/panda_primitives.urdf",
+    )))
+    .unwrap();
+    // the ready pose, fingers closed (8 actuated; the mimic finger follows)
+    let q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0];
+    let poses = m.link_poses(&q).unwrap();
+    let base = poses.root_from_link[m.link_index("panda_link0").unwrap()];
+    let cam = poses.root_from_link[m.link_index("panda_hand").unwrap()];
+    let object = object_seen_from(
+        &(base.inverse() * cam),
+        &Vector3::new(0.5, 0.1, 0.05),
+        Some(Vector3::z()),
+        [0.05, 0.05, 0.1],
+        0.002,
+    );
+    let object_path = dir.path().join("object.json");
+    std::fs::write(&object_path, serde_json::to_string(&object).unwrap()).unwrap();
+    let joints = q.map(|v| v.to_string()).join(",");
+    let out_path = dir.path().join("plan.json");
+    let plan_with = |urdf: &str| {
+        run(&[
+            "plan",
+            "--robot",
+            &repo(urdf),
+            "--setup",
+            "panda",
+            "--object",
+            &object_path.display().to_string(),
+            &format!("--camera-pose-from-joints={joints}"),
+            "--json",
+            &out_path.display().to_string(),
+        ])
+    };
+    let out = plan_with("robot/franka_panda/panda_primitives.urdf");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let plan: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+    assert_eq!(
+        plan["trajectory"]["joint_names"].as_array().unwrap().len(),
+        8
+    );
+    std::fs::remove_file(&out_path).unwrap();
+    let out = plan_with("robot/franka_panda/panda_pybullet.urdf");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("mesh") && err.contains("panda_link1"), "{err}");
+    assert!(!out_path.exists());
+}

@@ -25,6 +25,7 @@ fn every_vendored_urdf_loads() {
         ("robot/ur5e/ur5e.urdf", 6, 6),
         ("robot/ur5/ur5_robot.urdf", 6, 6),
         ("robot/franka_panda/panda_pybullet.urdf", 9, 8),
+        ("robot/franka_panda/panda_primitives.urdf", 9, 8),
         ("robot/mobile_manipulator.urdf", 10, 9),
     ] {
         let m = load(file);
@@ -236,4 +237,34 @@ fn bad_queries_are_refused_with_names() {
         .fk(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0])
         .unwrap_err();
     assert!(matches!(e, RobotError::NonFiniteJoint { .. }));
+}
+
+/// panda_primitives.urdf is panda_pybullet.urdf with other collision geometry only: the same
+/// links, joints and limits, the same pose of every link, and no mesh collision left.
+#[test]
+fn panda_primitives_only_changes_the_collision_geometry() {
+    use stereograsp::robot::Shape;
+    let vendored = load("robot/franka_panda/panda_pybullet.urdf");
+    let derived = load("robot/franka_panda/panda_primitives.urdf");
+    assert_eq!(vendored.joints(), derived.joints());
+    assert_eq!(vendored.links().len(), derived.links().len());
+    let q = [0.3, -0.5, 0.2, -2.0, 0.4, 1.8, -0.6, 0.02];
+    let (a, b) = (
+        vendored.link_poses(&q).unwrap(),
+        derived.link_poses(&q).unwrap(),
+    );
+    for (i, link) in derived.links().iter().enumerate() {
+        assert_eq!(link.name, vendored.links()[i].name);
+        assert!(
+            (a.root_from_link[i].to_homogeneous() - b.root_from_link[i].to_homogeneous()).norm()
+                < 1e-12
+        );
+        assert!(
+            link.collisions
+                .iter()
+                .all(|c| !matches!(c.shape, Shape::Mesh { .. })),
+            "{}",
+            link.name
+        );
+    }
 }

@@ -297,3 +297,169 @@ fn panda_plans_with_the_numeric_solver() {
         chain.check(&p.positions[..7]).unwrap();
     }
 }
+
+/// robot/franka_panda/panda_primitives.urdf (generated from the vendored file, capsules and boxes
+/// instead of meshes) plans with every link checked: no link left unchecked, the default config
+/// (which refuses unchecked links), and the plan re-checked sample by sample against the table
+/// and the neighbour by an independent collision model.
+#[test]
+fn panda_with_primitive_collisions_plans_with_all_links_checked() {
+    let m = urdf::read(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("robot/franka_panda/panda_primitives.urdf"),
+    )
+    .unwrap();
+    let collision = CollisionModel::new(&m, &[]).unwrap();
+    assert!(
+        collision.unchecked_links().is_empty(),
+        "{:?}",
+        collision.unchecked_links()
+    );
+    let mut config = PlanConfig::default();
+    assert!(!config.allow_unchecked_links);
+    config.grasp.gripper = stereograsp::robot::GripperSpec::franka_hand();
+    let planner = Planner::new(&m, RobotSetup::panda(), config).unwrap();
+    let q = vec![0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0];
+    // the ready pose is free of self-collision with all links checked
+    assert_eq!(
+        collision.first_contact(&m.link_poses(&q).unwrap(), &[], &[], 0.005),
+        None
+    );
+    let base_from_camera = planner.base_from_camera(&q).unwrap();
+    let at = Vector3::new(0.5, 0.1, 0.05);
+    let object = object_seen_from(
+        &base_from_camera,
+        &at,
+        Some(Vector3::z()),
+        [0.05, 0.05, 0.10],
+        0.002,
+    );
+    let mut beside = object_seen_from(
+        &base_from_camera,
+        &(at + Vector3::new(0.0, -0.12, 0.0)),
+        None,
+        [0.05, 0.05, 0.10],
+        0.002,
+    );
+    beside.yaw_rad = Some(0.0);
+    let plan = planner
+        .plan(&q, &object, std::slice::from_ref(&beside))
+        .unwrap();
+    let chain = planner.chain();
+    let reached = chain.fk(&plan.grasp).unwrap();
+    assert!(
+        (reached.translation.vector - plan.candidate.base_from_grasp.translation.vector).norm()
+            < 1e-5
+    );
+    // independent check of every trajectory sample: the neighbour box and a table top at z = 0
+    let b = beside.in_base(&base_from_camera).unwrap();
+    let obstacles = [
+        Obstacle {
+            name: "neighbour".into(),
+            root_from_shape: b.base_from_object,
+            shape: ObstacleShape::Box { size_m: b.size_m },
+        },
+        Obstacle {
+            name: "table".into(),
+            root_from_shape: Isometry3::translation(0.5, 0.1, -0.015),
+            shape: ObstacleShape::Box {
+                size_m: Vector3::new(0.3, 0.8, 0.03),
+            },
+        },
+    ];
+    for p in &plan.trajectory.points {
+        let mut full = q.clone();
+        for (name, v) in plan.trajectory.joint_names.iter().zip(&p.positions) {
+            let j = m.joint_index(name).unwrap();
+            let slot = m.actuated_joints().iter().position(|&a| a == j).unwrap();
+            full[slot] = *v;
+        }
+        let poses = m.link_poses(&full).unwrap();
+        assert_eq!(
+            collision.first_contact(&poses, &obstacles, &[], 0.0),
+            None,
+            "at {:?}",
+            p.time_from_start
+        );
+        chain.check(&p.positions[..7]).unwrap();
+    }
+}
+
+/// The held object is attached to the tcp during the lift and checked against the other objects:
+/// a 30 cm bar grasped across its middle sticks out 11 cm beyond the gripper on both sides; two
+/// blocks 3 cm above its ends (clear of the gripper and of the bar at the grasp) are hit only by
+/// the lifted bar. Without the blocks the same grasp plans, lifting the bar off the table.
+#[test]
+fn the_held_object_is_checked_against_the_other_objects_during_the_lift() {
+    let m = model();
+    let mut config = PlanConfig::default();
+    config.grasp.side_grasps = false;
+    let planner = Planner::new(&m, RobotSetup::mobile_manipulator(), config).unwrap();
+    let q = looking_down(&m, &planner);
+    let base_from_camera = planner.base_from_camera(&q).unwrap();
+    let at = Vector3::new(0.65, 0.0, TABLE_Z + 0.025);
+    let mut bar = object_seen_from(&base_from_camera, &at, None, [0.30, 0.04, 0.05], 0.002);
+    bar.yaw_rad = Some(0.0);
+    let free = planner.plan(&q, &bar, &[]).unwrap();
+    assert!(
+        free.candidate.name.starts_with("top-down"),
+        "{}",
+        free.candidate.name
+    );
+
+    let block = |dx: f64| {
+        let mut b = object_seen_from(
+            &base_from_camera,
+            &(at + Vector3::new(dx, 0.0, 0.025 + 0.03 + 0.01)),
+            None,
+            [0.04, 0.06, 0.02],
+            0.002,
+        );
+        b.yaw_rad = Some(0.0);
+        b
+    };
+    let blocks = [block(0.13), block(-0.13)];
+    match planner.plan(&q, &bar, &blocks) {
+        Err(PlanError::Refused(r)) => {
+            // across the 4 cm edge (the other is 30 cm: too wide); the robot's own motions are
+            // checked first, so this reason means the gripper and arm cleared the blocks
+            let top = r
+                .iter()
+                .find(|x| x.candidate == "top-down across the second edge")
+                .unwrap();
+            assert!(
+                top.reason.starts_with("lift")
+                    && top.reason.contains("held object")
+                    && top.reason.contains("object "),
+                "{r:?}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A setup naming a joint or link the URDF does not have is refused with the name and the list of
+/// the model's names, before any planning.
+#[test]
+fn a_missing_joint_or_link_named_in_the_setup_is_refused() {
+    let m = model();
+    let mut setup = RobotSetup::mobile_manipulator();
+    setup.finger_joint = "gripper_finger_joint".into();
+    let e = Planner::new(&m, setup, PlanConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("\"gripper_finger_joint\"") && e.contains("gripper_left_finger_joint"),
+        "{e}"
+    );
+    let mut setup = RobotSetup::mobile_manipulator();
+    setup.finger_links.push("palm".into());
+    let e = Planner::new(&m, setup, PlanConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("\"palm\"") && e.contains("tool0"), "{e}");
+    // the Panda's setup on the mobile manipulator: no panda_link0
+    let e = Planner::new(&m, RobotSetup::panda(), PlanConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("panda_link0"), "{e}");
+}

@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
 # Installs what `make test` and `make demo` need on a fresh Debian machine, and nothing twice.
 # System packages come from apt; the Rust toolchain (cargo, rustfmt, clippy) is the machine's.
-# Later issues add: libopencv-dev clang libclang-dev (opencv feature) and the ONNX Runtime
-# library from the PyPI onnxruntime wheel into .deps/ (onnx feature).
+# `make bench` adds libopencv-dev clang libclang-dev (the opencv feature). Later issues add the
+# ONNX Runtime library from the PyPI onnxruntime wheel into .deps/ (onnx feature).
 set -euo pipefail
 
 APT_PACKAGES=(pkg-config)
+# Extra packages a target asks for (make bench: OpenCV for the comparison rows).
+read -r -a EXTRA <<<"${EXTRA_APT_PACKAGES:-}"
+APT_PACKAGES+=("${EXTRA[@]}")
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do

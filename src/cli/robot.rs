@@ -389,7 +389,8 @@ pub fn run_ik(args: IkArgs) -> anyhow::Result<()> {
 /// is a ROS `trajectory_msgs/JointTrajectory`); refusals exit non-zero with each candidate's reason.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
-    /// The robot's URDF (robot/mobile_manipulator.urdf, or the Panda with --setup panda).
+    /// The robot's URDF (robot/mobile_manipulator.urdf, or
+    /// robot/franka_panda/panda_primitives.urdf with --setup panda).
     #[arg(long, value_name = "FILE")]
     pub robot: PathBuf,
     /// The located object(s).
@@ -417,7 +418,7 @@ pub struct PlanArgs {
 pub enum SetupArg {
     /// robot/mobile_manipulator.urdf: base_link, tcp, left_camera_optical_frame, 85 mm gripper.
     MobileManipulator,
-    /// robot/franka_panda/panda_pybullet.urdf: panda_link0, panda_grasptarget, panda_hand.
+    /// robot/franka_panda/panda_primitives.urdf: panda_link0, panda_grasptarget, panda_hand.
     Panda,
 }
 

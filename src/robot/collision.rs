@@ -260,6 +260,114 @@ impl CollisionModel {
     }
 }
 
+/// An object held by the gripper: a primitive fixed to a robot link (the tcp), moving with it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AttachedObject {
+    pub name: String,
+    /// Index of the link it is fixed to.
+    pub link: usize,
+    pub link_from_shape: Isometry3<f64>,
+    pub shape: ObstacleShape,
+}
+
+/// What an attached object is near: an obstacle (index into the obstacles) or a robot link
+/// (index into the model's links).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AttachedNear {
+    Obstacle(usize),
+    Link(usize),
+}
+
+/// Signed distance between two placed shapes (negative: penetration depth) if it is below
+/// `horizon_m` (AABB pre-test first).
+fn signed_near(
+    pos_a: &Isometry3<f64>,
+    a: &SharedShape,
+    pos_b: &Isometry3<f64>,
+    b: &SharedShape,
+    horizon_m: f64,
+) -> Option<f64> {
+    let box_a = a.compute_aabb(pos_a).loosened(horizon_m);
+    if !box_a.intersects(&b.compute_aabb(pos_b)) {
+        return None;
+    }
+    match parry3d_f64::query::contact(pos_a, &**a, pos_b, &**b, horizon_m) {
+        Ok(Some(c)) => Some(c.dist),
+        Ok(None) => None,
+        // an unsupported pair (none among these primitives): be conservative
+        Err(_) => Some(0.0),
+    }
+}
+
+impl CollisionModel {
+    /// Signed distances (m, negative when overlapping) below `horizon_m` between `attached` (at
+    /// its link's pose in `poses`) and each obstacle not in `skip_obstacles` and each robot link
+    /// not in `skip_links`; for a link with several shapes, the smallest.
+    pub fn attached_near(
+        &self,
+        poses: &LinkPoses,
+        attached: &AttachedObject,
+        obstacles: &[Obstacle],
+        skip_obstacles: &[usize],
+        skip_links: &[usize],
+        horizon_m: f64,
+    ) -> Vec<(AttachedNear, f64)> {
+        let (fix, held) = obstacle_shape(&attached.shape);
+        let Some(root_from_link) = poses.root_from_link.get(attached.link) else {
+            return Vec::new();
+        };
+        let p_held = root_from_link * attached.link_from_shape * fix;
+        let mut found = Vec::new();
+        for (o, obstacle) in obstacles.iter().enumerate() {
+            if skip_obstacles.contains(&o) {
+                continue;
+            }
+            let (ofix, so) = obstacle_shape(&obstacle.shape);
+            let po = obstacle.root_from_shape * ofix;
+            if let Some(d) = signed_near(&p_held, &held, &po, &so, horizon_m) {
+                found.push((AttachedNear::Obstacle(o), d));
+            }
+        }
+        for ls in &self.links {
+            if skip_links.contains(&ls.link) {
+                continue;
+            }
+            let nearest = ls
+                .shapes
+                .iter()
+                .filter_map(|(sfix, s)| {
+                    signed_near(
+                        &p_held,
+                        &held,
+                        &(poses.root_from_link[ls.link] * sfix),
+                        s,
+                        horizon_m,
+                    )
+                })
+                .reduce(f64::min);
+            if let Some(d) = nearest {
+                found.push((AttachedNear::Link(ls.link), d));
+            }
+        }
+        found
+    }
+
+    /// The name of what an [`AttachedNear`] points at.
+    pub fn near_name<'o>(&'o self, near: AttachedNear, obstacles: &'o [Obstacle]) -> &'o str {
+        match near {
+            AttachedNear::Obstacle(o) => obstacles.get(o).map_or("?", |x| x.name.as_str()),
+            AttachedNear::Link(l) => self.names.get(l).map_or("?", |x| x.as_str()),
+        }
+    }
+}
+
+/// The links that move rigidly with `link` (no movable joint between them), `link` included.
+pub fn rigidly_attached_links(model: &RobotModel, link: usize) -> Vec<usize> {
+    (0..model.links().len())
+        .filter(|&l| movable_joints_between(model, l, link) == 0)
+        .collect()
+}
+
 /// Number of independent movable joints on the tree path between links `a` and `b`: a joint that
 /// mimics another joint of the same path does not count (two fingers of one gripper move
 /// together and touch when closed by design).
@@ -370,6 +478,54 @@ mod tests {
         let mut far = object.clone();
         far.root_from_shape = Isometry3::translation(5.0, 0.0, 0.0);
         assert_eq!(c.first_contact(&poses, &[far], &[], 0.005), None);
+    }
+
+    #[test]
+    fn an_object_held_at_the_tcp_resting_on_a_table_then_pushed_into_it() {
+        let m = mm();
+        let c = CollisionModel::new(&m, &[]).unwrap();
+        let poses = m.link_poses(&home(&m)).unwrap();
+        let tcp = m.link_index("tcp").unwrap();
+        let root_from_tcp = poses.root_from_link[tcp];
+        // a 4 cm cube at the tcp; a table whose top is the cube's bottom (in the root frame)
+        let held = AttachedObject {
+            name: "held".into(),
+            link: tcp,
+            link_from_shape: Isometry3::from_parts(
+                Translation3::identity(),
+                root_from_tcp.rotation.inverse(),
+            ),
+            shape: ObstacleShape::Box {
+                size_m: Vector3::new(0.04, 0.04, 0.04),
+            },
+        };
+        let table_at = |top_z: f64| Obstacle {
+            name: "table".into(),
+            root_from_shape: Isometry3::translation(
+                root_from_tcp.translation.x,
+                root_from_tcp.translation.y,
+                top_z - 0.01,
+            ),
+            shape: ObstacleShape::Box {
+                size_m: Vector3::new(0.3, 0.3, 0.02),
+            },
+        };
+        let skip = rigidly_attached_links(&m, tcp);
+        assert!(skip.contains(&m.link_index("tool0").unwrap()));
+        let mut skip_all = skip.clone();
+        skip_all.extend((0..m.links().len()).filter(|l| !skip.contains(l)));
+        let z = root_from_tcp.translation.z;
+        let resting = c.attached_near(&poses, &held, &[table_at(z - 0.02)], &[], &skip_all, 0.005);
+        assert_eq!(resting.len(), 1);
+        assert!(resting[0].1.abs() < 1e-9, "{resting:?}");
+        // table top 3 mm above the cube's bottom: 3 mm of penetration
+        let sunk = c.attached_near(&poses, &held, &[table_at(z - 0.017)], &[], &skip_all, 0.005);
+        assert_eq!(sunk[0].0, AttachedNear::Obstacle(0));
+        assert!((sunk[0].1 + 0.003).abs() < 1e-6, "{sunk:?}");
+        // 1 cm below: out of the 5 mm horizon
+        assert!(c
+            .attached_near(&poses, &held, &[table_at(z - 0.03)], &[], &skip_all, 0.005)
+            .is_empty());
     }
 
     #[test]

@@ -21,7 +21,9 @@ pub mod ur;
 pub mod urdf;
 
 pub use chain::{FkScratch, KinematicChain};
-pub use collision::{CollisionModel, Contact, Obstacle, ObstacleShape};
+pub use collision::{
+    AttachedNear, AttachedObject, CollisionModel, Contact, Obstacle, ObstacleShape,
+};
 pub use error::RobotError;
 pub use grasp::{GraspCandidate, GraspConfig, GraspError, GripperSpec, LocatedObject, Rejection};
 pub use ik::{FailedConstraint, IkConfig, IkError, IkFailure, IkGoal, IkSolution, NumericIk};

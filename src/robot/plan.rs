@@ -1,6 +1,8 @@
 //! A full grasp plan: candidates, IK for pre-grasp, grasp and lift (nearest the current joints,
 //! no branch jump between consecutive waypoints), collision checks along every motion (not only at
-//! its end), and a time-parameterised trajectory pre-grasp -> grasp -> close -> lift.
+//! its end), and a time-parameterised trajectory pre-grasp -> grasp -> close -> lift. During the
+//! lift the grasped object, at its located pose and size, moves with the tcp and is checked
+//! against the table, the other objects and the arm.
 //!
 //! Refusals name the check that failed for each candidate (unreachable, joint limit, branch jump,
 //! collision, low confidence, too wide) with its numbers.
@@ -10,7 +12,9 @@ use std::time::Instant;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
 use super::chain::KinematicChain;
-use super::collision::{CollisionModel, Obstacle, ObstacleShape};
+use super::collision::{
+    rigidly_attached_links, AttachedNear, AttachedObject, CollisionModel, Obstacle, ObstacleShape,
+};
 use super::grasp::{
     grasp_candidates, GraspCandidate, GraspConfig, GraspError, LocatedObject, Rejection,
 };
@@ -36,8 +40,10 @@ pub struct RobotSetup {
 }
 
 impl RobotSetup {
-    /// robot/franka_panda/panda_pybullet.urdf: the hand's grasp target as the tcp, the hand as
-    /// the (eye-in-hand) camera frame.
+    /// robot/franka_panda/panda_primitives.urdf (the vendored panda_pybullet.urdf with capsules
+    /// and boxes instead of its collision meshes, so every link is checked; the vendored file
+    /// itself is refused unless `allow_unchecked_links`): the hand's grasp target as the tcp, the
+    /// hand as the (eye-in-hand) camera frame.
     pub fn panda() -> Self {
         RobotSetup {
             base_link: "panda_link0".into(),
@@ -151,6 +157,10 @@ pub struct Planner<'a> {
     chain_slots: Vec<usize>,
     finger_slot: usize,
     finger_links: Vec<usize>,
+    tcp_link: usize,
+    /// Links never checked against the held object: the fingers and every link rigidly fixed to
+    /// the tcp (the hand touches what it holds and never moves against it).
+    held_skip_links: Vec<usize>,
     config: PlanConfig,
 }
 
@@ -180,6 +190,9 @@ impl<'a> Planner<'a> {
             .map(|n| model.link_index(n))
             .collect::<Result<Vec<_>, _>>()?;
         let collision = CollisionModel::new(model, &[])?;
+        let tcp_link = model.link_index(&setup.tcp_link)?;
+        let mut held_skip_links = rigidly_attached_links(model, tcp_link);
+        held_skip_links.extend(&finger_links);
         if !config.allow_unchecked_links && !collision.unchecked_links().is_empty() {
             return Err(RobotError::Unsupported {
                 source_name: model.source_name().to_owned(),
@@ -194,6 +207,8 @@ impl<'a> Planner<'a> {
             chain_slots,
             finger_slot,
             finger_links,
+            tcp_link,
+            held_skip_links,
             setup,
             config,
         })
@@ -419,6 +434,7 @@ impl<'a> Planner<'a> {
             obstacles: &obstacles,
             fingers_on_target: &fingers_on_target,
             all_links_on_target: &all_links_on_target,
+            target_index,
         };
         let current_tcp = self.chain.fk(&current)?;
         for cand in candidates {
@@ -549,6 +565,8 @@ struct MotionContext<'c> {
     obstacles: &'c [Obstacle],
     fingers_on_target: &'c [(usize, usize)],
     all_links_on_target: &'c [(usize, usize)],
+    /// Index of the grasped object among `obstacles`.
+    target_index: usize,
 }
 
 enum PlanStep {
@@ -607,6 +625,7 @@ impl Planner<'_> {
             ("move to pre-grasp", ctx.current, pre, open, &[]),
             ("approach", pre, &grasp, open, ctx.fingers_on_target),
             ("close", &grasp, &grasp, closed, ctx.fingers_on_target),
+            // the robot against all but the target; the target, held, is checked after this
             ("lift", &grasp, &lift, closed, ctx.all_links_on_target),
         ];
         for (what, a, b, finger, ignored) in checks {
@@ -616,7 +635,102 @@ impl Planner<'_> {
                 Err(e) => return Err(PlanStep::Failed(e.into())),
             }
         }
+        match self.held_object_contact(ctx, &grasp, &lift, closed) {
+            Ok(Some(c)) => return Err(refused(format!("lift: {c}"))),
+            Ok(None) => {}
+            Err(e) => return Err(PlanStep::Failed(e.into())),
+        }
         Ok((grasp, lift))
+    }
+}
+
+/// Numerical slack on the held object's clearances (m): an object resting on the table touches
+/// it at distance 0, which parry may report as a few nanometres of overlap.
+const RESTING_CONTACT_SLACK_M: f64 = 1e-4;
+
+impl Planner<'_> {
+    /// The lift with the object held: the target, at its located pose and size, fixed to the tcp
+    /// from the grasp on, checked at every sample of the lift motion against the table, the other
+    /// objects and the arm links (not the fingers nor the links rigid with the tcp).
+    ///
+    /// The object starts in contact (resting on the table, perhaps touching a neighbour), so the
+    /// clearance asked of each pair is what it had at the grasp, growing with the lift: against an
+    /// obstacle at least `min(margin, d0 + |tcp - tcp_grasp|)`, against a robot link at least
+    /// `min(margin, d0)` (m), minus [`RESTING_CONTACT_SLACK_M`]. Lifting straight up off the table
+    /// keeps the distance to it equal to the rise; sliding along it or dipping into it does not.
+    fn held_object_contact(
+        &self,
+        ctx: &MotionContext<'_>,
+        grasp: &[f64],
+        lift: &[f64],
+        closed: f64,
+    ) -> Result<Option<String>, RobotError> {
+        let Some(target) = ctx.obstacles.get(ctx.target_index) else {
+            return Ok(None);
+        };
+        let margin = self.config.collision_margin_m;
+        let poses_at_grasp =
+            self.model
+                .link_poses(&self.with_arm(ctx.q_actuated, grasp, closed))?;
+        let root_from_tcp_at_grasp = poses_at_grasp.root_from_link[self.tcp_link];
+        let held = AttachedObject {
+            name: "the held object".into(),
+            link: self.tcp_link,
+            link_from_shape: root_from_tcp_at_grasp.inverse() * target.root_from_shape,
+            shape: target.shape.clone(),
+        };
+        let skip_obstacles = [ctx.target_index];
+        let near = |poses: &super::model::LinkPoses| {
+            self.collision.attached_near(
+                poses,
+                &held,
+                ctx.obstacles,
+                &skip_obstacles,
+                &self.held_skip_links,
+                margin,
+            )
+        };
+        let at_grasp = near(&poses_at_grasp);
+        let span = grasp
+            .iter()
+            .zip(lift)
+            .map(|(x, y)| (y - x).abs())
+            .fold(0.0, f64::max);
+        let steps = (span / self.config.collision_step).ceil().max(1.0) as usize;
+        let mut arm = vec![0.0; grasp.len()];
+        for k in 1..=steps {
+            let s = k as f64 / steps as f64;
+            for (i, x) in arm.iter_mut().enumerate() {
+                *x = grasp[i] + s * (lift[i] - grasp[i]);
+            }
+            let poses = self
+                .model
+                .link_poses(&self.with_arm(ctx.q_actuated, &arm, closed))?;
+            let moved_m = (poses.root_from_link[self.tcp_link].translation.vector
+                - root_from_tcp_at_grasp.translation.vector)
+                .norm();
+            for (what, d) in near(&poses) {
+                let d0 = at_grasp
+                    .iter()
+                    .find(|(w, _)| *w == what)
+                    .map_or(margin, |(_, d0)| *d0);
+                let wanted = match what {
+                    AttachedNear::Obstacle(_) => margin.min(d0 + moved_m),
+                    AttachedNear::Link(_) => margin.min(d0),
+                };
+                if d < wanted - RESTING_CONTACT_SLACK_M {
+                    return Ok(Some(format!(
+                        "collision at {:.0} % of the motion: {} (its located size, moving with the tcp) and {} are {:.1} mm apart (at least {:.1} mm wanted)",
+                        s * 100.0,
+                        held.name,
+                        self.collision.near_name(what, ctx.obstacles),
+                        d * 1e3,
+                        wanted.max(0.0) * 1e3
+                    )));
+                }
+            }
+        }
+        Ok(None)
     }
 }
 
