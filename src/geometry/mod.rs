@@ -6,6 +6,8 @@ pub mod distortion;
 pub mod epipolar;
 pub mod rectify;
 pub mod rig;
+#[cfg(test)]
+mod test_rigs;
 pub mod transform;
 pub mod triangulate;
 

@@ -279,36 +279,10 @@ impl Rectification {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::transform::rotation_from_rpy;
     use nalgebra::Point3;
 
     fn imperfect_converging_rig() -> StereoRig {
-        let size = ImageSize::new(1280, 720);
-        let left = PinholeCamera::new(
-            910.0,
-            905.0,
-            652.0,
-            355.0,
-            Distortion::from_opencv(&[-0.12, 0.05, 0.0008, -0.0004, 0.0]).unwrap(),
-            size,
-        )
-        .unwrap();
-        let right = PinholeCamera::new(
-            915.0,
-            912.0,
-            630.0,
-            366.0,
-            Distortion::from_opencv(&[-0.10, 0.03, -0.0005, 0.0003, 0.0]).unwrap(),
-            size,
-        )
-        .unwrap();
-        // Right camera 0.1 m to the right, 1 cm low, 2 mm back; toed in 6 degrees with 0.5 and 0.3
-        // degree mounting errors about the other axes.
-        let left_from_right = Isometry3::from_parts(
-            Translation3::new(0.1, 0.01, -0.002),
-            rotation_from_rpy(0.5f64.to_radians(), -6f64.to_radians(), 0.3f64.to_radians()),
-        );
-        StereoRig::new(left, right, left_from_right.inverse()).unwrap()
+        crate::geometry::test_rigs::imperfect_converging_rig(0.01)
     }
 
     #[test]
