@@ -92,7 +92,8 @@ impl IntegralImage {
             let above = &above[y * stride..];
             let out = &mut below[..stride];
             for x in 0..w {
-                let q = (src[x].clamp(0.0, 1.0) * LEVELS).round() as u32;
+                // Round half up (values are non-negative): cheaper than `round`.
+                let q = (src[x].clamp(0.0, 1.0) * LEVELS + 0.5) as u32;
                 row_sum = row_sum.wrapping_add(q);
                 out[x + 1] = above[x + 1].wrapping_add(row_sum);
             }

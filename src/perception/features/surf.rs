@@ -229,7 +229,14 @@ impl BoxOffsets {
 /// Adds one weighted box of a filter to a row of samples: `acc[i] += w * box(base + i * step)`.
 /// The step-1 case is written over plain slices so it vectorises.
 #[inline]
-fn accumulate_box(acc: &mut [f32], data: &[u32], base: usize, b: &BoxOffsets, step: usize) {
+fn accumulate_box(
+    acc: &mut [f32],
+    data: &[u32],
+    base: usize,
+    b: &BoxOffsets,
+    step: usize,
+    first: bool,
+) {
     let n = acc.len();
     if n == 0 {
         return;
@@ -244,21 +251,25 @@ fn accumulate_box(acc: &mut [f32], data: &[u32], base: usize, b: &BoxOffsets, st
         return;
     };
     let w = b.weight;
-    if step == 1 {
-        for ((((o, &a), &bb), &c), &d) in acc.iter_mut().zip(a).zip(bb).zip(c).zip(d) {
-            *o += w * d.wrapping_sub(bb).wrapping_sub(c).wrapping_add(a) as f32;
-        }
-    } else {
-        for (((((o, &a), &bb), &c), &d), _) in acc
+    // Box sums stay below 2^31 (boxes of under half a million pixels), so the signed conversion,
+    // which vectorises, is exact.
+    let value = |k: usize| {
+        w * d[k]
+            .wrapping_sub(bb[k])
+            .wrapping_sub(c[k])
+            .wrapping_add(a[k]) as i32 as f32
+    };
+    match (step, first) {
+        (1, true) => acc.iter_mut().enumerate().for_each(|(k, o)| *o = value(k)),
+        (1, false) => acc.iter_mut().enumerate().for_each(|(k, o)| *o += value(k)),
+        (_, true) => acc
             .iter_mut()
-            .zip(a.iter().step_by(step))
-            .zip(bb.iter().step_by(step))
-            .zip(c.iter().step_by(step))
-            .zip(d.iter().step_by(step))
-            .zip(0..n)
-        {
-            *o += w * d.wrapping_sub(bb).wrapping_sub(c).wrapping_add(a) as f32;
-        }
+            .enumerate()
+            .for_each(|(i, o)| *o = value(i * step)),
+        (_, false) => acc
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, o)| *o += value(i * step)),
     }
 }
 
@@ -352,18 +363,14 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     let cy = (gy0 + j as i64) * s;
                     let wy = (cy - hs - dom.y) as usize;
                     let base = integral.corner_index(wx, wy);
-                    xx.iter_mut()
-                        .chain(yy.iter_mut())
-                        .chain(xy.iter_mut())
-                        .for_each(|v| *v = 0.0);
-                    for b in &dxx {
-                        accumulate_box(&mut xx, data, base, b, step);
+                    for (k, b) in dxx.iter().enumerate() {
+                        accumulate_box(&mut xx, data, base, b, step, k == 0);
                     }
-                    for b in &dyy {
-                        accumulate_box(&mut yy, data, base, b, step);
+                    for (k, b) in dyy.iter().enumerate() {
+                        accumulate_box(&mut yy, data, base, b, step, k == 0);
                     }
-                    for b in &dxy {
-                        accumulate_box(&mut xy, data, base, b, step);
+                    for (k, b) in dxy.iter().enumerate() {
+                        accumulate_box(&mut xy, data, base, b, step, k == 0);
                     }
                     let row = &mut response[j * gw..(j + 1) * gw];
                     let lap = &mut laplacian_positive[j * gw..(j + 1) * gw];
