@@ -323,6 +323,8 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
     let dom = integral.domain;
     let stride = integral.stride();
     let data = integral.raw();
+    // The previous octave's layers and grid: (layers, gx0, gy0, gw, gh, step).
+    let mut previous: Option<(Vec<Layer>, i64, i64, usize, usize, i64)> = None;
     for octave in 0..config.octaves {
         let step = config.initial_step_px.max(1) << octave;
         let max_size = SurfConfig::filter_size(octave, 3);
@@ -346,16 +348,48 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
         }
         let gw = (gx1 - gx0 + 1) as usize;
         let gh = (gy1 - gy0 + 1) as usize;
+        // The first two filter sizes of an octave are the second and fourth of the previous one
+        // (15 and 27 for octave 1): take their responses on this octave's coarser grid instead of
+        // computing them again.
+        let reused = |layer: usize| -> Option<Layer> {
+            let (prev_layers, pgx0, pgy0, pgw, pgh, ps) = previous.as_ref()?;
+            if layer >= 2 || *ps * 2 != s {
+                return None;
+            }
+            let src = &prev_layers[[1, 3][layer]];
+            let mut response = Vec::with_capacity(gw * gh);
+            let mut laplacian_positive = Vec::with_capacity(gw * gh);
+            for j in 0..gh as i64 {
+                let pj = (gy0 + j) * s / ps - pgy0;
+                for i in 0..gw as i64 {
+                    let pi = (gx0 + i) * s / ps - pgx0;
+                    if pi < 0 || pj < 0 || pi >= *pgw as i64 || pj >= *pgh as i64 {
+                        return None;
+                    }
+                    let k = pj as usize * pgw + pi as usize;
+                    response.push(src.response[k]);
+                    laplacian_positive.push(src.laplacian_positive[k]);
+                }
+            }
+            Some(Layer {
+                size: src.size,
+                response,
+                laplacian_positive,
+            })
+        };
         let layers: Vec<Layer> = (0..4)
             .map(|layer| {
                 let size = SurfConfig::filter_size(octave, layer);
+                if let Some(l) = reused(layer) {
+                    return l;
+                }
                 let (dxx, dyy, dxy) = hessian_boxes(size);
                 let dxx = dxx.map(|b| BoxOffsets::new(&b, stride));
                 let dyy = dyy.map(|b| BoxOffsets::new(&b, stride));
                 let dxy = dxy.map(|b| BoxOffsets::new(&b, stride));
                 let hs = (size / 2) as i64;
-                let mut response = vec![0f32; gw * gh];
-                let mut laplacian_positive = vec![false; gw * gh];
+                let mut response = Vec::with_capacity(gw * gh);
+                let mut laplacian_positive = Vec::with_capacity(gw * gh);
                 let (mut xx, mut yy, mut xy) = (vec![0f32; gw], vec![0f32; gw], vec![0f32; gw]);
                 // Window top-left corner of the first sample of the row, domain-relative.
                 let wx = ((gx0 * s) - hs - dom.x) as usize;
@@ -372,18 +406,14 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     for (k, b) in dxy.iter().enumerate() {
                         accumulate_box(&mut xy, data, base, b, step, k == 0);
                     }
-                    let row = &mut response[j * gw..(j + 1) * gw];
-                    let lap = &mut laplacian_positive[j * gw..(j + 1) * gw];
-                    for ((((r, l), &a), &b), &c) in row
-                        .iter_mut()
-                        .zip(lap.iter_mut())
-                        .zip(&xx)
-                        .zip(&yy)
-                        .zip(&xy)
-                    {
-                        *r = a * b - DXY_WEIGHT_SQUARED as f32 * c * c;
-                        *l = a + b >= 0.0;
-                    }
+                    let w2 = DXY_WEIGHT_SQUARED as f32;
+                    response.extend(
+                        xx.iter()
+                            .zip(&yy)
+                            .zip(&xy)
+                            .map(|((&a, &b), &c)| a * b - w2 * c * c),
+                    );
+                    laplacian_positive.extend(xx.iter().zip(&yy).map(|(&a, &b)| a + b >= 0.0));
                 }
                 Layer {
                     size,
@@ -472,6 +502,7 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 }
             }
         }
+        previous = Some((layers, gx0, gy0, gw, gh, s));
     }
     out
 }
