@@ -137,6 +137,25 @@ fn keypoints_repeat_under_scaling_by_two() {
 #[test]
 #[ignore = "issue 3 target not met yet: repeatability 0.51 < 0.60 under 30 degree rotation"]
 fn oriented_keypoints_repeat_under_rotation_by_30_degrees() {
+    let (reference, turned, forward, c, _) = rotation_case();
+    let r = repeatability(&reference, &turned, forward, 1.0, |x, y| {
+        (x - c).powi(2) + (y - c).powi(2) < 130.0f64.powi(2)
+    });
+    assert!(
+        r >= 0.6,
+        "SURF repeatability under 30 degree rotation {r:.3}"
+    );
+}
+
+/// The texture, and its oriented keypoints before and after a 30 degree turn about the centre.
+#[allow(clippy::type_complexity)]
+fn rotation_case() -> (
+    Vec<Keypoint>,
+    Vec<Keypoint>,
+    impl Fn(f64, f64) -> (f64, f64),
+    f64,
+    f64,
+) {
     let img = rendered_texture();
     let (c, a) = (199.5, 30f64.to_radians());
     let (sin, cos) = a.sin_cos();
@@ -156,13 +175,12 @@ fn oriented_keypoints_repeat_under_rotation_by_30_degrees() {
     let config = SurfConfig::oriented();
     let reference = all(&config, &img);
     let turned = all(&config, &rotated);
-    let r = repeatability(&reference, &turned, forward, 1.0, |x, y| {
-        (x - c).powi(2) + (y - c).powi(2) < 130.0f64.powi(2)
-    });
-    assert!(
-        r >= 0.6,
-        "SURF repeatability under 30 degree rotation {r:.3}"
-    );
+    (reference, turned, forward, c, a)
+}
+
+#[test]
+fn orientation_follows_a_30_degree_rotation() {
+    let (reference, turned, forward, c, a) = rotation_case();
     // The orientation follows the rotation: repeated keypoints turn by about 30 degrees.
     let mut turns = Vec::new();
     for k in reference

@@ -706,7 +706,10 @@ fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<([f32; 4
 fn orientation(integral: &IntegralImage, kp: &Keypoint) -> f64 {
     let s = kp.scale_px;
     let half = ((2.0 * s).round() as i64).max(1); // Haar side 4s
-    let sigma = 2.5 * s;
+                                                  // Samples and Haar squares all inside the domain: no clipping needed.
+    let reach = (6.0 * s).ceil() as i64 + half + 1;
+    let (cx, cy) = (kp.x_px.round() as i64, kp.y_px.round() as i64);
+    let inside = integral.contains_box(cx - reach, cy - reach, 2 * reach + 1, 2 * reach + 1);
     let mut samples: Vec<(f64, f64, f64)> = Vec::with_capacity(113);
     for j in -6i64..=6 {
         for i in -6i64..=6 {
@@ -715,29 +718,42 @@ fn orientation(integral: &IntegralImage, kp: &Keypoint) -> f64 {
             }
             let x = (kp.x_px + i as f64 * s).round() as i64;
             let y = (kp.y_px + j as f64 * s).round() as i64;
-            let w = (-((i * i + j * j) as f64) * s * s / (2.0 * sigma * sigma)).exp();
-            let (dx, dy) = haar(integral, x, y, half);
+            // sigma = 2.5 s, in sample units independent of s.
+            let w = (-((i * i + j * j) as f64) / (2.0 * 2.5 * 2.5)).exp();
+            let (dx, dy) = if inside {
+                haar_inside(integral, x, y, half)
+            } else {
+                haar(integral, x, y, half)
+            };
             let (dx, dy) = (dx as f64 * w, dy as f64 * w);
             if dx != 0.0 || dy != 0.0 {
                 samples.push((dy.atan2(dx), dx, dy));
             }
         }
     }
+    // Sliding 60-degree window in 5-degree steps, as sums over the samples sorted by angle: with
+    // the list repeated at +2 pi, each window is one contiguous run, summed from prefix sums.
+    samples.sort_by(|p, q| p.0.total_cmp(&q.0));
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let angles: Vec<f64> = samples
+        .iter()
+        .map(|p| p.0)
+        .chain(samples.iter().map(|p| p.0 + two_pi))
+        .collect();
+    let mut prefix = Vec::with_capacity(angles.len() + 1);
+    prefix.push((0.0, 0.0));
+    for (k, _) in angles.iter().enumerate() {
+        let (_, dx, dy) = samples[k % samples.len().max(1)];
+        let (px, py) = prefix[k];
+        prefix.push((px + dx, py + dy));
+    }
     let window = std::f64::consts::PI / 3.0;
     let mut best = (0.0, 0.0, -1.0);
     for k in 0..72 {
         let start = (k as f64 * 5.0).to_radians() - std::f64::consts::PI;
-        let (mut sx, mut sy) = (0.0, 0.0);
-        for &(a, dx, dy) in &samples {
-            let mut d = a - start;
-            if d < 0.0 {
-                d += 2.0 * std::f64::consts::PI;
-            }
-            if d < window {
-                sx += dx;
-                sy += dy;
-            }
-        }
+        let lo = angles.partition_point(|&a| a < start);
+        let hi = angles.partition_point(|&a| a < start + window);
+        let (sx, sy) = (prefix[hi].0 - prefix[lo].0, prefix[hi].1 - prefix[lo].1);
         let n = sx * sx + sy * sy;
         if n > best.2 {
             best = (sx, sy, n);
