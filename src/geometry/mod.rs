@@ -7,7 +7,7 @@ pub mod epipolar;
 pub mod rectify;
 pub mod rig;
 #[cfg(test)]
-mod test_rigs;
+pub(crate) mod test_rigs;
 pub mod transform;
 pub mod triangulate;
 

@@ -36,3 +36,32 @@ pub(crate) fn imperfect_converging_rig(dy_m: f64) -> StereoRig {
     );
     StereoRig::new(left, right, left_from_right.inverse()).unwrap()
 }
+
+/// A 1280x720 rig whose right camera has OpenCV's rational (k4-k6) distortion, 0.12 m baseline,
+/// slightly turned: the calibration-file round trips use it to exercise every coefficient.
+pub(crate) fn rational_distortion_rig() -> StereoRig {
+    let size = ImageSize::new(1280, 720);
+    let left = PinholeCamera::new(
+        910.0,
+        905.5,
+        652.25,
+        355.0,
+        Distortion::from_opencv(&[-0.12, 0.05, 0.0008, -0.0004, 0.01]).unwrap(),
+        size,
+    )
+    .unwrap();
+    let right = PinholeCamera::new(
+        915.0,
+        912.0,
+        630.0,
+        366.0,
+        Distortion::from_opencv(&[0.1, -0.02, 0.0, 0.0, 0.0, 0.3, 0.01, -0.002]).unwrap(),
+        size,
+    )
+    .unwrap();
+    let left_from_right = Isometry3::from_parts(
+        Translation3::new(0.12, 0.004, -0.002),
+        rotation_from_rpy(0.01, -0.1, 0.004),
+    );
+    StereoRig::new(left, right, left_from_right.inverse()).unwrap()
+}

@@ -508,34 +508,10 @@ pub fn write_folder(rig: &StereoRig, dir: &Path) -> Result<Vec<PathBuf>, CalibEr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::transform::rotation_from_rpy;
     use nalgebra::Point3;
 
     fn rig() -> StereoRig {
-        let size = ImageSize::new(1280, 720);
-        let left = PinholeCamera::new(
-            910.0,
-            905.5,
-            652.25,
-            355.0,
-            Distortion::from_opencv(&[-0.12, 0.05, 0.0008, -0.0004, 0.01]).unwrap(),
-            size,
-        )
-        .unwrap();
-        let right = PinholeCamera::new(
-            915.0,
-            912.0,
-            630.0,
-            366.0,
-            Distortion::from_opencv(&[0.1, -0.02, 0.0, 0.0, 0.0, 0.3, 0.01, -0.002]).unwrap(),
-            size,
-        )
-        .unwrap();
-        let left_from_right = Isometry3::from_parts(
-            Translation3::new(0.12, 0.004, -0.002),
-            rotation_from_rpy(0.01, -0.1, 0.004),
-        );
-        StereoRig::new(left, right, left_from_right.inverse()).unwrap()
+        crate::geometry::test_rigs::rational_distortion_rig()
     }
 
     fn pair(l: &str, r: &str) -> Result<StereoRig, CalibError> {
