@@ -635,7 +635,10 @@ fn every_shipped_scene_config_parses_and_matches_its_preset() {
         }
     }
     seen.sort();
-    assert_eq!(seen, ["converging_rig", "parallel_rig", "tabletop"]);
+    assert_eq!(
+        seen,
+        ["converging_rig", "parallel_rig", "synth", "tabletop"]
+    );
     let rig = SceneConfig::converging_rig().build_rig().unwrap();
     assert!((rig.convergence_deg() - 11.0).abs() < 1.0);
     assert!((rig.baseline_m() - 0.12).abs() < 2e-3);

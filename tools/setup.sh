@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Installs what `make test` and `make demo` need on a fresh Debian machine, and nothing twice.
 # System packages come from apt; the Rust toolchain (cargo, rustfmt, clippy) is the machine's.
-# `make bench` adds libopencv-dev clang libclang-dev (the opencv feature). Later issues add the
-# ONNX Runtime library from the PyPI onnxruntime wheel into .deps/ (onnx feature).
+# `make bench` adds libopencv-dev clang libclang-dev (the opencv feature). The ONNX Runtime
+# shared library (loaded at run time by `ort`, feature onnx) is taken from the PyPI onnxruntime
+# wheel into .deps/onnxruntime/; the detector finds it there unless ORT_DYLIB_PATH says otherwise.
 set -euo pipefail
 
 APT_PACKAGES=(pkg-config)
@@ -35,4 +36,31 @@ for tool in cargo rustfmt cargo-clippy; do
         exit 1
     fi
 done
-echo "setup: ok"
+ORT_VERSION=1.31.1
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ORT_DIR="$ROOT/.deps/onnxruntime"
+ORT_LIB="$ORT_DIR/libonnxruntime.so.$ORT_VERSION"
+if [ ! -f "$ORT_LIB" ]; then
+    PYTHON="$(command -v python3 || true)"
+    if [ -z "$PYTHON" ]; then
+        echo "setup: python3 (with pip) is needed to fetch the onnxruntime $ORT_VERSION wheel" >&2
+        exit 1
+    fi
+    echo "setup: fetching ONNX Runtime $ORT_VERSION (PyPI wheel onnxruntime==$ORT_VERSION) into $ORT_DIR"
+    WHEELS="$ROOT/.deps/wheels"
+    mkdir -p "$WHEELS" "$ORT_DIR"
+    "$PYTHON" -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        --dest "$WHEELS" "onnxruntime==$ORT_VERSION"
+    "$PYTHON" - "$WHEELS" "$ORT_VERSION" "$ORT_LIB" <<'PY'
+import glob, shutil, sys, zipfile
+wheels, version, out = sys.argv[1:]
+found = sorted(glob.glob(f"{wheels}/onnxruntime-{version}-*.whl"))
+if not found:
+    sys.exit(f"setup: no onnxruntime-{version} wheel in {wheels}")
+member = f"onnxruntime/capi/libonnxruntime.so.{version}"
+with zipfile.ZipFile(found[-1]) as z, z.open(member) as src, open(out + ".part", "wb") as dst:
+    shutil.copyfileobj(src, dst)
+shutil.move(out + ".part", out)
+PY
+fi
+echo "setup: ok (ONNX Runtime: $ORT_LIB)"

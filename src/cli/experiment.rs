@@ -13,6 +13,44 @@ pub enum ExperimentCommand {
     /// The full (non-parallel, imperfect) rig model against the ideal parallel-rig closed form
     /// z = f b / d: a table of 3D error against depth.
     RigModel(RigModelArgs),
+    /// The detector on freshly rendered scenes with ground truth: mAP50, recall and precision
+    /// at the shipped threshold, box-edge errors, latency.
+    Detect(DetectEvalArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DetectEvalArgs {
+    /// Number of scenes (each gives a left and a right image unless --left-only).
+    #[arg(long, default_value_t = 300)]
+    pub scenes: u32,
+    /// Scene i is rendered with seed `seed + i` (keep it away from the training seeds).
+    #[arg(long, default_value_t = 7_000_000)]
+    pub seed: u64,
+    /// Scene config to render.
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "config/scenes/tabletop.toml"
+    )]
+    pub scene: PathBuf,
+    /// Detector config; its confidence threshold is the operating point.
+    #[arg(long, value_name = "FILE", default_value = super::detect::DEFAULT_CONFIG)]
+    pub config: PathBuf,
+    /// The ONNX model, overriding the config's.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+    /// Evaluate the left images only.
+    #[arg(long)]
+    pub left_only: bool,
+    /// ONNX Runtime intra-op threads (0: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Where to write the report (JSON).
+    #[arg(long)]
+    pub json: PathBuf,
+    /// Also write the table as Markdown here.
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -48,6 +86,7 @@ pub struct RigModelArgs {
 pub fn run(command: ExperimentCommand) -> anyhow::Result<()> {
     match command {
         ExperimentCommand::RigModel(args) => run_rig_model(args),
+        ExperimentCommand::Detect(args) => run_detect(args),
     }
 }
 
@@ -82,6 +121,47 @@ fn run_rig_model(args: RigModelArgs) -> anyhow::Result<()> {
     };
     let report = rig_model::run(&config, &rigs)?;
     let table = rig_model::markdown_table(&report);
+    print!("{table}");
+    write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
+    println!("wrote {}", args.json.display());
+    if let Some(md) = &args.markdown {
+        write_file(md, &table)?;
+        println!("wrote {}", md.display());
+    }
+    Ok(())
+}
+
+fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
+    use stereograsp::experiment::detection::{evaluate, markdown, DetectionEvalConfig};
+    use stereograsp::sim::{Renderer, SceneConfig};
+
+    let scene = SceneConfig::read(&args.scene)?;
+    let renderer = Renderer::new(&scene)?;
+    let mut file_config = super::detect::DetectFileConfig::read(&args.config)?;
+    let operating = file_config.detector.confidence_threshold;
+    // The AP curve needs every candidate: run at a near-zero threshold, judge recall and
+    // precision at the config's.
+    file_config.detector.confidence_threshold = 0.001;
+    file_config.detector.max_detections = 300;
+    let model = args
+        .model
+        .clone()
+        .or(file_config.model.clone())
+        .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", args.config.display()))?;
+    let mut loaded = super::detect::load_with(file_config, &model, args.threads)?;
+    let config = DetectionEvalConfig {
+        scenes: args.scenes,
+        seed: args.seed,
+        both_views: !args.left_only,
+        operating_confidence: operating,
+        ..DetectionEvalConfig::default()
+    };
+    let bar = indicatif::ProgressBar::new(args.scenes as u64);
+    let report = evaluate(loaded.object.as_mut(), &renderer, &config, |done, _| {
+        bar.set_position(done as u64)
+    })?;
+    bar.finish_and_clear();
+    let table = markdown(&report);
     print!("{table}");
     write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
     println!("wrote {}", args.json.display());

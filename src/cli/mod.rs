@@ -2,6 +2,8 @@
 //! and a `run` function.
 
 pub mod calib;
+pub mod dataset;
+pub mod detect;
 pub mod experiment;
 pub mod features;
 pub mod render;
@@ -28,6 +30,11 @@ pub enum Command {
     /// SURF-style features inside regions of interest, matched under the epipolar constraint
     /// (or by brute force) and refined to sub-pixel.
     Features(features::FeaturesArgs),
+    /// YOLO detection (ONNX Runtime) in one image, or paired detections in a stereo pair.
+    Detect(detect::DetectArgs),
+    /// Detector training data: rendered, domain-randomised scenes in YOLO format.
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Repeatable experiments that write tables of figures.
     #[command(subcommand)]
     Experiment(experiment::ExperimentCommand),
@@ -44,6 +51,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calib(c) => calib::run(c),
         Command::Render(a) => render::run(a),
         Command::Experiment(c) => experiment::run(c),
+        Command::Dataset(c) => dataset::run(c),
+        Command::Detect(a) => detect::run(a),
         Command::Fk(a) => robot::run_fk(a),
         Command::Ik(a) => robot::run_ik(a),
         Command::Plan(a) => robot::run_plan(a),

@@ -1,4 +1,5 @@
 //! Layer 4: repeatable experiments that produce tables of figures (seeded, written as JSON).
 
+pub mod detection;
 pub mod features;
 pub mod rig_model;

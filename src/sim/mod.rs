@@ -22,6 +22,7 @@
 //! and z along the axis (see [`shapes`]); camera optical frames x right, y down, z forward.
 
 pub mod config;
+pub mod dataset;
 pub mod layout;
 pub mod output;
 pub mod render;

@@ -20,7 +20,7 @@ use parry3d_f64::query::{Ray, RayCast};
 use parry3d_f64::shape::Cuboid;
 use rayon::prelude::*;
 
-use super::config::SceneConfig;
+use super::config::{SceneConfig, SensorConfig};
 use super::layout::{box_edge_points, draw_layout, projected_box, Light, SceneLayout};
 use super::shapes::{ObjectGeometry, ObjectHit};
 use super::texture::{self, TableTexture};
@@ -96,8 +96,9 @@ pub struct RenderedScene {
 pub struct Renderer {
     config: SceneConfig,
     rig: StereoRig,
-    /// Unit ray of each pixel centre in each camera's frame (NaN where undistortion fails).
-    rays: [Vec<Vector3<f64>>; 2],
+    /// Unit ray of each pixel centre in each camera's frame (NaN where undistortion fails);
+    /// shared by the renderers [`Renderer::with_sensor`] derives.
+    rays: std::sync::Arc<[Vec<Vector3<f64>>; 2]>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -123,7 +124,20 @@ impl Renderer {
         Ok(Self {
             config: config.clone(),
             rig,
-            rays,
+            rays: std::sync::Arc::new(rays),
+        })
+    }
+
+    /// The same renderer with another sensor (noise, blur, supersampling), sharing the ray
+    /// tables: a data set varies the sensor from scene to scene without recomputing them.
+    pub fn with_sensor(&self, sensor: SensorConfig) -> Result<Self, SimError> {
+        let mut config = self.config.clone();
+        config.sensor = sensor;
+        config.validate()?;
+        Ok(Self {
+            config,
+            rig: self.rig,
+            rays: std::sync::Arc::clone(&self.rays),
         })
     }
 

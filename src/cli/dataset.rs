@@ -1,0 +1,86 @@
+//! `stereograsp dataset`: detector training data, rendered (`synth`) or composed from photos
+//! (`compose`).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use stereograsp::sim::dataset::{synth_dataset, SynthOptions, YOLO_CLASSES};
+use stereograsp::sim::{Renderer, SceneConfig};
+
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Render a domain-randomised YOLO data set (images, labels, data.yaml, index.jsonl).
+    Synth(SynthArgs),
+}
+
+/// Render a YOLO-format data set: both views of each scene as images, one label file per image
+/// (`class x_centre y_centre width height`, normalised), `data.yaml` for Ultralytics and
+/// `index.jsonl` (scene seed, view, sensor and boxes of every image). Classes: 0 cylinder,
+/// 1 cone, 2 cube; distractors are background.
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Number of scenes; each gives a left and a right image.
+    #[arg(long, default_value_t = 100)]
+    pub n: u32,
+    /// Data-set seed: scene i is rendered with seed `seed * 1000000 + i`.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Scene config to draw scenes from.
+    #[arg(long, value_name = "FILE", default_value = "config/scenes/synth.toml")]
+    pub scene: PathBuf,
+    /// Every n-th scene goes to the validation split (0: no validation split).
+    #[arg(long, default_value_t = 10)]
+    pub val_every: u32,
+}
+
+pub fn run(command: DatasetCommand) -> anyhow::Result<()> {
+    match command {
+        DatasetCommand::Synth(args) => run_synth(args),
+    }
+}
+
+fn run_synth(args: SynthArgs) -> anyhow::Result<()> {
+    let config = SceneConfig::read(&args.scene)?;
+    let renderer = Renderer::new(&config)?;
+    let options = SynthOptions {
+        scenes: args.n,
+        seed: args.seed,
+        val_every: args.val_every,
+        ..SynthOptions::default()
+    };
+    let bar = ProgressBar::new(args.n as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} scenes, {elapsed} elapsed, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let start = Instant::now();
+    let summary = synth_dataset(&renderer, &options, &args.out, |done| {
+        bar.set_position(done as u64)
+    })?;
+    bar.finish_and_clear();
+    let per_class: Vec<String> = YOLO_CLASSES
+        .iter()
+        .zip(summary.labels_per_class)
+        .map(|(c, n)| format!("{n} {}", c.name()))
+        .collect();
+    println!(
+        "{} scenes of `{}` (seed {}) in {:.1} s: {} train + {} val images; labels: {}; {} objects too hidden or small to label; {} seeds skipped (no layout)",
+        args.n,
+        config.name,
+        args.seed,
+        start.elapsed().as_secs_f64(),
+        summary.train_images,
+        summary.val_images,
+        per_class.join(", "),
+        summary.unlabelled_objects,
+        summary.skipped_seeds.len()
+    );
+    println!("wrote {}", summary.data_yaml.display());
+    Ok(())
+}

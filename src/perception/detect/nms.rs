@@ -1,0 +1,90 @@
+//! Class-wise greedy non-maximum suppression.
+
+/// Intersection over union of two `[x_min, y_min, x_max, y_max]` boxes (0 when either is
+/// empty).
+pub fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = iw * ih;
+    let area = |r: &[f64; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let union = area(a) + area(b) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+/// Indices of the items kept by class-wise greedy NMS, strongest first: items are visited in
+/// order of decreasing score (ties: lower index first, so the result is deterministic), and an
+/// item is dropped when it overlaps an already kept item of the same class by an IoU above
+/// `iou_threshold`. At most `max_keep` indices are returned.
+pub fn nms_per_class<T>(
+    items: &[T],
+    score: impl Fn(&T) -> f32,
+    class: impl Fn(&T) -> usize,
+    bbox: impl Fn(&T) -> [f64; 4],
+    iou_threshold: f64,
+    max_keep: usize,
+) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..items.len()).collect();
+    order.sort_by(|&i, &j| {
+        score(&items[j])
+            .total_cmp(&score(&items[i]))
+            .then(i.cmp(&j))
+    });
+    let mut kept: Vec<usize> = Vec::new();
+    for i in order {
+        if kept.len() >= max_keep {
+            break;
+        }
+        let (c, b) = (class(&items[i]), bbox(&items[i]));
+        if kept
+            .iter()
+            .all(|&k| class(&items[k]) != c || iou(&bbox(&items[k]), &b) <= iou_threshold)
+        {
+            kept.push(i);
+        }
+    }
+    kept
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Item = (usize, f32, [f64; 4]);
+
+    fn run(items: &[Item], threshold: f64) -> Vec<usize> {
+        nms_per_class(items, |i| i.1, |i| i.0, |i| i.2, threshold, 100)
+    }
+
+    #[test]
+    fn iou_of_known_boxes() {
+        assert_eq!(iou(&[0.0, 0.0, 2.0, 2.0], &[1.0, 0.0, 3.0, 2.0]), 2.0 / 6.0);
+        assert_eq!(iou(&[0.0, 0.0, 1.0, 1.0], &[2.0, 2.0, 3.0, 3.0]), 0.0);
+        assert_eq!(iou(&[0.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0]), 0.0);
+    }
+
+    #[test]
+    fn overlapping_boxes_of_one_class_keep_the_strongest() {
+        let items = [
+            (0, 0.6, [0.0, 0.0, 10.0, 10.0]),
+            (0, 0.9, [1.0, 1.0, 11.0, 11.0]), // IoU 0.68 with the first
+            (1, 0.5, [0.0, 0.0, 10.0, 10.0]), // other class: kept
+            (0, 0.4, [20.0, 20.0, 30.0, 30.0]),
+        ];
+        assert_eq!(run(&items, 0.6), vec![1, 2, 3]);
+        // A looser threshold keeps both.
+        assert_eq!(run(&items, 0.7), vec![1, 0, 2, 3]);
+    }
+
+    #[test]
+    fn ties_are_broken_by_index() {
+        let items = [
+            (0, 0.5, [0.0, 0.0, 1.0, 1.0]),
+            (0, 0.5, [0.0, 0.0, 1.0, 1.0]),
+        ];
+        assert_eq!(run(&items, 0.5), vec![0]);
+    }
+}

@@ -1,0 +1,347 @@
+//! Pairing left and right detections of the same object.
+//!
+//! A left box and a right box of the same class may pair when their centres satisfy the
+//! epipolar constraint (the symmetric distance of the undistorted centres to each other's
+//! epipolar lines, `x_R^T F x_L` as a distance in pixels, below a threshold), the centres
+//! triangulate to a depth inside the configured range, the box heights agree within a ratio and
+//! their vertical extents overlap. Among the admissible pairs, one assignment minimising the
+//! total cost is solved at once (Kuhn-Munkres, `pathfinding`), not greedily, so a box never
+//! takes another's partner because it came first. Boxes left without a partner are reported
+//! with the reason.
+
+use nalgebra::{Matrix3, Point2};
+use pathfinding::prelude::{kuhn_munkres_min, Matrix};
+use serde::{Deserialize, Serialize};
+
+use super::Detection;
+use crate::geometry::epipolar::symmetric_epipolar_distance_px;
+use crate::geometry::triangulate::{triangulate_in_left, Method, TriangulationConfig};
+use crate::geometry::StereoRig;
+
+/// Gates of [`pair_stereo_detections`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PairingConfig {
+    /// Largest symmetric epipolar distance of the box centres, pixels. Box centres are not
+    /// exact correspondences (the two views see slightly different silhouettes), so this is
+    /// looser than a point match's band.
+    pub max_epipolar_px: f64,
+    /// Depth range of the triangulated centres along the left optical axis, metres.
+    pub depth_range_m: [f64; 2],
+    /// Largest ratio between the two box heights (and widths), >= 1.
+    pub max_size_ratio: f64,
+    /// Least overlap of the two boxes' vertical extents, as a share of the shorter one.
+    pub min_vertical_overlap: f64,
+}
+
+impl Default for PairingConfig {
+    fn default() -> Self {
+        Self {
+            max_epipolar_px: 12.0,
+            depth_range_m: [0.1, 5.0],
+            max_size_ratio: 1.5,
+            min_vertical_overlap: 0.5,
+        }
+    }
+}
+
+/// A left and a right detection of one object.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StereoPair {
+    #[serde(rename = "class")]
+    pub class_name: String,
+    pub class_id: usize,
+    /// Indices into the left and right detection lists.
+    pub left_index: usize,
+    pub right_index: usize,
+    pub box_left_px: [f64; 4],
+    pub box_right_px: [f64; 4],
+    pub confidence_left: f32,
+    pub confidence_right: f32,
+    /// Symmetric epipolar distance of the undistorted box centres, pixels.
+    pub epipolar_px: f64,
+    /// Depth of the triangulated centres along the left optical axis, metres (a coarse range
+    /// for gating, not the object's position).
+    pub centre_depth_m: f64,
+}
+
+/// Why a box has no partner.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum UnpairedReason {
+    /// No box of the same class in the other image.
+    NoCandidateOfClass,
+    /// Boxes of the class exist, but none passes the gates; the closest one's figures.
+    GatesFailed {
+        best_epipolar_px: f64,
+        detail: String,
+    },
+    /// Admissible partners were all taken by boxes they fit better.
+    LostAssignment,
+}
+
+/// A box without a partner.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Unpaired {
+    /// `left` or `right`.
+    pub side: &'static str,
+    pub index: usize,
+    #[serde(rename = "class")]
+    pub class_name: String,
+    pub box_px: [f64; 4],
+    #[serde(flatten)]
+    pub reason: UnpairedReason,
+}
+
+/// The result of pairing.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct StereoPairing {
+    pub pairs: Vec<StereoPair>,
+    pub unpaired: Vec<Unpaired>,
+}
+
+/// What the gates found for one left-right candidate.
+enum Gate {
+    Pass {
+        cost: f64,
+        epipolar_px: f64,
+        depth_m: f64,
+    },
+    Fail {
+        epipolar_px: f64,
+        detail: String,
+    },
+}
+
+fn gate(
+    rig: &StereoRig,
+    f: &Matrix3<f64>,
+    l: &Detection,
+    r: &Detection,
+    config: &PairingConfig,
+) -> Gate {
+    let [lx, ly] = l.centre_px();
+    let [rx, ry] = r.centre_px();
+    let (ul, ur) = (Point2::new(lx, ly), Point2::new(rx, ry));
+    let (Some(il), Some(ir)) = (
+        rig.left.undistort_pixel(&ul),
+        rig.right.undistort_pixel(&ur),
+    ) else {
+        return Gate::Fail {
+            epipolar_px: f64::INFINITY,
+            detail: "box centre outside the lens model's range".to_string(),
+        };
+    };
+    let epipolar_px = symmetric_epipolar_distance_px(f, &il, &ir);
+    if !(epipolar_px <= config.max_epipolar_px) {
+        return Gate::Fail {
+            epipolar_px,
+            detail: format!(
+                "centres {epipolar_px:.1} px from each other's epipolar lines (max {})",
+                config.max_epipolar_px
+            ),
+        };
+    }
+    let point = triangulate_in_left(
+        rig,
+        &ul,
+        &ur,
+        Method::Midpoint,
+        &TriangulationConfig::default(),
+    );
+    let depth_m = match point {
+        Ok(p) => p.depth_m[0],
+        Err(reason) => {
+            return Gate::Fail {
+                epipolar_px,
+                detail: format!("centres do not triangulate: {reason}"),
+            }
+        }
+    };
+    let [d_min, d_max] = config.depth_range_m;
+    if !(depth_m >= d_min && depth_m <= d_max) {
+        return Gate::Fail {
+            epipolar_px,
+            detail: format!("centre depth {depth_m:.3} m outside [{d_min}, {d_max}] m"),
+        };
+    }
+    let ratio = |a: f64, b: f64| if a > b { a / b } else { b / a };
+    let h_ratio = ratio(l.height_px(), r.height_px());
+    let w_ratio = ratio(l.width_px(), r.width_px());
+    let size_ratio = h_ratio.max(w_ratio);
+    if !(size_ratio <= config.max_size_ratio) {
+        return Gate::Fail {
+            epipolar_px,
+            detail: format!(
+                "box sizes differ by a factor {size_ratio:.2} (max {})",
+                config.max_size_ratio
+            ),
+        };
+    }
+    let overlap = (l.box_px[3].min(r.box_px[3]) - l.box_px[1].max(r.box_px[1])).max(0.0)
+        / l.height_px().min(r.height_px()).max(1e-9);
+    if !(overlap >= config.min_vertical_overlap) {
+        return Gate::Fail {
+            epipolar_px,
+            detail: format!(
+                "vertical extents overlap by {:.0} % (min {:.0} %)",
+                overlap * 100.0,
+                config.min_vertical_overlap * 100.0
+            ),
+        };
+    }
+    // Each term is 0 for a perfect pair and about 1 at its gate.
+    let cost = (epipolar_px / config.max_epipolar_px).powi(2)
+        + (size_ratio.ln() / config.max_size_ratio.ln().max(1e-9)).powi(2)
+        + (1.0 - overlap.min(1.0));
+    Gate::Pass {
+        cost,
+        epipolar_px,
+        depth_m,
+    }
+}
+
+/// Pairs `left` and `right` detections (see the module doc).
+pub fn pair_stereo_detections(
+    rig: &StereoRig,
+    left: &[Detection],
+    right: &[Detection],
+    config: &PairingConfig,
+) -> StereoPairing {
+    let f = rig.fundamental();
+    let gates: Vec<Vec<Gate>> = left
+        .iter()
+        .map(|l| {
+            right
+                .iter()
+                .map(|r| {
+                    if l.class_id != r.class_id {
+                        Gate::Fail {
+                            epipolar_px: f64::INFINITY,
+                            detail: String::new(),
+                        }
+                    } else {
+                        gate(rig, &f, l, r, config)
+                    }
+                })
+                .collect()
+        })
+        .collect();
+
+    // Kuhn-Munkres on integer costs; rows must not outnumber columns, so transpose when needed.
+    // Inadmissible pairs cost more than any set of admissible ones: the assignment first
+    // maximises the number of admissible pairs, then minimises their total cost.
+    const SCALE: f64 = 1e6;
+    let (n_l, n_r) = (left.len(), right.len());
+    let admissible_cost = |i: usize, j: usize| match gates.get(i).and_then(|g| g.get(j)) {
+        Some(Gate::Pass { cost, .. }) => Some((cost * SCALE).round() as i64),
+        _ => None,
+    };
+    let big = (n_l.max(n_r) as i64 + 1) * (4.0 * SCALE) as i64;
+    let mut assigned: Vec<(usize, usize)> = Vec::new();
+    if n_l > 0 && n_r > 0 {
+        let transpose = n_l > n_r;
+        let (rows, cols) = if transpose { (n_r, n_l) } else { (n_l, n_r) };
+        let weights = Matrix::from_fn(rows, cols, |(a, b)| {
+            let (i, j) = if transpose { (b, a) } else { (a, b) };
+            admissible_cost(i, j).unwrap_or(big)
+        });
+        let (_, assignment) = kuhn_munkres_min(&weights);
+        for (a, &b) in assignment.iter().enumerate() {
+            let (i, j) = if transpose { (b, a) } else { (a, b) };
+            if admissible_cost(i, j).is_some() {
+                assigned.push((i, j));
+            }
+        }
+    }
+    assigned.sort_unstable();
+
+    let mut result = StereoPairing::default();
+    for &(i, j) in &assigned {
+        if let (
+            Some(l),
+            Some(r),
+            Some(Some(Gate::Pass {
+                epipolar_px,
+                depth_m,
+                ..
+            })),
+        ) = (left.get(i), right.get(j), gates.get(i).map(|g| g.get(j)))
+        {
+            result.pairs.push(StereoPair {
+                class_name: l.class_name.clone(),
+                class_id: l.class_id,
+                left_index: i,
+                right_index: j,
+                box_left_px: l.box_px,
+                box_right_px: r.box_px,
+                confidence_left: l.confidence,
+                confidence_right: r.confidence,
+                epipolar_px: *epipolar_px,
+                centre_depth_m: *depth_m,
+            });
+        }
+    }
+    let reason = |of_class: Vec<&Gate>| {
+        if of_class.is_empty() {
+            return UnpairedReason::NoCandidateOfClass;
+        }
+        if of_class.iter().any(|g| matches!(g, Gate::Pass { .. })) {
+            return UnpairedReason::LostAssignment;
+        }
+        let best = of_class
+            .iter()
+            .filter_map(|g| match g {
+                Gate::Fail {
+                    epipolar_px,
+                    detail,
+                } => Some((*epipolar_px, detail.clone())),
+                Gate::Pass { .. } => None,
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        match best {
+            Some((best_epipolar_px, detail)) => UnpairedReason::GatesFailed {
+                best_epipolar_px,
+                detail,
+            },
+            None => UnpairedReason::NoCandidateOfClass,
+        }
+    };
+    for (i, l) in left.iter().enumerate() {
+        if assigned.iter().any(|&(a, _)| a == i) {
+            continue;
+        }
+        let candidates = right
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.class_id == l.class_id)
+            .filter_map(|(j, _)| gates.get(i).and_then(|g| g.get(j)))
+            .collect();
+        result.unpaired.push(Unpaired {
+            side: "left",
+            index: i,
+            class_name: l.class_name.clone(),
+            box_px: l.box_px,
+            reason: reason(candidates),
+        });
+    }
+    for (j, r) in right.iter().enumerate() {
+        if assigned.iter().any(|&(_, b)| b == j) {
+            continue;
+        }
+        let candidates = left
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.class_id == r.class_id)
+            .filter_map(|(i, _)| gates.get(i).and_then(|g| g.get(j)))
+            .collect();
+        result.unpaired.push(Unpaired {
+            side: "right",
+            index: j,
+            class_name: r.class_name.clone(),
+            box_px: r.box_px,
+            reason: reason(candidates),
+        });
+    }
+    result
+}
