@@ -14,6 +14,50 @@ use stereograsp::sim::{Renderer, SceneConfig};
 pub enum DatasetCommand {
     /// Render a domain-randomised YOLO data set (images, labels, data.yaml, index.jsonl).
     Synth(SynthArgs),
+    /// Cut objects out of photos on plain backgrounds and paste them onto background images (a
+    /// YOLO data set with exact boxes).
+    Compose(ComposeArgs),
+}
+
+/// Compose a YOLO data set from object photos and background images. Objects: one folder per
+/// class (`DIR/<class>/*.png|jpg`), each photo showing one object on a plain background; it is
+/// cut out automatically (HSV background model from the photo's border, the largest connected
+/// component, hole filling). Each output image gets objects at random scale, rotation,
+/// brightness and position on a random background.
+#[derive(Debug, Args)]
+pub struct ComposeArgs {
+    /// Folder of class folders of object photos.
+    #[arg(long, value_name = "DIR")]
+    pub objects: PathBuf,
+    /// Folder of background images.
+    #[arg(long, value_name = "DIR")]
+    pub backgrounds: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Number of images.
+    #[arg(long, default_value_t = 100)]
+    pub n: u32,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output image size WxH.
+    #[arg(long, default_value = "1280x720", value_parser = parse_size)]
+    pub size: [u32; 2],
+    /// Most objects per image.
+    #[arg(long, default_value_t = 4)]
+    pub max_objects: u32,
+    /// Every n-th image goes to the validation split (0: none).
+    #[arg(long, default_value_t = 10)]
+    pub val_every: u32,
+}
+
+fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
+    let w: u32 = w.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
+    let h: u32 = h.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
+    Ok([w, h])
 }
 
 /// Render a YOLO-format data set: both views of each scene as images, one label file per image
@@ -42,7 +86,54 @@ pub struct SynthArgs {
 pub fn run(command: DatasetCommand) -> anyhow::Result<()> {
     match command {
         DatasetCommand::Synth(args) => run_synth(args),
+        DatasetCommand::Compose(args) => run_compose(args),
     }
+}
+
+fn run_compose(args: ComposeArgs) -> anyhow::Result<()> {
+    use stereograsp::sim::compose::{compose_dataset, ComposeOptions};
+    if args.max_objects == 0 {
+        anyhow::bail!("--max-objects must be at least 1");
+    }
+    let options = ComposeOptions {
+        images: args.n,
+        seed: args.seed,
+        size_px: args.size,
+        objects_per_image: [1, args.max_objects],
+        val_every: args.val_every,
+        ..ComposeOptions::default()
+    };
+    let bar = ProgressBar::new(args.n as u64);
+    let start = Instant::now();
+    let summary = compose_dataset(
+        &args.objects,
+        &args.backgrounds,
+        &args.out,
+        &options,
+        |done| bar.set_position(done as u64),
+    )?;
+    bar.finish_and_clear();
+    let sprites: Vec<String> = summary
+        .classes
+        .iter()
+        .zip(&summary.sprites_per_class)
+        .map(|(c, n)| format!("{n} {c}"))
+        .collect();
+    println!(
+        "{} images in {:.1} s ({} train + {} val), {} labels; objects cut out: {}; {} objects found no free place",
+        args.n,
+        start.elapsed().as_secs_f64(),
+        summary.train_images,
+        summary.val_images,
+        summary.labels,
+        sprites.join(", "),
+        summary.unplaced_objects
+    );
+    for r in &summary.rejected_photos {
+        println!("  skipped {r}");
+    }
+    println!("wrote {}", summary.data_yaml.display());
+    Ok(())
 }
 
 fn run_synth(args: SynthArgs) -> anyhow::Result<()> {

@@ -306,19 +306,18 @@ pub fn synth_dataset(
         action: "resolve the data-set folder",
         cause,
     })?;
-    let data_yaml = out_dir.join("data.yaml");
-    let mut yaml = format!(
-        "# Written by `stereograsp dataset synth` (scene config `{}`, seed {}, {} scenes).\n",
-        renderer.config().name,
-        options.seed,
-        options.scenes
-    );
-    yaml.push_str(&format!("path: {}\n", yaml_string(&root.to_string_lossy())));
-    yaml.push_str("train: images/train\nval: images/val\nnames:\n");
-    for (i, class) in YOLO_CLASSES.iter().enumerate() {
-        yaml.push_str(&format!("  {i}: {}\n", class.name()));
-    }
-    write_file(&data_yaml, yaml.as_bytes(), "write data.yaml")?;
+    let names: Vec<&str> = YOLO_CLASSES.iter().map(|c| c.name()).collect();
+    let data_yaml = write_data_yaml(
+        out_dir,
+        &root,
+        &format!(
+            "Written by `stereograsp dataset synth` (scene config `{}`, seed {}, {} scenes).",
+            renderer.config().name,
+            options.seed,
+            options.scenes
+        ),
+        &names,
+    )?;
     summary.data_yaml = data_yaml;
     Ok(summary)
 }
@@ -332,6 +331,25 @@ pub fn yolo_box(b: &[f64; 4], width: f64, height: f64) -> [f64; 4] {
         (b[2] - b[0]) / width,
         (b[3] - b[1]) / height,
     ]
+}
+
+/// Writes Ultralytics' `data.yaml` into `out_dir`: `path` (the data set's absolute folder
+/// `root`), the `images/train` and `images/val` splits and the class names in id order.
+pub fn write_data_yaml(
+    out_dir: &Path,
+    root: &Path,
+    comment: &str,
+    names: &[&str],
+) -> Result<PathBuf, SimError> {
+    let mut yaml = format!("# {comment}\n");
+    yaml.push_str(&format!("path: {}\n", yaml_string(&root.to_string_lossy())));
+    yaml.push_str("train: images/train\nval: images/val\nnames:\n");
+    for (i, name) in names.iter().enumerate() {
+        yaml.push_str(&format!("  {i}: {}\n", yaml_string(name)));
+    }
+    let path = out_dir.join("data.yaml");
+    write_file(&path, yaml.as_bytes(), "write data.yaml")?;
+    Ok(path)
 }
 
 /// A YAML double-quoted scalar (paths may hold spaces, colons or quotes).

@@ -21,6 +21,7 @@
 //! Frames: world z up; object frames have their origin at the centre of the base on the table
 //! and z along the axis (see [`shapes`]); camera optical frames x right, y down, z forward.
 
+pub mod compose;
 pub mod config;
 pub mod dataset;
 pub mod layout;

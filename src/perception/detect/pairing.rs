@@ -146,7 +146,7 @@ fn gate(
         rig,
         &ul,
         &ur,
-        Method::Midpoint,
+        Method::Optimal,
         &TriangulationConfig::default(),
     );
     let depth_m = match point {
@@ -344,4 +344,120 @@ pub fn pair_stereo_detections(
         });
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+    use super::*;
+    use crate::geometry::{Distortion, ImageSize, PinholeCamera};
+
+    /// An ideal parallel rig: f = 920 px, 6 cm baseline, 1280x720. Epipolar lines are image
+    /// rows, and a centre disparity d is the depth 55.2 / d metres.
+    fn parallel_rig() -> StereoRig {
+        let size = ImageSize::new(1280, 720);
+        let camera =
+            PinholeCamera::new(920.0, 920.0, 639.5, 359.5, Distortion::NONE, size).unwrap();
+        let right_from_left = Isometry3::from_parts(
+            Translation3::new(-0.06, 0.0, 0.0),
+            UnitQuaternion::identity(),
+        );
+        StereoRig::new(camera, camera, right_from_left).unwrap()
+    }
+
+    /// A 40 x 40 box of class `class_id` centred at (x, y).
+    fn det(class_id: usize, x: f64, y: f64) -> Detection {
+        let b = [x - 20.0, y - 20.0, x + 20.0, y + 20.0];
+        Detection {
+            class_id,
+            class_name: ["cylinder", "cone", "cube"][class_id].to_string(),
+            confidence: 0.9,
+            box_px: b,
+            grasp_region_px: b,
+        }
+    }
+
+    #[test]
+    fn assignment_pairs_every_box_where_greedy_would_strand_one() {
+        let rig = parallel_rig();
+        // Left A prefers right B' (2 px off its row) over its true partner A' (8 px off), but B
+        // can only pair with B' (A' is 20 px off B's row, beyond the 12 px gate). Greedy
+        // first-come would give A-B' and leave B alone; the assignment pairs A-A' and B-B'.
+        let left = [det(0, 500.0, 306.0), det(0, 520.0, 318.0)];
+        let right = [det(0, 450.0, 298.0), det(0, 470.0, 308.0)];
+        let pairing = pair_stereo_detections(&rig, &left, &right, &PairingConfig::default());
+        let pairs: Vec<(usize, usize)> = pairing
+            .pairs
+            .iter()
+            .map(|p| (p.left_index, p.right_index))
+            .collect();
+        assert_eq!(pairs, vec![(0, 0), (1, 1)], "{pairing:?}");
+        assert!(pairing.unpaired.is_empty());
+        let a = &pairing.pairs[0];
+        assert!((a.epipolar_px - 8.0).abs() < 1e-6, "{a:?}");
+        // Disparity 50 px: 55.2 / 50 m.
+        assert!((a.centre_depth_m - 1.104).abs() < 1e-3, "{a:?}");
+    }
+
+    #[test]
+    fn unpaired_boxes_say_why() {
+        let rig = parallel_rig();
+        let left = [
+            det(0, 500.0, 300.0), // no cylinder on the right
+            det(1, 700.0, 300.0), // the right cone is 40 px off its row
+            det(2, 900.0, 300.0), // the right cube has a negative disparity: behind the rig
+        ];
+        let right = [det(1, 650.0, 340.0), det(2, 950.0, 300.0)];
+        let pairing = pair_stereo_detections(&rig, &left, &right, &PairingConfig::default());
+        assert!(pairing.pairs.is_empty(), "{pairing:?}");
+        let left_reasons: Vec<&UnpairedReason> = pairing
+            .unpaired
+            .iter()
+            .filter(|u| u.side == "left")
+            .map(|u| &u.reason)
+            .collect();
+        assert_eq!(left_reasons[0], &UnpairedReason::NoCandidateOfClass);
+        match left_reasons[1] {
+            UnpairedReason::GatesFailed {
+                best_epipolar_px, ..
+            } => assert!((best_epipolar_px - 40.0).abs() < 1e-6),
+            other => panic!("{other:?}"),
+        }
+        match left_reasons[2] {
+            UnpairedReason::GatesFailed { detail, .. } => {
+                assert!(
+                    detail.contains("depth") || detail.contains("triangulate"),
+                    "{detail}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(pairing.unpaired.len(), 5);
+    }
+
+    #[test]
+    fn boxes_of_different_size_do_not_pair() {
+        let rig = parallel_rig();
+        let left = [det(2, 500.0, 300.0)];
+        let mut big = det(2, 460.0, 300.0);
+        big.box_px = [420.0, 260.0, 500.0, 340.0]; // 80 px against 40 px
+        let pairing = pair_stereo_detections(&rig, &left, &[big], &PairingConfig::default());
+        assert!(pairing.pairs.is_empty());
+        match &pairing.unpaired[0].reason {
+            UnpairedReason::GatesFailed { detail, .. } => assert!(detail.contains("factor 2.00")),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn empty_sides_give_no_pairs() {
+        let rig = parallel_rig();
+        let left = [det(0, 500.0, 300.0)];
+        let pairing = pair_stereo_detections(&rig, &left, &[], &PairingConfig::default());
+        assert!(pairing.pairs.is_empty());
+        assert_eq!(pairing.unpaired.len(), 1);
+        let none = pair_stereo_detections(&rig, &[], &[], &PairingConfig::default());
+        assert_eq!(none, StereoPairing::default());
+    }
 }

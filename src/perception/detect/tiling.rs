@@ -201,3 +201,97 @@ mod tests {
         assert!(Crop::around(&[5000.0, 0.0, 5010.0, 10.0], 0.0, 100, 100).is_none());
     }
 }
+
+#[cfg(test)]
+mod detect_tests {
+    use super::*;
+
+    /// Finds a bright square wherever the image is exactly white, but only when the square is at
+    /// least `min_px` pixels wide in the image it is given (like a network that cannot see
+    /// targets smaller than a few input pixels): a stand-in for the network, to test the tiling
+    /// logic alone.
+    struct WhiteSquares {
+        min_px: u32,
+        calls: Vec<(u32, u32)>,
+        names: Vec<String>,
+    }
+
+    impl Detector for WhiteSquares {
+        fn class_names(&self) -> &[String] {
+            &self.names
+        }
+        fn detect(&mut self, image: &RgbImage) -> Result<Vec<Detection>, DetectError> {
+            self.calls.push((image.width(), image.height()));
+            let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+            for (x, y, p) in image.enumerate_pixels() {
+                if p.0 == [255, 255, 255] {
+                    (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+                }
+            }
+            // "Sees" it only if the image is small enough relative to the square.
+            let visible = x1 >= x0 && (x1 - x0 + 1) * 2048 / image.width().max(1) >= self.min_px;
+            Ok(if visible {
+                let b = [
+                    x0 as f64 - 0.5,
+                    y0 as f64 - 0.5,
+                    x1 as f64 + 0.5,
+                    y1 as f64 + 0.5,
+                ];
+                vec![Detection {
+                    class_id: 0,
+                    class_name: "boat".into(),
+                    confidence: 0.8,
+                    box_px: b,
+                    grasp_region_px: b,
+                }]
+            } else {
+                Vec::new()
+            })
+        }
+    }
+
+    #[test]
+    fn a_target_too_small_for_the_whole_image_is_found_in_a_tile() {
+        let mut image = RgbImage::from_pixel(4096, 3072, image::Rgb([20, 40, 60]));
+        for y in 2000..2010 {
+            for x in 3000..3012 {
+                image.put_pixel(x, y, image::Rgb([255, 255, 255]));
+            }
+        }
+        let mut detector = WhiteSquares {
+            min_px: 20,
+            calls: Vec::new(),
+            names: vec!["boat".into()],
+        };
+        let config = TilingConfig {
+            tile_px: 1024,
+            ..TilingConfig::default()
+        };
+        let found = detect_whole_to_part(&mut detector, &image, &config, 100).unwrap();
+        // Whole image first (nothing), then the 5 x 4 tiles.
+        assert_eq!(detector.calls[0], (4096, 3072));
+        assert_eq!(detector.calls.len(), 1 + 20);
+        // Several overlapping tiles see it; NMS merges them into one box in image coordinates.
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!(found[0].box_px, [2999.5, 1999.5, 3011.5, 2009.5]);
+    }
+
+    #[test]
+    fn no_tiling_when_the_whole_image_finds_large_targets() {
+        let mut image = RgbImage::from_pixel(2048, 1536, image::Rgb([0, 0, 0]));
+        for y in 100..200 {
+            for x in 100..200 {
+                image.put_pixel(x, y, image::Rgb([255, 255, 255]));
+            }
+        }
+        let mut detector = WhiteSquares {
+            min_px: 20,
+            calls: Vec::new(),
+            names: vec!["boat".into()],
+        };
+        let found =
+            detect_whole_to_part(&mut detector, &image, &TilingConfig::default(), 100).unwrap();
+        assert_eq!(detector.calls.len(), 1);
+        assert_eq!(found.len(), 1);
+    }
+}
