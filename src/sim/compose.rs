@@ -529,9 +529,9 @@ pub fn compose_dataset(
                 let me = (pasted.len() + 1) as u16;
                 for (x, y, alpha, rgb) in cover {
                     let dst = canvas.get_pixel_mut(x, y);
-                    for c in 0..3 {
-                        let src = (rgb[c] * p.brightness).clamp(0.0, 255.0);
-                        dst.0[c] = (alpha * src + (1.0 - alpha) * dst.0[c] as f32).round() as u8;
+                    for (d, s) in dst.0.iter_mut().zip(rgb) {
+                        let src = (s * p.brightness).clamp(0.0, 255.0);
+                        *d = (alpha * src + (1.0 - alpha) * *d as f32).round() as u8;
                     }
                     if alpha >= 0.5 {
                         owner[(y * w + x) as usize] = me;
