@@ -6,7 +6,7 @@ DEMO_OUT ?= out/demo
 SEED ?= 1
 BIN := $(or $(CARGO_TARGET_DIR),target)/release/stereograsp
 
-.PHONY: all setup build test demo bench experiment fmt clean
+.PHONY: all setup build test demo bench experiment model fmt clean
 
 all: build
 
@@ -23,16 +23,23 @@ test: setup
 	$(CARGO) test --doc
 
 # Until later issues give it the pick-and-place job, the demo renders a ground-truth stereo
-# scene, shows its calibration, and prints the full-rig vs parallel-rig triangulation table.
+# scene, detects and pairs its objects with the shipped model, shows its calibration, and prints
+# the full-rig vs parallel-rig triangulation table.
 demo: build
 	$(BIN) render --scene config/scenes/tabletop.toml --seed $(SEED) --out "$(DEMO_OUT)" --depth --labels
+	$(BIN) detect --left "$(DEMO_OUT)/left.png" --right "$(DEMO_OUT)/right.png" --calib "$(DEMO_OUT)/rig.toml" --json "$(DEMO_OUT)/detections.json" --overlay "$(DEMO_OUT)/detections.png"
 	$(BIN) calib show "$(DEMO_OUT)/rig.toml"
 	$(BIN) experiment rig-model --points 200 --json "$(DEMO_OUT)/rig_model.json" --markdown "$(DEMO_OUT)/rig_model.md"
-	@echo "demo: wrote $(DEMO_OUT)/ (left.png right.png rig.toml truth.json depth_*.pfm labels_*.png rig_model.json rig_model.md)"
+	@echo "demo: wrote $(DEMO_OUT)/ (left.png right.png rig.toml truth.json depth_*.pfm labels_*.png detections.json detections.png rig_model.json rig_model.md)"
 
 # Full-size experiment tables and benchmarks (not part of `make test`).
 experiment: build
 	$(BIN) experiment rig-model --json out/experiments/rig_model.json --markdown out/experiments/rig_model.md
+
+# The shipped detector from nothing: training environment, synthetic data, training (about an
+# hour on 2 cores; resumable), export to ONNX and the held-out evaluation (tools/make_model.sh).
+model: build
+	BIN=$(BIN) bash tools/make_model.sh
 
 # The features benchmark's OpenCV rows (SIFT, ORB, AKAZE) need Debian's OpenCV and libclang.
 bench: setup

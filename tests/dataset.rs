@@ -234,3 +234,75 @@ fn compose_cuts_objects_out_and_writes_tight_boxes() {
     }
     assert!(boxes_checked >= 6, "{boxes_checked} boxes");
 }
+
+#[test]
+fn synth_backgrounds_replace_the_room_but_not_the_table_or_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let backgrounds = dir.path().join("my backgrounds");
+    std::fs::create_dir_all(&backgrounds).unwrap();
+    RgbImage::from_pixel(320, 200, Rgb([255, 0, 255]))
+        .save(backgrounds.join("magenta.png"))
+        .unwrap();
+    let out = dir.path().join("set");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenes/synth.toml");
+    run(bin()
+        .args([
+            "dataset",
+            "synth",
+            "--n",
+            "2",
+            "--seed",
+            "5",
+            "--val-every",
+            "0",
+        ])
+        .arg("--scene")
+        .arg(&scene)
+        .arg("--backgrounds")
+        .arg(&backgrounds)
+        .arg("--out")
+        .arg(&out));
+    let config = stereograsp::sim::SceneConfig::read(&scene).unwrap();
+    let renderer = stereograsp::sim::Renderer::new(&config).unwrap();
+    let index = std::fs::read_to_string(out.join("index.jsonl")).unwrap();
+    let mut replaced_views = 0;
+    for line in index.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        let rendered = renderer
+            .with_sensor(stereograsp::sim::SensorConfig {
+                noise_sigma_grey: r["noise_sigma_grey"].as_f64().unwrap(),
+                blur_sigma_px: r["blur_sigma_px"].as_f64().unwrap(),
+                supersampling: 1,
+            })
+            .unwrap()
+            .render(r["scene_seed"].as_u64().unwrap())
+            .unwrap();
+        let view = if r["view"] == "left" {
+            &rendered.left
+        } else {
+            &rendered.right
+        };
+        let written = image::open(out.join(r["image"].as_str().unwrap()))
+            .unwrap()
+            .into_rgb8();
+        let magenta = written.pixels().filter(|p| p.0 == [255, 0, 255]).count();
+        // Objects are never painted over.
+        for (i, (p, q)) in written.pixels().zip(view.image.pixels()).enumerate() {
+            if view.labels[i] > 0 {
+                assert_eq!(p, q, "object pixel {i} changed");
+            }
+        }
+        if r["background"].is_null() {
+            assert_eq!(written, view.image);
+        } else {
+            replaced_views += 1;
+            assert!(magenta > 0, "a background view shows the photo");
+            // The table (most of a downward view) is kept: less than half is replaced.
+            assert!(
+                magenta < written.pixels().len() / 2,
+                "{magenta} magenta pixels"
+            );
+        }
+    }
+    assert!(replaced_views >= 1, "half the views get a background");
+}

@@ -14,7 +14,10 @@ to 320 x 180 plus padding), opset 17, so the IR version is 8 (the issue allows <
 checks it, checks the output layout, and writes the class names into the ONNX metadata (`names`,
 as Ultralytics does).
 
-Example (what models/README.md records):
+`--init W` starts from weights W of an earlier run (a fresh schedule over --epochs), e.g. to
+continue a run that was stopped early.
+
+Example (models/README.md records the exact commands of the shipped model):
   .deps/train-venv/bin/python tools/train_detector.py --data out/dataset/synth_s1_n650/data.yaml \
       --epochs 30 --imgsz 320 --run out/train/shapes_v8n --out models/shapes_yolov8n.onnx
 """
@@ -43,6 +46,7 @@ def parse_args():
     p.add_argument("--run", required=True, help="run folder (weights/last.pt, best.pt, results.csv)")
     p.add_argument("--out", required=True, help="where to write the ONNX model")
     p.add_argument("--export-only", action="store_true", help="export the run's best.pt, do not train")
+    p.add_argument("--init", help="start from these weights (a .pt of an earlier run of ours; nothing is downloaded)")
     return p.parse_args()
 
 
@@ -68,7 +72,8 @@ def train(args, run):
             batch=args.batch,
             workers=args.workers,
             device="cpu",
-            pretrained=False,
+            # False: random weights from the yaml; a path: our own earlier weights.
+            pretrained=str(Path(args.init).resolve()) if args.init else False,
             amp=False,
             plots=False,
             cache="ram",

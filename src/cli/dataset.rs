@@ -81,6 +81,10 @@ pub struct SynthArgs {
     /// Every n-th scene goes to the validation split (0: no validation split).
     #[arg(long, default_value_t = 10)]
     pub val_every: u32,
+    /// Folder of background photos: in half of the views, what lies beyond the table (floor,
+    /// walls) is replaced by one of them.
+    #[arg(long, value_name = "DIR")]
+    pub backgrounds: Option<PathBuf>,
 }
 
 pub fn run(command: DatasetCommand) -> anyhow::Result<()> {
@@ -139,10 +143,24 @@ fn run_compose(args: ComposeArgs) -> anyhow::Result<()> {
 fn run_synth(args: SynthArgs) -> anyhow::Result<()> {
     let config = SceneConfig::read(&args.scene)?;
     let renderer = Renderer::new(&config)?;
+    let backgrounds = match &args.backgrounds {
+        Some(dir) => {
+            let files = stereograsp::sim::compose::image_files(dir)?;
+            if files.is_empty() {
+                anyhow::bail!("{}: no PNG or JPEG background images", dir.display());
+            }
+            files
+                .iter()
+                .map(|f| stereograsp::sim::compose::load_rgb(f))
+                .collect::<Result<Vec<_>, _>>()?
+        }
+        None => Vec::new(),
+    };
     let options = SynthOptions {
         scenes: args.n,
         seed: args.seed,
         val_every: args.val_every,
+        backgrounds,
         ..SynthOptions::default()
     };
     let bar = ProgressBar::new(args.n as u64);

@@ -265,7 +265,8 @@ pub struct ComposeRecord {
     pub labels: Vec<(usize, [f64; 4], String)>,
 }
 
-fn image_files(dir: &Path) -> Result<Vec<PathBuf>, SimError> {
+/// The PNG and JPEG files of a folder, sorted by name.
+pub fn image_files(dir: &Path) -> Result<Vec<PathBuf>, SimError> {
     let entries = std::fs::read_dir(dir).map_err(|cause| SimError::Io {
         path: dir.to_path_buf(),
         action: "list folder",
@@ -284,22 +285,14 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>, SimError> {
     Ok(files)
 }
 
-fn load_rgb(path: &Path) -> Result<RgbImage, SimError> {
+/// An image file as 8-bit RGB.
+pub fn load_rgb(path: &Path) -> Result<RgbImage, SimError> {
     crate::perception::image::load_dynamic(path)
         .map(|i| i.to_rgb8())
         .map_err(|e| SimError::Image {
             path: path.to_path_buf(),
             message: e.to_string(),
         })
-}
-
-/// The background scaled to cover `w x h` and centre-cropped.
-fn fit_background(bg: &RgbImage, w: u32, h: u32) -> RgbImage {
-    let s = (w as f64 / bg.width() as f64).max(h as f64 / bg.height() as f64);
-    let sw = ((bg.width() as f64 * s).ceil() as u32).max(w);
-    let sh = ((bg.height() as f64 * s).ceil() as u32).max(h);
-    let scaled = image::imageops::resize(bg, sw, sh, image::imageops::FilterType::Triangle);
-    image::imageops::crop_imm(&scaled, (sw - w) / 2, (sh - h) / 2, w, h).to_image()
 }
 
 /// One placement of a sprite: rotation and scale about its centre, then translation.
@@ -451,7 +444,7 @@ pub fn compose_dataset(
             })?;
         }
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0xc0_4905_e000_0001);
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0xc049_05e0_0001);
     let mut records = Vec::new();
     let draw = |rng: &mut ChaCha8Rng, r: [f64; 2]| {
         if r[1] > r[0] {
@@ -462,7 +455,7 @@ pub fn compose_dataset(
     };
     for i in 0..options.images {
         let bg_path = &background_files[rng.gen_range(0..background_files.len())];
-        let mut canvas = fit_background(&load_rgb(bg_path)?, w, h);
+        let mut canvas = super::dataset::fit_to_cover(&load_rgb(bg_path)?, w, h);
         // Owner of each pixel: 0 background, k + 1 the k-th pasted object.
         let mut owner = vec![0u16; (w * h) as usize];
         let count = rng.gen_range(

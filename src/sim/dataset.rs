@@ -8,6 +8,11 @@
 //! sensor per scene: noise and blur. Colour, brightness, flip, scale and mosaic augmentation are
 //! left to the trainer, which applies them per epoch.
 //!
+//! Background images ([`SynthOptions::backgrounds`], `--backgrounds DIR`): in a share of the
+//! views, every pixel that sees neither an object nor the table (the floor, the walls, the sky
+//! beyond them) is replaced by a random background photo, scaled to cover the image, so the
+//! network does not learn the renderer's room as "not an object".
+//!
 //! Both views of a scene are written as two images (`NNNNNN_left.png`, `NNNNNN_right.png`), at the
 //! rig's full resolution; scenes go to `train` or `val` by [`SynthOptions::val_every`].
 //!
@@ -19,8 +24,8 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use image::ImageFormat;
-use rand::SeedableRng;
+use image::{ImageFormat, RgbImage};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -116,6 +121,10 @@ pub struct SynthOptions {
     pub val_every: u32,
     pub sensor: SensorRandomisation,
     pub labels: LabelRule,
+    /// Background photos (see the module doc); empty: the rendered room everywhere.
+    pub backgrounds: Vec<RgbImage>,
+    /// Share of views that get a background photo.
+    pub background_probability: f64,
 }
 
 impl Default for SynthOptions {
@@ -126,8 +135,57 @@ impl Default for SynthOptions {
             val_every: 10,
             sensor: SensorRandomisation::default(),
             labels: LabelRule::default(),
+            backgrounds: Vec::new(),
+            background_probability: 0.5,
         }
     }
+}
+
+/// The pixels of a rendered view that see neither an object nor the table top (or its edge):
+/// true where the ray met the floor, a wall or nothing. `world_from_camera` is the view's pose,
+/// `table_size_m` and `thickness_m` the table's.
+pub fn background_mask(
+    view: &super::RenderedView,
+    camera: &crate::geometry::PinholeCamera,
+    world_from_camera: &nalgebra::Isometry3<f64>,
+    table_size_m: [f64; 2],
+    thickness_m: f64,
+) -> Vec<bool> {
+    let w = view.width_px() as usize;
+    view.depth_m
+        .iter()
+        .zip(&view.labels)
+        .enumerate()
+        .map(|(i, (&depth, &label))| {
+            if label != 0 {
+                return false;
+            }
+            if !depth.is_finite() {
+                return true;
+            }
+            let uv = nalgebra::Point2::new((i % w) as f64, (i / w) as f64);
+            let Some(ray) = camera.pixel_ray(&uv) else {
+                return false;
+            };
+            // depth is along the optical axis: the point is ray * depth / ray_z.
+            let p_in_camera = nalgebra::Point3::from(ray.into_inner() * (depth as f64 / ray.z));
+            let p = world_from_camera * p_in_camera;
+            let on_table = p.z >= -thickness_m - 1e-3
+                && p.x.abs() <= table_size_m[0] / 2.0 + 1e-3
+                && p.y.abs() <= table_size_m[1] / 2.0 + 1e-3;
+            !on_table
+        })
+        .collect()
+}
+
+/// `background` scaled to cover `w x h` and centre-cropped.
+pub fn fit_to_cover(background: &RgbImage, w: u32, h: u32) -> RgbImage {
+    let s = (w as f64 / background.width().max(1) as f64)
+        .max(h as f64 / background.height().max(1) as f64);
+    let sw = ((background.width() as f64 * s).ceil() as u32).max(w);
+    let sh = ((background.height() as f64 * s).ceil() as u32).max(h);
+    let scaled = image::imageops::resize(background, sw, sh, image::imageops::FilterType::Triangle);
+    image::imageops::crop_imm(&scaled, (sw - w) / 2, (sh - h) / 2, w, h).to_image()
 }
 
 /// The renderer seed of scene `index` of data set `seed`: `seed * 1_000_000 + index`, so data sets
@@ -159,6 +217,8 @@ pub struct IndexRecord {
     pub view: String,
     pub noise_sigma_grey: f64,
     pub blur_sigma_px: f64,
+    /// Index of the background photo pasted behind the table, if any.
+    pub background: Option<usize>,
     /// Labelled objects: `[class_id, x_min, y_min, x_max, y_max]` in the project's pixel-edge
     /// coordinates.
     pub labels: Vec<(usize, [f64; 4])>,
@@ -233,12 +293,42 @@ pub fn synth_dataset(
                 }
             }
         };
+        let mut bg_rng = ChaCha8Rng::seed_from_u64(scene_seed_used ^ 0xbac6_0000_0001);
         for (view_name, view, left) in [("left", &scene.left, true), ("right", &scene.right, false)]
         {
+            let mut image = view.image.clone();
+            let mut background_index = None;
+            if !options.backgrounds.is_empty()
+                && bg_rng.gen_bool(options.background_probability.clamp(0.0, 1.0))
+            {
+                let k = bg_rng.gen_range(0..options.backgrounds.len());
+                let (camera, world_from_camera) = if left {
+                    (&scene.rig.left, scene.world_from_left)
+                } else {
+                    (
+                        &scene.rig.right,
+                        scene.world_from_left * scene.rig.left_from_right(),
+                    )
+                };
+                let mask = background_mask(
+                    view,
+                    camera,
+                    &world_from_camera,
+                    scene.truth.table_size_m,
+                    renderer.config().table.thickness_m,
+                );
+                let bg = fit_to_cover(&options.backgrounds[k], image.width(), image.height());
+                for ((p, b), m) in image.pixels_mut().zip(bg.pixels()).zip(&mask) {
+                    if *m {
+                        *p = *b;
+                    }
+                }
+                background_index = Some(k);
+            }
             let stem = format!("{done:06}_{view_name}");
             let image_rel = format!("images/{split}/{stem}.png");
             let image_path = out_dir.join(&image_rel);
-            view.image
+            image
                 .save_with_format(&image_path, ImageFormat::Png)
                 .map_err(|e| SimError::Image {
                     path: image_path.clone(),
@@ -283,6 +373,7 @@ pub fn synth_dataset(
                 view: view_name.to_string(),
                 noise_sigma_grey: sensor.noise_sigma_grey,
                 blur_sigma_px: sensor.blur_sigma_px,
+                background: background_index,
                 labels,
             });
         }

@@ -1,0 +1,152 @@
+//! Detection benchmark, one JSON line per row, all in one process: `cargo bench --bench detect`.
+//! Without `--bench` (as `cargo test --all-targets` runs it) it does one quick pass.
+//!
+//! Rows:
+//! * `latency`: the shipped model (models/shapes_yolov8n.onnx) on a rendered 1280x720 tabletop
+//!   view at its input size, with 1 and 2 intra-op threads: letterbox + inference + decoding +
+//!   NMS, median of repeated runs, and the preprocessing alone;
+//! * `whole_to_part`: a 4096x3072 frame (the USV camera's size) holding a rendered scene shrunk
+//!   to a corner, detected on the whole frame and then in 640-px tiles;
+//! * `pairing`: left-right pairing of the detections of a rendered pair.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use image::RgbImage;
+use serde_json::json;
+use stereograsp::perception::detect::onnx::{OnnxConfig, YoloDetector};
+use stereograsp::perception::detect::{
+    detect_whole_to_part, pair_stereo_detections, tiling, Detector, DetectorConfig, Letterbox,
+    PairingConfig, TilingConfig,
+};
+use stereograsp::sim::config::SceneConfig;
+use stereograsp::sim::render::render_scene;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..reps)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let reps = if full { 31 } else { 1 };
+    let model = root().join("models/shapes_yolov8n.onnx");
+    let config = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
+    let scene = render_scene(&config, 424_242).unwrap();
+
+    // --- latency at 1 and 2 threads -----------------------------------------------------
+    for threads in [1usize, 2] {
+        let mut detector = YoloDetector::load(
+            &model,
+            DetectorConfig {
+                intra_threads: threads,
+                ..DetectorConfig::default()
+            },
+            &OnnxConfig::default(),
+        )
+        .unwrap();
+        let (iw, ih) = detector.input_size();
+        detector.detect(&scene.left.image).unwrap(); // warm-up
+        let mut n = 0;
+        let total = median_ms(reps, || {
+            n = detector.detect(&scene.left.image).unwrap().len();
+        });
+        let letterbox = Letterbox::new(1280, 720, iw, ih).unwrap();
+        let pre = median_ms(reps, || {
+            std::hint::black_box(letterbox.tensor(&scene.left.image));
+        });
+        println!(
+            "{}",
+            json!({
+                "row": "latency",
+                "model": "shapes_yolov8n.onnx",
+                "input_px": [iw, ih],
+                "image_px": [1280, 720],
+                "intra_threads": threads,
+                "median_ms": total,
+                "preprocess_ms": pre,
+                "detections": n,
+                "reps": reps,
+            })
+        );
+    }
+
+    // --- whole-to-part on 4096x3072 ------------------------------------------------------
+    let mut detector =
+        YoloDetector::load(&model, DetectorConfig::default(), &OnnxConfig::default()).unwrap();
+    let mut frame = RgbImage::from_pixel(4096, 3072, image::Rgb([110, 118, 124]));
+    let small = image::imageops::resize(
+        &scene.left.image,
+        640,
+        360,
+        image::imageops::FilterType::Triangle,
+    );
+    image::imageops::overlay(&mut frame, &small, 2900, 2200);
+    let tiling_config = TilingConfig {
+        tile_px: 640,
+        ..TilingConfig::default()
+    };
+    let tiles = tiling::tiles(4096, 3072, &tiling_config).len();
+    let mut whole_n = 0;
+    let whole_ms = median_ms(reps.min(11), || {
+        whole_n = detector.detect(&frame).unwrap().len();
+    });
+    let mut tiled_n = 0;
+    let always = TilingConfig {
+        always: true,
+        ..tiling_config.clone()
+    };
+    let tiled_ms = median_ms(reps.min(5), || {
+        tiled_n = detect_whole_to_part(&mut detector, &frame, &always, 100)
+            .unwrap()
+            .len();
+    });
+    println!(
+        "{}",
+        json!({
+            "row": "whole_to_part",
+            "image_px": [4096, 3072],
+            "tile_px": 640,
+            "overlap": tiling_config.overlap,
+            "tiles": tiles,
+            "whole_image_ms": whole_ms,
+            "whole_image_detections": whole_n,
+            "whole_then_tiles_ms": tiled_ms,
+            "whole_then_tiles_detections": tiled_n,
+            "objects_in_frame": scene.truth.objects.iter().filter(|o| o.box_left_px.is_some()).count(),
+        })
+    );
+
+    // --- pairing -------------------------------------------------------------------------
+    let left = detector.detect(&scene.left.image).unwrap();
+    let right = detector.detect(&scene.right.image).unwrap();
+    let pairing_config = PairingConfig::default();
+    let mut pairs = 0;
+    let pair_ms = median_ms(reps, || {
+        pairs = pair_stereo_detections(&scene.rig, &left, &right, &pairing_config)
+            .pairs
+            .len();
+    });
+    println!(
+        "{}",
+        json!({
+            "row": "pairing",
+            "left_boxes": left.len(),
+            "right_boxes": right.len(),
+            "pairs": pairs,
+            "median_us": pair_ms * 1e3,
+        })
+    );
+}
