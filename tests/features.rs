@@ -233,6 +233,31 @@ fn epipolar_matching_finds_correct_matches_on_a_rendered_scene() {
     assert!(epi.median_error_refined_px < 0.2, "{epi:?}");
 }
 
+/// On a converging rig (0.12 m baseline, 11 deg toe-in) surfaces slanted to the baseline change
+/// disparity across a 9x9 patch by a good fraction of a pixel; a constant-shift patch model fits
+/// them with a bias. Estimating the disparity gradient with the shift removes it: the median
+/// refined error must drop, and stay near the 0.1 px the benchmark measures on held-out seeds
+/// (0.12 px: the median of about 600 matches varies by a few hundredths between scenes).
+#[test]
+fn disparity_gradient_refinement_removes_the_slant_bias_of_a_converging_rig() {
+    let s = scene("converging_rig", 7);
+    let with = evaluate_rendered(&s, &StereoFeatureConfig::default())
+        .unwrap()
+        .summary();
+    let mut constant = StereoFeatureConfig::default();
+    constant.refine.disparity_gradient = false;
+    let without = evaluate_rendered(&s, &constant).unwrap().summary();
+    assert!(
+        with.median_error_refined_px < 0.85 * without.median_error_refined_px,
+        "with gradient {with:?}\nconstant shift {without:?}"
+    );
+    assert!(with.median_error_refined_px < 0.12, "{with:?}");
+    assert!(
+        with.precision_refined >= without.precision_refined - 0.005,
+        "{with:?}"
+    );
+}
+
 #[test]
 fn features_command_writes_matches_and_overlay() {
     let dir = tempfile::tempdir().unwrap();

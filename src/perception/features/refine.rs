@@ -7,8 +7,16 @@
 //! gives a first sub-pixel shift; Gauss-Newton on the affine photometric model
 //! `L(x) = a R(x + delta) + b` (least squares over the patch, bilinear interpolation) then refines
 //! `delta` to convergence. The refined right point lies exactly on the left point's epipolar line.
+//!
+//! With [`RefineConfig::disparity_gradient`], the shift varies linearly over the patch:
+//! `L(i, j) = a R(along + delta + g_i i + g_j j, across + j) + b` for the patch offsets `(i, j)`,
+//! `g_i, g_j` the disparity gradient along and across the line. A surface slanted to the baseline
+//! (the table seen at a tilt, an object's side) has a disparity that changes across the patch;
+//! a constant shift fits such a patch with a bias that grows with the baseline. Only `delta`, the
+//! shift at the patch centre, is the result; `g_i, g_j` are nuisance parameters, bounded by
+//! `max_disparity_gradient`.
 
-use nalgebra::{Matrix3, Point2, Vector3};
+use nalgebra::{Point2, SMatrix, SVector};
 
 use crate::geometry::rectify::{Rectification, Side};
 use crate::perception::image::GrayImage;
@@ -29,6 +37,10 @@ pub struct RefineConfig {
     pub max_disparity_sigma_px: f64,
     /// Image noise floor used in the disparity standard deviation, in grey levels (0-255).
     pub noise_floor_grey: f64,
+    /// Also estimate the disparity gradient over the patch (module doc).
+    pub disparity_gradient: bool,
+    /// Largest |g_i|, |g_j| (pixels of disparity per pixel); a step beyond is clamped.
+    pub max_disparity_gradient: f64,
 }
 
 impl Default for RefineConfig {
@@ -40,6 +52,8 @@ impl Default for RefineConfig {
             min_zncc: 0.8,
             max_disparity_sigma_px: 0.1,
             noise_floor_grey: 1.0,
+            disparity_gradient: true,
+            max_disparity_gradient: 0.3,
         }
     }
 }
@@ -108,12 +122,30 @@ impl Sampler<'_> {
         h: i64,
         out: &mut Vec<f32>,
     ) -> Option<()> {
+        self.warped_patch(image, side, along, across, [0.0, 0.0], h, out)
+    }
+
+    /// As [`Sampler::patch`], with the along-line position of offset `(i, j)` moved by
+    /// `gradient[0] i + gradient[1] j`.
+    #[allow(clippy::too_many_arguments)]
+    fn warped_patch(
+        &self,
+        image: &GrayImage,
+        side: Side,
+        along: f64,
+        across: f64,
+        gradient: [f64; 2],
+        h: i64,
+        out: &mut Vec<f32>,
+    ) -> Option<()> {
         out.clear();
         for j in -h..=h {
             for i in -h..=h {
-                let src = self
-                    .rect
-                    .source_pixel(side, &self.rect_point(along + i as f64, across + j as f64))?;
+                let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
+                let src = self.rect.source_pixel(
+                    side,
+                    &self.rect_point(along + i as f64 + shift, across + j as f64),
+                )?;
                 out.push(image.sample_bilinear(src.x, src.y)?);
             }
         }
@@ -135,6 +167,114 @@ fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
     // Below about 0.5 grey levels of standard deviation there is nothing to correlate.
     let floor = n * (0.5 / 255.0f32).powi(2);
     (saa > floor && sbb > floor).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// A Gauss-Newton state: shift, photometric gain and offset, disparity gradient.
+#[derive(Debug, Clone, Copy)]
+struct Solution {
+    delta: f64,
+    a: f64,
+    b: f64,
+    gradient: [f64; 2],
+    /// `sum (a dR/d delta)^2` at the last iteration.
+    gradient_energy: f64,
+}
+
+struct GaussNewton<'a> {
+    sampler: &'a Sampler<'a>,
+    right_image: &'a GrayImage,
+    left_patch: &'a [f32],
+    ar: f64,
+    cl: f64,
+    h: i64,
+    config: &'a RefineConfig,
+}
+
+impl GaussNewton<'_> {
+    /// Gauss-Newton on `L = a R(ar + delta + g_i i + g_j j) + b` from `start`: parameters
+    /// `[delta, a, b]`, plus `[g_i, g_j]` when `with_gradient`. Converged when the shift step
+    /// falls below 1e-3 px.
+    fn solve(&self, start: Solution, with_gradient: bool) -> Result<Solution, RefineFailure> {
+        let Solution {
+            mut delta,
+            mut a,
+            mut b,
+            mut gradient,
+            ..
+        } = start;
+        let (mut right_patch, mut plus, mut minus) = (Vec::new(), Vec::new(), Vec::new());
+        let side_len = 2 * self.h + 1;
+        let n = if with_gradient { 5 } else { 3 };
+        for _ in 0..self.config.max_iterations {
+            let e = 0.25;
+            for (shift, out) in [(0.0, &mut right_patch), (e, &mut plus), (-e, &mut minus)] {
+                self.sampler
+                    .warped_patch(
+                        self.right_image,
+                        Side::Right,
+                        self.ar + delta + shift,
+                        self.cl,
+                        gradient,
+                        self.h,
+                        out,
+                    )
+                    .ok_or(RefineFailure::OutsideImage)?;
+            }
+            let mut jtj = SMatrix::<f64, 5, 5>::zeros();
+            let mut jtr = SVector::<f64, 5>::zeros();
+            let mut gradient_energy = 0.0;
+            for k in 0..self.left_patch.len() {
+                let (i, j) = (
+                    (k as i64 % side_len - self.h) as f64,
+                    (k as i64 / side_len - self.h) as f64,
+                );
+                let r_val = right_patch[k] as f64;
+                let grad = (plus[k] - minus[k]) as f64 / (2.0 * e);
+                let residual = self.left_patch[k] as f64 - (a * r_val + b);
+                let ag = a * grad;
+                let jac = SVector::<f64, 5>::new(ag, r_val, 1.0, ag * i, ag * j);
+                gradient_energy += ag * ag;
+                jtj += jac * jac.transpose();
+                jtr += jac * residual;
+            }
+            let step = if with_gradient {
+                jtj.lu().solve(&jtr)
+            } else {
+                let sub = jtj.fixed_view::<3, 3>(0, 0).into_owned();
+                let r = jtr.fixed_rows::<3>(0).into_owned();
+                sub.lu()
+                    .solve(&r)
+                    .map(|s| SVector::<f64, 5>::new(s[0], s[1], s[2], 0.0, 0.0))
+            };
+            let Some(step) = step else {
+                return Err(RefineFailure::Textureless);
+            };
+            let step_delta = step[0].clamp(-0.5, 0.5);
+            delta += step_delta;
+            a += step[1];
+            b += step[2];
+            if n == 5 {
+                let g_max = self.config.max_disparity_gradient;
+                gradient = [
+                    (gradient[0] + step[3]).clamp(-g_max, g_max),
+                    (gradient[1] + step[4]).clamp(-g_max, g_max),
+                ];
+            }
+            if delta.abs() > self.config.search_px as f64 + 1.0 {
+                return Err(RefineFailure::NoConvergence);
+            }
+            if step_delta.abs() < 1e-3 {
+                return Ok(Solution {
+                    delta,
+                    a,
+                    b,
+                    gradient,
+                    gradient_energy,
+                });
+            }
+        }
+        Err(RefineFailure::NoConvergence)
+    }
 }
 
 /// Refines the match `left_px` <-> `right_px` (see the module doc).
@@ -210,67 +350,48 @@ pub fn refine_match(
     } else {
         0.0
     };
-    let mut delta = (best_k as i32 - config.search_px) as f64 + parabola.clamp(-0.5, 0.5) as f64;
-    // Gauss-Newton on L = a R(delta) + b.
-    let (mut a, mut b) = (1.0f64, 0.0f64);
-    let mut plus = Vec::new();
-    let mut minus = Vec::new();
-    let mut converged = false;
-    let mut gradient_energy = 0.0;
-    for _ in 0..config.max_iterations {
-        let e = 0.25;
-        sampler
-            .patch(
-                right_image,
-                Side::Right,
-                ar + delta,
-                cl,
-                h,
-                &mut right_patch,
-            )
-            .ok_or(RefineFailure::OutsideImage)?;
-        sampler
-            .patch(right_image, Side::Right, ar + delta + e, cl, h, &mut plus)
-            .ok_or(RefineFailure::OutsideImage)?;
-        sampler
-            .patch(right_image, Side::Right, ar + delta - e, cl, h, &mut minus)
-            .ok_or(RefineFailure::OutsideImage)?;
-        let mut jtj = Matrix3::zeros();
-        let mut jtr = Vector3::zeros();
-        gradient_energy = 0.0;
-        for i in 0..left_patch.len() {
-            let r_val = right_patch[i] as f64;
-            let grad = (plus[i] - minus[i]) as f64 / (2.0 * e);
-            let residual = left_patch[i] as f64 - (a * r_val + b);
-            let j = Vector3::new(a * grad, r_val, 1.0);
-            gradient_energy += (a * grad) * (a * grad);
-            jtj += j * j.transpose();
-            jtr += j * residual;
-        }
-        let Some(step) = jtj.lu().solve(&jtr) else {
-            return Err(RefineFailure::Textureless);
-        };
-        let step_delta = step.x.clamp(-0.5, 0.5);
-        delta += step_delta;
-        a += step.y;
-        b += step.z;
-        if delta.abs() > config.search_px as f64 + 1.0 {
-            return Err(RefineFailure::NoConvergence);
-        }
-        if step_delta.abs() < 1e-3 {
-            converged = true;
-            break;
-        }
-    }
-    if !converged {
-        return Err(RefineFailure::NoConvergence);
-    }
+    let delta0 = (best_k as i32 - config.search_px) as f64 + parabola.clamp(-0.5, 0.5) as f64;
+    // The constant-shift model first; then, when asked, the disparity-gradient model from its
+    // solution, kept only if it converges too (an ill-conditioned gradient leaves the constant
+    // fit, which converged on its own terms).
+    let problem = GaussNewton {
+        sampler: &sampler,
+        right_image,
+        left_patch: &left_patch,
+        ar,
+        cl,
+        h,
+        config,
+    };
+    let constant = problem.solve(
+        Solution {
+            delta: delta0,
+            a: 1.0,
+            b: 0.0,
+            gradient: [0.0; 2],
+            gradient_energy: 0.0,
+        },
+        false,
+    )?;
+    let solution = if config.disparity_gradient {
+        problem.solve(constant, true)?
+    } else {
+        constant
+    };
+    let Solution {
+        delta,
+        a,
+        b,
+        gradient,
+        gradient_energy,
+    } = solution;
     sampler
-        .patch(
+        .warped_patch(
             right_image,
             Side::Right,
             ar + delta,
             cl,
+            gradient,
             h,
             &mut right_patch,
         )
