@@ -252,24 +252,33 @@ fn accumulate_box(
     };
     let w = b.weight;
     // Box sums stay below 2^31 (boxes of under half a million pixels), so the signed conversion,
-    // which vectorises, is exact.
-    let value = |k: usize| {
-        w * d[k]
-            .wrapping_sub(bb[k])
-            .wrapping_sub(c[k])
-            .wrapping_add(a[k]) as i32 as f32
+    // which vectorises, is exact. Zipped iterators carry no bounds checks, so the step-1 loops
+    // vectorise.
+    let value = |a: u32, b: u32, c: u32, d: u32| {
+        w * d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as i32 as f32
     };
-    match (step, first) {
-        (1, true) => acc.iter_mut().enumerate().for_each(|(k, o)| *o = value(k)),
-        (1, false) => acc.iter_mut().enumerate().for_each(|(k, o)| *o += value(k)),
-        (_, true) => acc
-            .iter_mut()
-            .enumerate()
-            .for_each(|(i, o)| *o = value(i * step)),
-        (_, false) => acc
-            .iter_mut()
-            .enumerate()
-            .for_each(|(i, o)| *o += value(i * step)),
+    if step == 1 {
+        let corners = a.iter().zip(bb).zip(c).zip(d);
+        if first {
+            for (o, (((&a, &b), &c), &d)) in acc.iter_mut().zip(corners) {
+                *o = value(a, b, c, d);
+            }
+        } else {
+            for (o, (((&a, &b), &c), &d)) in acc.iter_mut().zip(corners) {
+                *o += value(a, b, c, d);
+            }
+        }
+    } else {
+        let at = |k: usize| value(a[k], bb[k], c[k], d[k]);
+        if first {
+            acc.iter_mut()
+                .enumerate()
+                .for_each(|(i, o)| *o = at(i * step));
+        } else {
+            acc.iter_mut()
+                .enumerate()
+                .for_each(|(i, o)| *o += at(i * step));
+        }
     }
 }
 
