@@ -84,6 +84,20 @@ pub struct EdgeErrors {
     pub tolerance_px: f64,
 }
 
+/// Recall and precision at one confidence threshold (all classes).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ThresholdRow {
+    pub confidence: f32,
+    pub recall: f64,
+    pub precision: f64,
+    pub f1: f64,
+}
+
+/// The thresholds of the sweep in [`DetectionReport::thresholds`].
+pub const SWEEP: [f32; 12] = [
+    0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.7, 0.8,
+];
+
 /// A missed object, for looking at.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Miss {
@@ -114,6 +128,10 @@ pub struct DetectionReport {
     pub classes: Vec<ClassReport>,
     pub unoccluded_edge_errors: EdgeErrors,
     pub mean_inference_ms: f64,
+    /// Recall and precision over a sweep of thresholds ([`SWEEP`]): greedy matching in order of
+    /// confidence makes the matches above a threshold the same as when matching those alone.
+    /// Pick an operating point on scenes other than the ones reported.
+    pub thresholds: Vec<ThresholdRow>,
     pub misses: Vec<Miss>,
 }
 
@@ -238,6 +256,30 @@ pub fn evaluate(
     let total_found: u64 = found.iter().sum();
     let total_fp: u64 = false_pos.iter().sum();
     edge_errors.sort_by(f64::total_cmp);
+    let thresholds = SWEEP
+        .iter()
+        .map(|&t| {
+            let (tp, fp) = scored.iter().flatten().fold((0u64, 0u64), |(tp, fp), s| {
+                match (s.confidence >= t, s.true_positive) {
+                    (true, true) => (tp + 1, fp),
+                    (true, false) => (tp, fp + 1),
+                    _ => (tp, fp),
+                }
+            });
+            let total: u64 = objects.iter().sum();
+            let (recall, precision) = (ratio(tp, total), ratio(tp, tp + fp));
+            ThresholdRow {
+                confidence: t,
+                recall,
+                precision,
+                f1: if recall + precision > 0.0 {
+                    2.0 * recall * precision / (recall + precision)
+                } else {
+                    0.0
+                },
+            }
+        })
+        .collect();
     Ok(DetectionReport {
         config: Some(config.clone()),
         scene_config: renderer.config().name.clone(),
@@ -264,6 +306,7 @@ pub fn evaluate(
         } else {
             0.0
         },
+        thresholds,
         misses,
     })
 }
@@ -484,6 +527,13 @@ pub fn markdown(report: &DetectionReport) -> String {
         s.push_str(&format!(
             "| {} | {:.3} | {} | {} | {:.3} | {} | {:.3} |\n",
             c.class, c.ap50, c.objects, c.found, c.recall, c.false_positives, c.precision
+        ));
+    }
+    s.push_str("\n| threshold | recall | precision | F1 |\n|---|---|---|---|\n");
+    for t in &report.thresholds {
+        s.push_str(&format!(
+            "| {:.2} | {:.3} | {:.3} | {:.3} |\n",
+            t.confidence, t.recall, t.precision, t.f1
         ));
     }
     let e = &report.unoccluded_edge_errors;

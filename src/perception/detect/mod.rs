@@ -182,3 +182,69 @@ pub fn detect_two_stage(
     }
     Ok(detections)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Returns fixed boxes, whatever the image (the detectors' own tests run real models; this
+    /// tests how the second stage maps crop boxes back).
+    struct Fixed {
+        boxes: Vec<[f64; 4]>,
+        seen: Vec<(u32, u32)>,
+        names: Vec<String>,
+    }
+
+    impl Detector for Fixed {
+        fn class_names(&self) -> &[String] {
+            &self.names
+        }
+        fn detect(&mut self, image: &RgbImage) -> Result<Vec<Detection>, DetectError> {
+            self.seen.push((image.width(), image.height()));
+            Ok(self
+                .boxes
+                .iter()
+                .map(|&b| Detection {
+                    class_id: 0,
+                    class_name: self.names[0].clone(),
+                    confidence: 0.9,
+                    box_px: b,
+                    grasp_region_px: b,
+                })
+                .collect())
+        }
+    }
+
+    #[test]
+    fn the_second_stage_box_is_mapped_from_the_crop_and_clipped_to_the_object() {
+        let image = RgbImage::new(640, 480);
+        let mut object = Fixed {
+            boxes: vec![[99.5, 99.5, 199.5, 299.5]],
+            seen: Vec::new(),
+            names: vec!["cylinder".into()],
+        };
+        // In crop coordinates: the crop starts at (100 - 10, 100 - 20) = (90, 80) with a 10 %
+        // margin; the region's box runs past the object's bottom and is clipped to it.
+        let mut region = Fixed {
+            boxes: vec![[20.0, 10.0, 80.0, 400.0]],
+            seen: Vec::new(),
+            names: vec!["top".into()],
+        };
+        let found = detect_two_stage(&mut object, Some(&mut region), &image, 0.1).unwrap();
+        assert_eq!(region.seen, vec![(120, 240)]);
+        assert_eq!(found[0].box_px, [99.5, 99.5, 199.5, 299.5]);
+        assert_eq!(found[0].grasp_region_px, [110.0, 99.5, 170.0, 299.5]);
+    }
+
+    #[test]
+    fn without_a_second_stage_the_region_is_the_object_box() {
+        let image = RgbImage::new(64, 64);
+        let mut object = Fixed {
+            boxes: vec![[9.5, 9.5, 19.5, 19.5]],
+            seen: Vec::new(),
+            names: vec!["cube".into()],
+        };
+        let found = detect_two_stage(&mut object, None, &image, 0.1).unwrap();
+        assert_eq!(found[0].grasp_region_px, found[0].box_px);
+    }
+}
