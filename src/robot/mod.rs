@@ -12,6 +12,7 @@ pub mod chain;
 pub mod collision;
 pub mod error;
 pub mod grasp;
+pub mod hand_eye;
 pub mod ik;
 mod kin_bridge;
 pub mod model;
