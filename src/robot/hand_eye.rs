@@ -340,6 +340,77 @@ fn daniilidis(motions: &[(Isometry3<f64>, Isometry3<f64>)]) -> Option<Isometry3<
         .min_by(|x, y| residual(x).total_cmp(&residual(y)))
 }
 
+/// Solves the robot-world / hand-eye problem `A_i X = Z B_i` for all `i` in closed form (the
+/// Kronecker formulation of Li, Wang and Wu 2010 / Shah 2013): the rotations from the null
+/// vector of the stacked `(I (x) R_A) vec(R_X) - (R_B^T (x) I) vec(R_Z) = 0` (scaled to unit
+/// determinant, then each projected to the nearest rotation), the translations from the least
+/// squares of `R_A t_X - t_Z = R_Z t_B - t_A`. `X` and `Z` are the two fixed unknowns (for a
+/// camera on the arm: the hand-eye transform and the world-to-base transform, in whichever
+/// direction the `A_i`, `B_i` are given), `A_i`, `B_i` the measured pairs. `None` when fewer than
+/// three pairs are given or the system is degenerate.
+pub fn solve_ax_zb(
+    pairs: &[(Isometry3<f64>, Isometry3<f64>)],
+) -> Option<(Isometry3<f64>, Isometry3<f64>)> {
+    if pairs.len() < 3 {
+        return None;
+    }
+    let mut ktk = SMatrix::<f64, 18, 18>::zeros();
+    for (a, b) in pairs {
+        let ra = a.rotation.to_rotation_matrix().into_inner();
+        let rb = b.rotation.to_rotation_matrix().into_inner();
+        let mut k = SMatrix::<f64, 9, 18>::zeros();
+        // Column-major vec: vec(R_A R_X) = (I (x) R_A) vec(R_X); vec(R_Z R_B) = (R_B^T (x) I) vec(R_Z).
+        for col in 0..3 {
+            k.fixed_view_mut::<3, 3>(3 * col, 3 * col).copy_from(&ra);
+            for blk in 0..3 {
+                let w = rb[(blk, col)]; // (R_B^T)[(col, blk)]
+                let mut block = k.fixed_view_mut::<3, 3>(3 * col, 9 + 3 * blk);
+                block -= Matrix3::identity() * w;
+            }
+        }
+        ktk += k.transpose() * k;
+    }
+    let eig = ktk.symmetric_eigen();
+    let (min_index, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|x, y| x.1.total_cmp(y.1))?;
+    let v = eig.eigenvectors.column(min_index);
+    let rx_raw = Matrix3::from_column_slice(v.rows(0, 9).as_slice());
+    let rz_raw = Matrix3::from_column_slice(v.rows(9, 9).as_slice());
+    let det = rx_raw.determinant();
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let scale = det.signum() * det.abs().cbrt();
+    let rx = crate::geometry::transform::nearest_rotation(&(rx_raw / scale));
+    let rz = crate::geometry::transform::nearest_rotation(&(rz_raw / scale));
+    let mut ata = Matrix6::zeros();
+    let mut atb = Vector6::zeros();
+    for (a, b) in pairs {
+        let ra = a.rotation.to_rotation_matrix().into_inner();
+        let mut m = SMatrix::<f64, 3, 6>::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&ra);
+        m.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-Matrix3::identity()));
+        let rhs = rz * b.translation.vector - a.translation.vector;
+        ata += m.transpose() * m;
+        atb += m.transpose() * rhs;
+    }
+    let t = ata.try_inverse()? * atb;
+    let iso = |r: &Rotation3<f64>, t: Vector3<f64>| {
+        Isometry3::from_parts(
+            Translation3::from(t),
+            UnitQuaternion::from_rotation_matrix(r),
+        )
+    };
+    Some((
+        iso(&rx, t.fixed_rows::<3>(0).into_owned()),
+        iso(&rz, t.fixed_rows::<3>(3).into_owned()),
+    ))
+}
+
 /// `exp` of a twist `[w; v]` as a rigid transform (rotation vector `w`, translation `v`; the
 /// first-order coupling is left out: it only changes the parameterisation, not the optimum).
 fn exp_twist(d: &Vector6<f64>) -> Isometry3<f64> {
