@@ -2,6 +2,7 @@
 //! and a `run` function.
 
 pub mod calib;
+pub mod calibrate;
 pub mod dataset;
 pub mod detect;
 pub mod experiment;
@@ -25,6 +26,9 @@ pub enum Command {
     /// camera_info, Middlebury calib.txt).
     #[command(subcommand)]
     Calib(calib::CalibCommand),
+    /// Calibration that reports how good it is: hand-eye (stereo rig from chessboards: later).
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
     /// Render a ground-truth stereo scene: left.png, right.png, rig.toml, truth.json.
     Render(render::RenderArgs),
     /// SURF-style features inside regions of interest, matched under the epipolar constraint
@@ -49,6 +53,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calib(c) => calib::run(c),
+        Command::Calibrate(c) => calibrate::run(c),
         Command::Render(a) => render::run(a),
         Command::Experiment(c) => experiment::run(c),
         Command::Dataset(c) => dataset::run(c),

@@ -1,0 +1,174 @@
+//! `stereograsp calibrate hand-eye` end to end: a pose file made from the UR5e model's forward
+//! kinematics (joint angles) and the camera's view of a fixed target, with the noise on
+//! the camera poses; the written calibration must hold the true transform within its own
+//! reported standard deviations. Also the refusals: too few poses, rotations about one axis.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde_json::json;
+use stereograsp::robot::urdf;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn flange_from_camera() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.04, -0.06, 0.05),
+        UnitQuaternion::from_euler_angles(0.05, -0.1, 1.57),
+    )
+}
+
+fn base_from_target() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.5, 0.2, 0.0),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3),
+    )
+}
+
+fn pose_json(t: &Isometry3<f64>) -> serde_json::Value {
+    let v = t.translation.vector;
+    let q = t.rotation.coords;
+    json!({"translation": [v.x, v.y, v.z], "quaternion_xyzw": [q.x, q.y, q.z, q.w]})
+}
+
+/// Joint configurations around a pose looking down at the table, and the camera's target pose
+/// at each (with noise).
+fn pose_file(n: usize, seed: u64, one_axis: bool) -> serde_json::Value {
+    let chain = urdf::read(&root().join("robot/ur5e/ur5e.urdf"))
+        .unwrap()
+        .chain("base_link", "tool0")
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let rot = Normal::new(0.0, 2e-3).unwrap();
+    let trans = Normal::new(0.0, 2e-3).unwrap();
+    let mut poses = Vec::new();
+    for k in 0..n {
+        let mut q = vec![0.3, -1.6, 1.8, -1.8, -1.57, 0.0];
+        if one_axis {
+            q[5] = 0.4 * k as f64; // only the last wrist joint turns
+        } else {
+            for v in q.iter_mut() {
+                *v += rng.gen_range(-0.35..0.35);
+            }
+        }
+        let base_from_flange = chain.fk(&q).unwrap();
+        let camera_from_target =
+            flange_from_camera().inverse() * base_from_flange.inverse() * base_from_target();
+        let noisy = camera_from_target
+            * Isometry3::from_parts(
+                Translation3::new(
+                    trans.sample(&mut rng),
+                    trans.sample(&mut rng),
+                    trans.sample(&mut rng),
+                ),
+                UnitQuaternion::from_scaled_axis(Vector3::new(
+                    rot.sample(&mut rng),
+                    rot.sample(&mut rng),
+                    rot.sample(&mut rng),
+                )),
+            );
+        poses.push(json!({"robot": {"joints": q}, "camera_from_target": pose_json(&noisy)}));
+    }
+    json!({"units": "m", "setup": "eye_in_hand", "robot_poses_are": "base_from_flange", "poses": poses})
+}
+
+fn run(dir: &std::path::Path, file: &serde_json::Value) -> (std::process::Output, PathBuf) {
+    let poses = dir.join("robot poses.json");
+    std::fs::write(&poses, serde_json::to_string_pretty(file).unwrap()).unwrap();
+    let out = dir.join("hand eye.toml");
+    let output = Command::new(env!("CARGO_BIN_EXE_stereograsp"))
+        .args([
+            "calibrate",
+            "hand-eye",
+            "--base",
+            "base_link",
+            "--tip",
+            "tool0",
+        ])
+        .arg("--urdf")
+        .arg(root().join("robot/ur5e/ur5e.urdf"))
+        .arg("--poses")
+        .arg(&poses)
+        .arg("--out")
+        .arg(&out)
+        .arg("--report")
+        .arg(dir.join("report.json"))
+        .output()
+        .unwrap();
+    (output, out)
+}
+
+#[test]
+fn hand_eye_from_joint_angles_recovers_the_camera_within_its_sigmas() {
+    let dir = tempfile::tempdir().unwrap();
+    let (output, out) = run(dir.path(), &pose_file(15, 5, false));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let text = std::fs::read_to_string(&out).unwrap();
+    let value: toml::Value = toml::from_str(&text).unwrap();
+    assert_eq!(value["x_is"].as_str(), Some("flange_from_camera"));
+    let get = |v: &toml::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_float().unwrap())
+            .collect()
+    };
+    let t = get(&value["x"]["translation_m"]);
+    let q = get(&value["x"]["quaternion_xyzw"]);
+    let x = Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2])),
+    );
+    let truth = flange_from_camera();
+    let rot_err = (truth.inverse() * x).rotation.angle();
+    let trans_err = (x.translation.vector - truth.translation.vector).norm();
+    let quality = &value["quality"];
+    let norm = |v: Vec<f64>| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let sigma_rot = norm(get(&quality["sigma_rotation_mrad"])) * 1e-3;
+    let sigma_trans = norm(get(&quality["sigma_translation_mm"])) * 1e-3;
+    // The error is one draw from about the reported distribution: within 3 sigma (norms).
+    assert!(
+        rot_err < 3.0 * sigma_rot,
+        "{rot_err} rad vs sigma {sigma_rot}\n{text}"
+    );
+    assert!(
+        trans_err < 3.0 * sigma_trans,
+        "{trans_err} m vs sigma {sigma_trans}\n{text}"
+    );
+    assert!(quality["leave_one_out_translation_mm"].as_float().is_some());
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["residuals"].as_array().unwrap().len(), 15);
+    assert_eq!(report["closed_form"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn degenerate_pose_sets_are_refused_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let (output, out) = run(dir.path(), &pose_file(6, 1, true));
+    assert!(!output.status.success());
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        err.contains("rotation axes") && err.contains("span only"),
+        "{err}"
+    );
+    assert!(
+        !out.exists(),
+        "nothing is written for a refused calibration"
+    );
+
+    let (output, _) = run(dir.path(), &pose_file(2, 1, false));
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(err.contains("2 poses given; at least 3"), "{err}");
+}
