@@ -114,10 +114,7 @@ pub type ForwardKinematics<'a> = &'a dyn Fn(&[f64]) -> Result<Isometry3<f64>, St
 
 /// Reads a pose file; `fk(joints)` gives `base_from_flange` (metres) for joint-angle poses, or an
 /// error message (no robot model given, wrong joint count, ...).
-pub fn read(
-    path: &Path,
-    fk: ForwardKinematics,
-) -> Result<HandEyePoses, PoseFileError> {
+pub fn read(path: &Path, fk: ForwardKinematics) -> Result<HandEyePoses, PoseFileError> {
     let text = std::fs::read_to_string(path).map_err(|reason| PoseFileError::Read {
         path: path.to_path_buf(),
         reason,

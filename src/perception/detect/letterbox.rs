@@ -88,8 +88,9 @@ impl Letterbox {
 
 /// Resizes `image` to `w x h` by area averaging: output pixel `(x, y)` is the mean of the image
 /// over `[x * sx, (x + 1) * sx] x [y * sy, (y + 1) * sy]` (pixel-coverage weights, as OpenCV's
-/// INTER_AREA), with `sx = W / w`, `sy = H / h`. Up-scaling (a factor below 1) degenerates to
-/// nearest-neighbour sampling of the covering pixel. Returns interleaved RGB `f32` (0-255).
+/// INTER_AREA), with `sx = W / w`, `sy = H / h`. Up-scaling (a small crop into a larger input)
+/// interpolates bilinearly between the two nearest source pixels per axis instead. Returns
+/// interleaved RGB `f32` (0-255).
 pub fn area_resize(image: &RgbImage, w: u32, h: u32) -> Vec<f32> {
     let (src_w, src_h) = (image.width() as usize, image.height() as usize);
     let (w, h) = (w as usize, h as usize);
@@ -134,8 +135,15 @@ fn area_taps(n_in: usize, n_out: usize) -> Vec<Vec<(usize, f32)>> {
     (0..n_out)
         .map(|k| {
             if ratio <= 1.0 {
-                let i = (((k as f64 + 0.5) * ratio) as usize).min(n_in - 1);
-                return vec![(i, 1.0)];
+                // Bilinear: the output pixel centre in source pixel coordinates.
+                let p = ((k as f64 + 0.5) * ratio - 0.5).clamp(0.0, (n_in - 1) as f64);
+                let i = p.floor() as usize;
+                let f = (p - i as f64) as f32;
+                return if f > 0.0 && i + 1 < n_in {
+                    vec![(i, 1.0 - f), (i + 1, f)]
+                } else {
+                    vec![(i, 1.0)]
+                };
             }
             let (lo, hi) = (k as f64 * ratio, ((k + 1) as f64 * ratio).min(n_in as f64));
             let mut taps = Vec::new();
@@ -187,12 +195,31 @@ mod tests {
 
     #[test]
     fn fractional_ratio_weights_sum_to_one() {
-        for (n_in, n_out) in [(1280, 320), (720, 180), (1000, 333), (7, 3)] {
+        for (n_in, n_out) in [
+            (1280, 320),
+            (720, 180),
+            (1000, 333),
+            (7, 3),
+            (100, 320),
+            (3, 7),
+        ] {
             for taps in area_taps(n_in, n_out) {
                 let sum: f32 = taps.iter().map(|t| t.1).sum();
                 assert!((sum - 1.0).abs() < 1e-5, "{n_in}->{n_out}: {taps:?}");
             }
         }
+    }
+
+    #[test]
+    fn up_scaling_interpolates_linearly() {
+        // 2 -> 4 pixels: a ramp stays a ramp between the two source pixel centres.
+        let mut image = RgbImage::new(2, 1);
+        image.put_pixel(0, 0, image::Rgb([0, 0, 0]));
+        image.put_pixel(1, 0, image::Rgb([200, 0, 0]));
+        let out = area_resize(&image, 4, 1);
+        let reds: Vec<f32> = out.chunks(3).map(|p| p[0]).collect();
+        // Source positions -0.25 (clamped to 0), 0.25, 0.75, 1.25 (clamped to 1).
+        assert_eq!(reds, vec![0.0, 50.0, 150.0, 200.0]);
     }
 
     #[test]
