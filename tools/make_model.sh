@@ -2,21 +2,23 @@
 # `make model`: the shipped detector from nothing, offline after the pip install.
 #   1. a virtual environment with the pinned Ultralytics (tools/train-requirements.txt);
 #   2. the synthetic training set (`stereograsp dataset synth`), unless it is already there;
-#   3. training (tools/train_detector.py; resumable: rerun after an interruption);
+#   3. training in two stages, as the shipped model was made (models/README.md):
+#      stage 1 at 320 px from random weights (a 30-epoch schedule, stopped after epoch 16),
+#      stage 2 at 480 px from stage 1's best weights (16 epochs), exported at 288 x 480;
+#      each stage is resumable: rerun after an interruption;
 #   4. the held-out evaluation on 300 freshly rendered tabletop scenes.
-# Settings (environment): SEED, SCENES, EPOCHS, IMGSZ, MODEL_OUT.
+# Settings (environment): SEED, SCENES, MODEL_OUT.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 BIN="${BIN:-target/release/stereograsp}"
 SEED="${SEED:-1}"
 SCENES="${SCENES:-650}"
-EPOCHS="${EPOCHS:-30}"
-IMGSZ="${IMGSZ:-320}"
 MODEL_OUT="${MODEL_OUT:-models/shapes_yolov8n.onnx}"
 VENV=.deps/train-venv
 DATA="out/dataset/synth_s${SEED}_n${SCENES}"
-RUN="out/train/shapes_v8n_s${SEED}"
+RUN1="out/train/shapes_v8n_s${SEED}"
+RUN2="out/train/shapes_v8n_s${SEED}_480"
 
 if [ ! -x "$VENV/bin/python" ] || ! cmp -s tools/train-requirements.txt "$VENV/requirements.txt"; then
     echo "model: creating $VENV (pinned Ultralytics, CPU training)"
@@ -27,8 +29,13 @@ fi
 if [ ! -f "$DATA/data.yaml" ]; then
     "$BIN" dataset synth --out "$DATA" --n "$SCENES" --seed "$SEED" --val-every 13
 fi
-"$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs "$EPOCHS" \
-    --imgsz "$IMGSZ" --run "$RUN" --out "$MODEL_OUT"
+"$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs 30 \
+    --stop-after-epoch 16 --imgsz 320 --export-hw 192x320 --run "$RUN1" \
+    --out "out/train/stage1_yolov8n_320.onnx"
+"$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs 16 --imgsz 480 \
+    --export-hw 288x480 --init "$RUN1/weights/best.pt" --run "$RUN2" --out "$MODEL_OUT"
 mkdir -p out/experiments
+"$BIN" experiment detect --scenes 100 --seed 6000000 --model "$MODEL_OUT" \
+    --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md
 "$BIN" experiment detect --scenes 300 --seed 7000000 --model "$MODEL_OUT" \
     --json out/experiments/detect.json --markdown out/experiments/detect.md

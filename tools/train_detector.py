@@ -15,7 +15,8 @@ checks it, checks the output layout, and writes the class names into the ONNX me
 as Ultralytics does).
 
 `--init W` starts from weights W of an earlier run (a fresh schedule over --epochs), e.g. to
-continue a run that was stopped early.
+continue at a higher resolution; `--stop-after-epoch N` ends a run after epoch N of its
+--epochs schedule (the shipped model's first stage was stopped that way).
 
 Example (models/README.md records the exact commands of the shipped model):
   .deps/train-venv/bin/python tools/train_detector.py --data out/dataset/synth_s1_n650/data.yaml \
@@ -47,6 +48,8 @@ def parse_args():
     p.add_argument("--out", required=True, help="where to write the ONNX model")
     p.add_argument("--export-only", action="store_true", help="export the run's best.pt, do not train")
     p.add_argument("--init", help="start from these weights (a .pt of an earlier run of ours; nothing is downloaded)")
+    p.add_argument("--stop-after-epoch", type=int, default=0,
+                   help="end training after this epoch although the schedule runs to --epochs (0: run it all)")
     return p.parse_args()
 
 
@@ -65,6 +68,12 @@ def train(args, run):
         YOLO(str(last)).train(resume=True)
     else:
         model = YOLO(args.model)
+        if args.stop_after_epoch > 0:
+            def stop_early(trainer):
+                if trainer.epoch + 1 >= args.stop_after_epoch:
+                    trainer.stop = True
+
+            model.add_callback("on_fit_epoch_end", stop_early)
         model.train(
             data=str(Path(args.data).resolve()),
             epochs=args.epochs,
