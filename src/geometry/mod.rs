@@ -1,6 +1,7 @@
 //! Layer 1: geometry. Cameras, distortion, stereo rigs, epipolar geometry, rectification,
 //! triangulation and rigid transforms. Pure math on nalgebra: no I/O, no images, no robot.
 
+pub mod calibration;
 pub mod camera;
 pub mod distortion;
 pub mod epipolar;
