@@ -12,7 +12,7 @@ use std::path::PathBuf;
 
 use nalgebra::Point2;
 use stereograsp::geometry::calibration::{
-    calibrate_camera, calibrate_stereo, BoardView, CalibrationConfig,
+    calibrate_camera, calibrate_stereo_checked, BoardView, CalibrationConfig,
 };
 use stereograsp::geometry::ImageSize;
 
@@ -93,9 +93,23 @@ fn left_camera_matches_opencvs_shipped_calibration() {
 }
 
 #[test]
+fn all_thirteen_pairs_can_be_kept() {
+    let (left, right) = views();
+    let config = CalibrationConfig {
+        reject_outlier_views: false,
+        ..CalibrationConfig::default()
+    };
+    let cal = calibrate_stereo_checked(&left, &right, ImageSize::new(640, 480), &config).unwrap();
+    assert!(cal.rejected_views.is_empty());
+    assert_eq!(cal.per_view_rms_px.len(), 13);
+    assert!(cal.rms_left_px < 0.45 && cal.rms_right_px < 0.5, "{cal:?}");
+    assert!((cal.rig.left.fx_px / 535.9157 - 1.0).abs() < 0.01);
+}
+
+#[test]
 fn stereo_rig_from_the_thirteen_pairs() {
     let (left, right) = views();
-    let cal = calibrate_stereo(
+    let cal = calibrate_stereo_checked(
         &left,
         &right,
         ImageSize::new(640, 480),
@@ -104,16 +118,23 @@ fn stereo_rig_from_the_thirteen_pairs() {
     .unwrap();
     let t = cal.rig.right_from_left.translation.vector;
     println!(
-        "rms left {:.4} right {:.4} all {:.4} px; baseline {:.4} m, t {:?}, convergence {:.3} deg; sigma extrinsics {:?}; {} iterations",
+        "epipolar {:.4} px, rejected {:?}, coverage {:?}, spread {:.1} deg, warnings {:?}\nrms left {:.4} right {:.4} all {:.4} px; baseline {:.4} m, t {:?}, convergence {:.3} deg; sigma extrinsics {:?}; {} iterations",
+        cal.epipolar_rms_px, cal.rejected_views, cal.coverage, cal.board_orientation_spread_deg, cal.warnings,
         cal.rms_left_px, cal.rms_right_px, cal.rms_px, cal.rig.baseline_m(), t, cal.rig.convergence_deg(), cal.sigmas_extrinsics, cal.iterations
     );
-    // Both cameras' mono RMS is about 0.4 px; the joint solution adds only 6 extrinsic
-    // parameters to explain both, so it cannot be much worse.
-    assert!(cal.rms_left_px < 0.45 && cal.rms_right_px < 0.5, "{cal:?}");
     // The sample's rig: cameras side by side, the right one about 8 cm along +x of the left.
     assert!(
         t.x < -0.07 && t.x > -0.10 && t.y.abs() < 0.01 && t.z.abs() < 0.01,
         "{t:?}"
     );
     assert!(cal.rig.convergence_deg() < 3.0);
+    // Pair 2 (left02/right02) is an outlier: 1.23 px against a median of 0.30 px. OpenCV's own
+    // left_intrinsics.yml shows it too (1.18 px for left02, the others 0.16-0.38 px). Left out,
+    // the rest fits at about 0.3 px.
+    let rejected: Vec<usize> = cal.rejected_views.iter().map(|r| r.0).collect();
+    assert_eq!(rejected, vec![1], "{:?}", cal.rejected_views);
+    assert!(cal.rms_px < 0.35, "{}", cal.rms_px);
+    // Corner pairs of a consistent rig lie on each other's epipolar lines to about the corner
+    // noise (the reprojection RMS per axis is about 0.3 px).
+    assert!(cal.epipolar_rms_px < 0.5, "{}", cal.epipolar_rms_px);
 }

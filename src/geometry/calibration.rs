@@ -34,6 +34,9 @@ pub struct CalibrationConfig {
     pub tolerance: f64,
     /// Estimate k3 (else fixed at 0).
     pub estimate_k3: bool,
+    /// [`calibrate_stereo_checked`]: leave out views whose RMS exceeds three times the median
+    /// view's (and 1 px), and solve again.
+    pub reject_outlier_views: bool,
 }
 
 impl Default for CalibrationConfig {
@@ -42,6 +45,7 @@ impl Default for CalibrationConfig {
             max_iterations: 100,
             tolerance: 1e-12,
             estimate_k3: true,
+            reject_outlier_views: true,
         }
     }
 }
@@ -518,7 +522,132 @@ pub struct StereoCalibration {
     pub sigmas_left: [f64; 9],
     pub sigmas_right: [f64; 9],
     pub sigmas_extrinsics: [f64; 6],
+    /// RMS of the symmetric epipolar distance of the corner pairs (undistorted, px) under the
+    /// calibrated rig's fundamental matrix: how well the rig model explains the pairs.
+    pub epipolar_rms_px: f64,
     pub iterations: usize,
+    /// Views left out as outliers, with why (their RMS against the others').
+    pub rejected_views: Vec<(usize, String)>,
+    /// Share of an 8 x 6 grid of image cells holding a corner, left and right: low coverage
+    /// leaves the distortion at the image border unconstrained.
+    pub coverage: [f64; 2],
+    /// Largest angle between two board orientations (deg): similar poses leave the focal
+    /// length and the distortion entangled.
+    pub board_orientation_spread_deg: f64,
+    pub warnings: Vec<String>,
+}
+
+/// Share of the cells of an `nx x ny` grid over the image that hold at least one point.
+pub fn coverage(views: &[BoardView], size: ImageSize, nx: usize, ny: usize) -> f64 {
+    let mut cells = vec![false; nx * ny];
+    for v in views {
+        for p in &v.image_px {
+            let cx = ((p.x + 0.5) / size.width_px as f64 * nx as f64).floor();
+            let cy = ((p.y + 0.5) / size.height_px as f64 * ny as f64).floor();
+            if cx >= 0.0 && cy >= 0.0 && (cx as usize) < nx && (cy as usize) < ny {
+                cells[cy as usize * nx + cx as usize] = true;
+            }
+        }
+    }
+    cells.iter().filter(|c| **c).count() as f64 / cells.len().max(1) as f64
+}
+
+/// Calibrates a stereo rig and checks it: a first joint solution; views whose RMS exceeds
+/// three times the median view's (and 1 px) are left out and the rig solved again; then the
+/// epipolar error, coverage and pose-diversity figures, with warnings.
+pub fn calibrate_stereo_checked(
+    left: &[BoardView],
+    right: &[BoardView],
+    size: ImageSize,
+    config: &CalibrationConfig,
+) -> Result<StereoCalibration, CalibrationError> {
+    let first = calibrate_stereo(left, right, size, config)?;
+    let mut worst: Vec<f64> = first
+        .per_view_rms_px
+        .iter()
+        .map(|v| v[0].max(v[1]))
+        .collect();
+    let per_view = worst.clone();
+    worst.sort_by(f64::total_cmp);
+    let median = worst[worst.len() / 2];
+    let limit = (3.0 * median).max(1.0);
+    let rejected: Vec<(usize, String)> = per_view
+        .iter()
+        .enumerate()
+        .filter(|(_, &r)| config.reject_outlier_views && r > limit)
+        .map(|(k, &r)| {
+            (
+                k,
+                format!("RMS {r:.2} px, above 3x the median view's {median:.2} px (and 1 px)"),
+            )
+        })
+        .collect();
+    let mut cal = if rejected.is_empty() || left.len() - rejected.len() < 3 {
+        first
+    } else {
+        let keep = |k: &usize| !rejected.iter().any(|(r, _)| r == k);
+        let l: Vec<BoardView> = (0..left.len())
+            .filter(keep)
+            .map(|k| left[k].clone())
+            .collect();
+        let r: Vec<BoardView> = (0..right.len())
+            .filter(keep)
+            .map(|k| right[k].clone())
+            .collect();
+        calibrate_stereo(&l, &r, size, config)?
+    };
+    cal.rejected_views = rejected;
+    // Epipolar error of the corner pairs that are kept.
+    let f = cal.rig.fundamental();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (k, (l, r)) in left.iter().zip(right).enumerate() {
+        if cal.rejected_views.iter().any(|(v, _)| *v == k) {
+            continue;
+        }
+        for (pl, pr) in l.image_px.iter().zip(&r.image_px) {
+            if let (Some(ul), Some(ur)) = (
+                cal.rig.left.undistort_pixel(pl),
+                cal.rig.right.undistort_pixel(pr),
+            ) {
+                let d = super::epipolar::symmetric_epipolar_distance_px(&f, &ul, &ur);
+                sum += d * d;
+                n += 1;
+            }
+        }
+    }
+    cal.epipolar_rms_px = if n > 0 { (sum / n as f64).sqrt() } else { 0.0 };
+    cal.coverage = [coverage(left, size, 8, 6), coverage(right, size, 8, 6)];
+    let normals: Vec<Vector3<f64>> = cal
+        .left_from_board
+        .iter()
+        .map(|p| p.rotation * Vector3::z())
+        .collect();
+    let mut spread = 0.0f64;
+    for (i, a) in normals.iter().enumerate() {
+        for b in &normals[i + 1..] {
+            spread = spread.max(a.angle(b).to_degrees());
+        }
+    }
+    cal.board_orientation_spread_deg = spread;
+    if cal.coverage.iter().any(|c| *c < 0.6) {
+        cal.warnings.push(format!(
+            "the corners cover only {:.0} % (left) and {:.0} % (right) of the image: add views with the board near the corners and edges",
+            cal.coverage[0] * 100.0,
+            cal.coverage[1] * 100.0
+        ));
+    }
+    if spread < 20.0 {
+        cal.warnings.push(format!(
+            "the board orientations differ by at most {spread:.1} deg: tilt the board more (30 deg or more) between views"
+        ));
+    }
+    if !cal.rejected_views.is_empty() {
+        cal.warnings.push(format!(
+            "{} views were left out as outliers",
+            cal.rejected_views.len()
+        ));
+    }
+    Ok(cal)
 }
 
 /// Calibrates a stereo rig from views of a planar target seen by both cameras at once:
@@ -610,7 +739,12 @@ pub fn calibrate_stereo(
         sigmas_left: copy9(&sig[0..9]),
         sigmas_right: copy9(&sig[9..18]),
         sigmas_extrinsics,
+        epipolar_rms_px: 0.0,
         iterations,
+        rejected_views: Vec::new(),
+        coverage: [0.0; 2],
+        board_orientation_spread_deg: 0.0,
+        warnings: Vec::new(),
     })
 }
 
