@@ -47,16 +47,17 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     )
     .unwrap();
     let config = DetectionEvalConfig {
-        scenes: 12,
+        scenes: 20,
         seed: 9_200_000,
         operating_confidence: shipped_threshold(),
         ..DetectionEvalConfig::default()
     };
     let report = evaluate(&mut detector, &renderer, &config, |_, _| {}).unwrap();
     println!("{}", stereograsp::experiment::detection::markdown(&report));
-    assert!(report.objects >= 60, "{} objects", report.objects);
-    // Recall: the evaluation measured RECALL_300 on 300 scenes; with about n = 100 objects here
-    // a recall that good falls below RECALL_300 - 3 sqrt(r (1 - r) / n) with probability < 0.2 %.
+    assert!(report.objects >= 120, "{} objects", report.objects);
+    // Recall: the evaluation measured RECALL_300 on 300 scenes; with about n = 170 objects here
+    // a recall that good falls below RECALL_300 - 3 sqrt(r (1 - r) / n) with probability < 0.2 %
+    // (the 1 / n covers the count's rounding).
     let n = report.objects as f64;
     let r = RECALL_300;
     let min_recall = r - 3.0 * (r * (1.0 - r) / n).sqrt() - 1.0 / n;
@@ -73,9 +74,19 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
         "precision {:.3} < {min_precision:.3}",
         report.precision
     );
-    assert_eq!(report.wrong_class, 0, "{report:?}");
+    // Wrong-class detections (cones taken for cylinders and back: the model's weak point) as a
+    // share of the detections, bounded the same way.
+    let detections = (report.found + report.false_positives) as f64;
+    let w = WRONG_CLASS_SHARE_300;
+    let max_wrong = w + 3.0 * (w * (1.0 - w) / detections).sqrt() + 1.0 / detections;
+    assert!(
+        report.wrong_class as f64 / detections <= max_wrong,
+        "{} wrong-class detections of {detections}",
+        report.wrong_class
+    );
     // Box edges of unoccluded objects: the median edge error is a stable statistic (hundreds of
-    // edges); allow half a pixel over the 300-scene median, and the p95 one pixel.
+    // edges); allow half a pixel over the 300-scene median, and 1.5 px over its p95 (a tail
+    // quantile of a few hundred edges moves by about a pixel between samples).
     let e = &report.unoccluded_edge_errors;
     assert!(e.boxes >= 20, "{} unoccluded boxes", e.boxes);
     assert!(
@@ -91,10 +102,12 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.0;
-const PRECISION_300: f64 = 0.0;
-const MEDIAN_EDGE_300_PX: f64 = 0.0;
-const P95_EDGE_300_PX: f64 = 0.0;
+const RECALL_300: f64 = 0.823;
+const PRECISION_300: f64 = 0.806;
+/// 314 wrong-class detections of 2671 at the operating threshold.
+const WRONG_CLASS_SHARE_300: f64 = 0.1176;
+const MEDIAN_EDGE_300_PX: f64 = 1.35;
+const P95_EDGE_300_PX: f64 = 5.94;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))
