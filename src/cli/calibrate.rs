@@ -1,6 +1,6 @@
 //! `stereograsp calibrate ...`: calibration that reports how good it is. Hand-eye so far.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
@@ -202,7 +202,7 @@ fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
         args.poses.display(),
         toml::to_string(&out)?
     );
-    write_file(&args.out, &text)?;
+    super::write_file(&args.out, &text)?;
     let q = &out.quality;
     println!(
         "{x_is}: t = [{:.4}, {:.4}, {:.4}] m, q_xyzw = [{:.5}, {:.5}, {:.5}, {:.5}]",
@@ -257,16 +257,8 @@ fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
                 .map(|&m| (m, solve_ax_xb(&all_motions, m).as_ref().map(PoseOut::from)))
                 .collect(),
         };
-        write_file(path, &serde_json::to_string_pretty(&report)?)?;
+        super::write_file(path, &serde_json::to_string_pretty(&report)?)?;
         println!("wrote {}", path.display());
     }
     Ok(())
-}
-
-fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating folder {}", dir.display()))?;
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }

@@ -41,7 +41,7 @@ pub struct ComposeArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Output image size WxH.
-    #[arg(long, default_value = "1280x720", value_parser = parse_size)]
+    #[arg(long, default_value = "1280x720", value_parser = super::parse_size)]
     pub size: [u32; 2],
     /// Most objects per image.
     #[arg(long, default_value_t = 4)]
@@ -49,15 +49,6 @@ pub struct ComposeArgs {
     /// Every n-th image goes to the validation split (0: none).
     #[arg(long, default_value_t = 10)]
     pub val_every: u32,
-}
-
-fn parse_size(s: &str) -> Result<[u32; 2], String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
-    let w: u32 = w.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
-    let h: u32 = h.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
-    Ok([w, h])
 }
 
 /// Render a YOLO-format data set: both views of each scene as images, one label file per image

@@ -263,7 +263,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
                 height_px: image.height(),
                 detections: &found,
             };
-            write_json(&args.json, &serde_json::to_string_pretty(&out)?)?;
+            super::write_file(&args.json, &serde_json::to_string_pretty(&out)?)?;
             print_detections("", &found, ms);
             println!("wrote {}", args.json.display());
             if let Some(path) = &args.overlay {
@@ -310,7 +310,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
                 pairs: &pairing.pairs,
                 unpaired: &pairing.unpaired,
             };
-            write_json(&args.json, &serde_json::to_string_pretty(&out)?)?;
+            super::write_file(&args.json, &serde_json::to_string_pretty(&out)?)?;
             print_detections("left: ", &found_left, ms_left);
             print_detections("right: ", &found_right, ms_right);
             println!(
@@ -427,19 +427,8 @@ fn pair_overlay(
     out
 }
 
-fn write_json(path: &Path, text: &str) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating folder {}", dir.display()))?;
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
-}
-
 fn save_png(image: &RgbImage, path: &Path) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating folder {}", dir.display()))?;
-    }
+    super::create_parent(path)?;
     image
         .save(path)
         .with_context(|| format!("writing {}", path.display()))?;

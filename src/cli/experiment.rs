@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use stereograsp::experiment::rig_model;
@@ -122,10 +121,10 @@ fn run_rig_model(args: RigModelArgs) -> anyhow::Result<()> {
     let report = rig_model::run(&config, &rigs)?;
     let table = rig_model::markdown_table(&report);
     print!("{table}");
-    write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
+    super::write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
     println!("wrote {}", args.json.display());
     if let Some(md) = &args.markdown {
-        write_file(md, &table)?;
+        super::write_file(md, &table)?;
         println!("wrote {}", md.display());
     }
     Ok(())
@@ -163,19 +162,11 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let table = markdown(&report);
     print!("{table}");
-    write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
+    super::write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
     println!("wrote {}", args.json.display());
     if let Some(md) = &args.markdown {
-        write_file(md, &table)?;
+        super::write_file(md, &table)?;
         println!("wrote {}", md.display());
     }
     Ok(())
-}
-
-fn write_file(path: &PathBuf, text: &str) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating folder {}", dir.display()))?;
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }

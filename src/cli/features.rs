@@ -1,7 +1,7 @@
 //! `stereograsp features`: SURF-style keypoints inside regions of interest, stereo matches
 //! (epipolar-constrained or brute force) refined to sub-pixel, as JSON, and an overlay image.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
@@ -80,6 +80,11 @@ pub struct FeaturesArgs {
     pub overlay: Option<PathBuf>,
 }
 
+fn parse_size(s: &str) -> Result<stereograsp::geometry::ImageSize, String> {
+    let [w, h] = super::parse_size(s)?;
+    Ok(stereograsp::geometry::ImageSize::new(w, h))
+}
+
 fn parse_roi(s: &str) -> Result<PixelRect, String> {
     let v: Vec<i64> = s
         .split(',')
@@ -94,15 +99,6 @@ fn parse_roi(s: &str) -> Result<PixelRect, String> {
         [_, _, _, _] => Err(format!("`{s}`: width and height must be positive")),
         _ => Err(format!("`{s}`: expected x,y,w,h")),
     }
-}
-
-fn parse_size(s: &str) -> Result<stereograsp::geometry::ImageSize, String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
-    let w: u32 = w.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
-    let h: u32 = h.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
-    Ok(stereograsp::geometry::ImageSize::new(w, h))
 }
 
 pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
@@ -157,7 +153,7 @@ pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
     };
     let result = stereo_features(&left, &right, &rig, &args.roi, &args.roi_right, &config)
         .context("rectifying the rig for epipolar matching")?;
-    write_file(&args.json, &serde_json::to_string_pretty(&result)?)?;
+    super::write_file(&args.json, &serde_json::to_string_pretty(&result)?)?;
     println!(
         "{} + {} keypoints, {} descriptor matches, {} refined matches ({:?}); detect {:.1} ms, match {:.1} ms, refine {:.1} ms",
         result.keypoints_left.len(),
@@ -175,24 +171,13 @@ pub fn run(args: FeaturesArgs) -> anyhow::Result<()> {
     println!("wrote {}", args.json.display());
     if let Some(path) = &args.overlay {
         let overlay = draw_overlay(&left_dyn.to_rgb8(), &right_dyn.to_rgb8(), &rig, &result);
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("creating folder {}", dir.display()))?;
-        }
+        super::create_parent(path)?;
         overlay
             .save(path)
             .with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
     Ok(())
-}
-
-fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating folder {}", dir.display()))?;
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// The two images side by side with regions (blue), keypoints (grey), matches (green lines from

@@ -10,6 +10,9 @@ pub mod features;
 pub mod render;
 pub mod robot;
 
+use std::path::Path;
+
+use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 /// Stereo grasping controller for mobile manipulators (and the USV's stereo ranging core).
@@ -63,4 +66,29 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(a) => robot::run_plan(a),
         Command::Features(a) => features::run(a),
     }
+}
+
+/// Creates the folder a file will be written into (nothing for a bare file name).
+pub fn create_parent(path: &Path) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating folder {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// Writes a text file, creating its folder.
+pub fn write_file(path: &Path, text: &str) -> anyhow::Result<()> {
+    create_parent(path)?;
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// `WIDTHxHEIGHT` as `[width, height]`.
+pub fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT"))?;
+    let w: u32 = w.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
+    let h: u32 = h.trim().parse().map_err(|e| format!("`{s}`: {e}"))?;
+    Ok([w, h])
 }
