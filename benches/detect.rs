@@ -10,9 +10,6 @@
 //! * `pairing`: left-right pairing of the detections of a rendered pair.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
-use std::time::Instant;
-
 use image::RgbImage;
 use serde_json::json;
 use stereograsp::perception::detect::onnx::{OnnxConfig, YoloDetector};
@@ -23,21 +20,8 @@ use stereograsp::perception::detect::{
 use stereograsp::sim::config::SceneConfig;
 use stereograsp::sim::render::render_scene;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..reps)
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
-}
+mod common;
+use common::{median_ms, root};
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");

@@ -11,9 +11,6 @@
 //!   Middlebury Aloe, before and after sub-pixel refinement.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::PathBuf;
-use std::time::Instant;
-
 use serde_json::json;
 use stereograsp::experiment::features::{
     count, disparity_truth, evaluate_rendered, ideal_rectified_rig, MatchCounts,
@@ -29,21 +26,8 @@ use stereograsp::perception::image::{load_gray, DisparityMap, GrayImage};
 use stereograsp::sim::config::SceneConfig;
 use stereograsp::sim::render::{render_scene, RenderedScene};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..reps)
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
-}
+mod common;
+use common::{median_ms, root};
 
 fn gray_of(scene: &RenderedScene, right: bool) -> GrayImage {
     let img = if right {

@@ -113,6 +113,25 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))
 }
 
+/// Runs `stereograsp detect <args> --json JSON` from the repository root (where the default
+/// config lives) and returns the JSON it wrote.
+fn detect(args: &[&std::ffi::OsStr], json: &std::path::Path) -> serde_json::Value {
+    let out = bin()
+        .current_dir(root())
+        .arg("detect")
+        .args(args)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&std::fs::read(json).unwrap()).unwrap()
+}
+
 #[test]
 fn detect_command_writes_detections_and_pairs() {
     let dir = tempfile::tempdir().unwrap();
@@ -133,23 +152,16 @@ fn detect_command_writes_detections_and_pairs() {
 
     let json = dir.path().join("one image.json");
     let overlay = dir.path().join("one image.png");
-    let out = bin()
-        .current_dir(root())
-        .arg("detect")
-        .arg("--image")
-        .arg(scene_dir.join("left.png"))
-        .arg("--json")
-        .arg(&json)
-        .arg("--overlay")
-        .arg(&overlay)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let left = scene_dir.join("left.png");
+    let v = detect(
+        &[
+            "--image".as_ref(),
+            left.as_os_str(),
+            "--overlay".as_ref(),
+            overlay.as_os_str(),
+        ],
+        &json,
     );
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let detections = v["detections"].as_array().unwrap();
     assert!(!detections.is_empty());
     for d in detections {
@@ -166,25 +178,18 @@ fn detect_command_writes_detections_and_pairs() {
     assert!(image::open(&overlay).is_ok());
 
     let json = dir.path().join("pair.json");
-    let out = bin()
-        .current_dir(root())
-        .arg("detect")
-        .arg("--left")
-        .arg(scene_dir.join("left.png"))
-        .arg("--right")
-        .arg(scene_dir.join("right.png"))
-        .arg("--calib")
-        .arg(scene_dir.join("rig.toml"))
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (right, rig) = (scene_dir.join("right.png"), scene_dir.join("rig.toml"));
+    let v = detect(
+        &[
+            "--left".as_ref(),
+            left.as_os_str(),
+            "--right".as_ref(),
+            right.as_os_str(),
+            "--calib".as_ref(),
+            rig.as_os_str(),
+        ],
+        &json,
     );
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let pairs = v["pairs"].as_array().unwrap();
     assert!(!pairs.is_empty(), "{v}");
     for p in pairs {

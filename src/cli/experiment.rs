@@ -120,14 +120,7 @@ fn run_rig_model(args: RigModelArgs) -> anyhow::Result<()> {
     };
     let report = rig_model::run(&config, &rigs)?;
     let table = rig_model::markdown_table(&report);
-    print!("{table}");
-    super::write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
-    println!("wrote {}", args.json.display());
-    if let Some(md) = &args.markdown {
-        super::write_file(md, &table)?;
-        println!("wrote {}", md.display());
-    }
-    Ok(())
+    write_report(&report, &table, &args.json, args.markdown.as_deref())
 }
 
 fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
@@ -161,11 +154,21 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let table = markdown(&report);
+    write_report(&report, &table, &args.json, args.markdown.as_deref())
+}
+
+/// Prints the table, writes the report as JSON and, when asked, the table as Markdown.
+fn write_report(
+    report: &impl serde::Serialize,
+    table: &str,
+    json: &std::path::Path,
+    markdown: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
     print!("{table}");
-    super::write_file(&args.json, &serde_json::to_string_pretty(&report)?)?;
-    println!("wrote {}", args.json.display());
-    if let Some(md) = &args.markdown {
-        super::write_file(md, &table)?;
+    super::write_file(json, &serde_json::to_string_pretty(report)?)?;
+    println!("wrote {}", json.display());
+    if let Some(md) = markdown {
+        super::write_file(md, table)?;
         println!("wrote {}", md.display());
     }
     Ok(())
