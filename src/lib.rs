@@ -3,7 +3,8 @@
 //!
 //! The modules are layers; a lower layer never imports a higher one (see `ARCHITECTURE.md`):
 //! 1. [`geometry`]: cameras, rigs, epipolar geometry, triangulation, transforms;
-//! 2. [`perception`]: images, SURF-style features and stereo matching (later detection, localisation);
+//! 2. [`perception`]: images, SURF-style features and stereo matching, YOLO detection and box
+//!    pairing (later localisation);
 //! 3. [`robot`]: URDF models, kinematics (through `k`), IK, collision checks, grasp plans, trajectories;
 //! 4. [`io`] (calibration and truth files), [`sim`] (the ground-truth scene renderer) and
 //!    [`experiment`] (repeatable experiments);

@@ -1,5 +1,5 @@
 //! Layer 1: geometry. Cameras, distortion, stereo rigs, epipolar geometry, rectification,
-//! triangulation and rigid transforms. Pure math on nalgebra: no I/O, no images, no robot.
+//! triangulation, rigid transforms and calibration from planar targets. Pure math on nalgebra: no I/O, no images, no robot.
 
 pub mod calibration;
 pub mod camera;

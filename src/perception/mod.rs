@@ -1,5 +1,6 @@
-//! Layer 2: perception. Images now; features, matching, detection and object localisation in
-//! later issues. Uses only the geometry layer.
+//! Layer 2: perception. Images, colour spaces, SURF-style features and stereo matching
+//! ([`features`]), object detection and left-right box pairing ([`detect`]); object
+//! localisation in a later issue. Uses only the geometry layer.
 
 pub mod color;
 pub mod detect;

@@ -1,8 +1,8 @@
 //! Layer 3: the robot. URDF models ([`urdf`], [`model`]), forward kinematics and Jacobians
 //! ([`chain`], through the `k` crate behind one private boundary module), inverse kinematics
 //! ([`ik`]: numeric for any chain; [`ur`]: closed form for UR arms), collision checking
-//! ([`collision`], parry3d-f64), grasp candidates ([`grasp`]), trajectories ([`trajectory`]) and
-//! full grasp plans ([`plan`]). Uses only [`crate::geometry`]; reads URDF files itself.
+//! ([`collision`], parry3d-f64), grasp candidates ([`grasp`]), trajectories ([`trajectory`]),
+//! full grasp plans ([`plan`]) and hand-eye calibration ([`hand_eye`]). Uses only [`crate::geometry`]; reads URDF files itself.
 //!
 //! Frames: robot and mobile bases are x forward, y left, z up (REP-103); camera optical frames x
 //! right, y down, z forward. Transforms are named `to_from_from`: a chain's FK is `base_from_tip`.
