@@ -1,6 +1,6 @@
 //! Integral images over a region of interest, for the box filters of SURF.
 //!
-//! Intensities are quantised to 12 bits (`round(v * 4080)` for `v` in `[0, 1]`, 16 levels per
+//! Intensities are quantised to 12 bits (`round(v * 4080)` for `v` in `[0, 1]`, ties to even, 16 levels per
 //! 8-bit grey level) and summed in wrapping `u32` arithmetic: a box sum computed from four
 //! wrapped corner values is exact whenever the true sum is below `2^32`, that is for any box of
 //! fewer than a million pixels, whatever the size of the image. Box sums are returned in 8-bit
@@ -76,6 +76,31 @@ pub struct IntegralImage {
     data: Vec<u32>,
 }
 
+/// One row of the integral image: `out[x] = above[x] + sum(q(src[..=x]))`, with the quantisation
+/// and the addition of the row above in loops that vectorise around the serial prefix sum.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2", "x86_64+avx2"))]
+fn accumulate_row(src: &[f32], above: &[u32], out: &mut [u32]) {
+    // Rounding to the nearest integer by adding 2^23: for 0 <= x < 2^22 the low mantissa bits
+    // of `x + 2^23` are `round(x)` (ties to even). `max` and `min` also map NaN to 0. This
+    // vectorises, where the saturating float-to-integer conversion does not.
+    const TWO_23: f32 = 8_388_608.0;
+    #[allow(
+        clippy::manual_clamp,
+        reason = "clamp keeps NaN; max and min map it to 0"
+    )]
+    for (o, &v) in out.iter_mut().zip(src) {
+        *o = (v.max(0.0).min(1.0) * LEVELS + TWO_23).to_bits() - TWO_23.to_bits();
+    }
+    let mut row_sum = 0u32;
+    for o in out.iter_mut() {
+        row_sum = row_sum.wrapping_add(*o);
+        *o = row_sum;
+    }
+    for (o, &a) in out.iter_mut().zip(above) {
+        *o = o.wrapping_add(a);
+    }
+}
+
 impl IntegralImage {
     /// The integral image of `image` over `rect` (clipped to the image). `None` when the clipped
     /// rectangle is empty.
@@ -84,19 +109,12 @@ impl IntegralImage {
         let (w, h) = (domain.width as usize, domain.height as usize);
         let stride = w + 1;
         let mut data = vec![0u32; stride * (h + 1)];
+        let x0 = domain.x as usize;
         for y in 0..h {
-            let src_row = (domain.y as usize + y) * image.width + domain.x as usize;
-            let src = &image.data[src_row..src_row + w];
-            let mut row_sum = 0u32;
+            let src_row = (domain.y as usize + y) * image.width + x0;
+            let src = image.data.get(src_row..src_row + w)?;
             let (above, below) = data.split_at_mut((y + 1) * stride);
-            let above = &above[y * stride..];
-            let out = &mut below[..stride];
-            for x in 0..w {
-                // Round half up (values are non-negative): cheaper than `round`.
-                let q = (src[x].clamp(0.0, 1.0) * LEVELS + 0.5) as u32;
-                row_sum = row_sum.wrapping_add(q);
-                out[x + 1] = above[x + 1].wrapping_add(row_sum);
-            }
+            accumulate_row(src, &above[y * stride + 1..], &mut below[1..stride]);
         }
         Some(Self {
             domain,

@@ -227,8 +227,9 @@ impl BoxOffsets {
 }
 
 /// Adds one weighted box of a filter to a row of samples: `acc[i] += w * box(base + i * step)`.
-/// The step-1 case is written over plain slices so it vectorises.
-#[inline]
+/// Written over plain slices in chunks of `step`, so the loops vectorise where `step` is a
+/// constant after inlining (see [`layer_responses`]).
+#[inline(always)]
 fn accumulate_box(
     acc: &mut [f32],
     data: &[u32],
@@ -238,47 +239,133 @@ fn accumulate_box(
     first: bool,
 ) {
     let n = acc.len();
-    if n == 0 {
-        return;
-    }
-    let span = (n - 1) * step + 1;
-    let (Some(a), Some(bb), Some(c), Some(d)) = (
+    // Whole chunks of `step` corners: up to `step - 1` corners past the last one are read (and
+    // ignored), so the last row of the domain may need the one-at-a-time loop below.
+    let span = n * step;
+    let w = b.weight;
+    // Box sums stay below 2^31 (boxes of under half a million pixels), so the signed conversion,
+    // which vectorises, is exact.
+    let value = |a: u32, b: u32, c: u32, d: u32| {
+        w * d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as i32 as f32
+    };
+    let slices = (
         data.get(base + b.a..base + b.a + span),
         data.get(base + b.b..base + b.b + span),
         data.get(base + b.c..base + b.c + span),
         data.get(base + b.d..base + b.d + span),
-    ) else {
+    );
+    if let (Some(a), Some(bb), Some(c), Some(d)) = slices {
+        let corners = a
+            .chunks_exact(step)
+            .zip(bb.chunks_exact(step))
+            .zip(c.chunks_exact(step))
+            .zip(d.chunks_exact(step));
+        if first {
+            for (o, (((a, b), c), d)) in acc.iter_mut().zip(corners) {
+                *o = value(a[0], b[0], c[0], d[0]);
+            }
+        } else {
+            for (o, (((a, b), c), d)) in acc.iter_mut().zip(corners) {
+                *o += value(a[0], b[0], c[0], d[0]);
+            }
+        }
         return;
-    };
-    let w = b.weight;
-    // Box sums stay below 2^31 (boxes of under half a million pixels), so the signed conversion,
-    // which vectorises, is exact. Zipped iterators carry no bounds checks, so the step-1 loops
-    // vectorise.
-    let value = |a: u32, b: u32, c: u32, d: u32| {
-        w * d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as i32 as f32
-    };
-    if step == 1 {
-        let corners = a.iter().zip(bb).zip(c).zip(d);
+    }
+    for (i, o) in acc.iter_mut().enumerate() {
+        let k = base + i * step;
+        let v = match (
+            data.get(k + b.a),
+            data.get(k + b.b),
+            data.get(k + b.c),
+            data.get(k + b.d),
+        ) {
+            (Some(&a), Some(&bb), Some(&c), Some(&d)) => value(a, bb, c, d),
+            _ => 0.0,
+        };
         if first {
-            for (o, (((&a, &b), &c), &d)) in acc.iter_mut().zip(corners) {
-                *o = value(a, b, c, d);
-            }
+            *o = v;
         } else {
-            for (o, (((&a, &b), &c), &d)) in acc.iter_mut().zip(corners) {
-                *o += value(a, b, c, d);
-            }
+            *o += v;
         }
-    } else {
-        let at = |k: usize| value(a[k], bb[k], c[k], d[k]);
-        if first {
-            acc.iter_mut()
-                .enumerate()
-                .for_each(|(i, o)| *o = at(i * step));
-        } else {
-            acc.iter_mut()
-                .enumerate()
-                .for_each(|(i, o)| *o += at(i * step));
+    }
+}
+
+/// The Hessian responses of one filter on a grid of `gw x gh` samples `step` pixels apart;
+/// `base` is the corner index of the first sample's window.
+#[inline(always)]
+fn layer_rows(
+    data: &[u32],
+    stride: usize,
+    base: usize,
+    filter: &LayerFilter,
+    (gw, gh): (usize, usize),
+    step: usize,
+) -> (Vec<f32>, Vec<bool>) {
+    let mut response = Vec::with_capacity(gw * gh);
+    let mut laplacian_positive = Vec::with_capacity(gw * gh);
+    let (mut xx, mut yy, mut xy) = (vec![0f32; gw], vec![0f32; gw], vec![0f32; gw]);
+    let w2 = DXY_WEIGHT_SQUARED as f32;
+    for j in 0..gh {
+        let row = base + j * step * stride;
+        for (k, b) in filter.dxx.iter().enumerate() {
+            accumulate_box(&mut xx, data, row, b, step, k == 0);
         }
+        for (k, b) in filter.dyy.iter().enumerate() {
+            accumulate_box(&mut yy, data, row, b, step, k == 0);
+        }
+        for (k, b) in filter.dxy.iter().enumerate() {
+            accumulate_box(&mut xy, data, row, b, step, k == 0);
+        }
+        response.extend(
+            xx.iter()
+                .zip(&yy)
+                .zip(&xy)
+                .map(|((&a, &b), &c)| a * b - w2 * c * c),
+        );
+        laplacian_positive.extend(xx.iter().zip(&yy).map(|(&a, &b)| a + b >= 0.0));
+    }
+    (response, laplacian_positive)
+}
+
+/// A filter's boxes as corner offsets in one integral image.
+struct LayerFilter {
+    dxx: [BoxOffsets; 2],
+    dyy: [BoxOffsets; 2],
+    dxy: [BoxOffsets; 4],
+}
+
+impl LayerFilter {
+    fn new(size: usize, stride: usize) -> Self {
+        let (dxx, dyy, dxy) = hessian_boxes(size);
+        Self {
+            dxx: dxx.map(|b| BoxOffsets::new(&b, stride)),
+            dyy: dyy.map(|b| BoxOffsets::new(&b, stride)),
+            dxy: dxy.map(|b| BoxOffsets::new(&b, stride)),
+        }
+    }
+}
+
+/// [`layer_rows`], specialised for the sample steps of the presets (1, 2, 4, 8 pixels; any other
+/// step takes the same code unspecialised), compiled for AVX-512 and AVX2 as well as the baseline and chosen at run time.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+))]
+fn layer_responses(
+    data: &[u32],
+    stride: usize,
+    base: usize,
+    filter: &LayerFilter,
+    grid: (usize, usize),
+    step: usize,
+) -> (Vec<f32>, Vec<bool>) {
+    // The literal steps make `step` a constant inside the inlined loops.
+    match step {
+        1 => layer_rows(data, stride, base, filter, grid, 1),
+        2 => layer_rows(data, stride, base, filter, grid, 2),
+        4 => layer_rows(data, stride, base, filter, grid, 4),
+        8 => layer_rows(data, stride, base, filter, grid, 8),
+        _ => layer_rows(data, stride, base, filter, grid, step),
     }
 }
 
@@ -366,19 +453,20 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 return None;
             }
             let src = &prev_layers[[1, 3][layer]];
+            // This grid's sample (gx0 + i, gy0 + j) is the previous grid's (2 (gx0 + i) - pgx0,
+            // 2 (gy0 + j) - pgy0): every second sample of a range that must lie inside it.
+            let (pi0, pj0) = (2 * gx0 - pgx0, 2 * gy0 - pgy0);
+            let (pi1, pj1) = (pi0 + 2 * (gw as i64 - 1), pj0 + 2 * (gh as i64 - 1));
+            if pi0 < 0 || pj0 < 0 || pi1 >= *pgw as i64 || pj1 >= *pgh as i64 {
+                return None;
+            }
             let mut response = Vec::with_capacity(gw * gh);
             let mut laplacian_positive = Vec::with_capacity(gw * gh);
-            for j in 0..gh as i64 {
-                let pj = (gy0 + j) * s / ps - pgy0;
-                for i in 0..gw as i64 {
-                    let pi = (gx0 + i) * s / ps - pgx0;
-                    if pi < 0 || pj < 0 || pi >= *pgw as i64 || pj >= *pgh as i64 {
-                        return None;
-                    }
-                    let k = pj as usize * pgw + pi as usize;
-                    response.push(src.response[k]);
-                    laplacian_positive.push(src.laplacian_positive[k]);
-                }
+            for j in 0..gh {
+                let start = (pj0 as usize + 2 * j) * pgw + pi0 as usize;
+                let row = start..start + 2 * (gw - 1) + 1;
+                response.extend(src.response[row.clone()].iter().step_by(2));
+                laplacian_positive.extend(src.laplacian_positive[row].iter().step_by(2));
             }
             Some(Layer {
                 size: src.size,
@@ -392,38 +480,18 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 if let Some(l) = reused(layer) {
                     return l;
                 }
-                let (dxx, dyy, dxy) = hessian_boxes(size);
-                let dxx = dxx.map(|b| BoxOffsets::new(&b, stride));
-                let dyy = dyy.map(|b| BoxOffsets::new(&b, stride));
-                let dxy = dxy.map(|b| BoxOffsets::new(&b, stride));
                 let hs = (size / 2) as i64;
-                let mut response = Vec::with_capacity(gw * gh);
-                let mut laplacian_positive = Vec::with_capacity(gw * gh);
-                let (mut xx, mut yy, mut xy) = (vec![0f32; gw], vec![0f32; gw], vec![0f32; gw]);
-                // Window top-left corner of the first sample of the row, domain-relative.
+                // Window top-left corner of the first sample, domain-relative.
                 let wx = ((gx0 * s) - hs - dom.x) as usize;
-                for j in 0..gh {
-                    let cy = (gy0 + j as i64) * s;
-                    let wy = (cy - hs - dom.y) as usize;
-                    let base = integral.corner_index(wx, wy);
-                    for (k, b) in dxx.iter().enumerate() {
-                        accumulate_box(&mut xx, data, base, b, step, k == 0);
-                    }
-                    for (k, b) in dyy.iter().enumerate() {
-                        accumulate_box(&mut yy, data, base, b, step, k == 0);
-                    }
-                    for (k, b) in dxy.iter().enumerate() {
-                        accumulate_box(&mut xy, data, base, b, step, k == 0);
-                    }
-                    let w2 = DXY_WEIGHT_SQUARED as f32;
-                    response.extend(
-                        xx.iter()
-                            .zip(&yy)
-                            .zip(&xy)
-                            .map(|((&a, &b), &c)| a * b - w2 * c * c),
-                    );
-                    laplacian_positive.extend(xx.iter().zip(&yy).map(|(&a, &b)| a + b >= 0.0));
-                }
+                let wy = ((gy0 * s) - hs - dom.y) as usize;
+                let (response, laplacian_positive) = layer_responses(
+                    data,
+                    stride,
+                    integral.corner_index(wx, wy),
+                    &LayerFilter::new(size, stride),
+                    (gw, gh),
+                    step,
+                );
                 Layer {
                     size,
                     response,
@@ -431,30 +499,29 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 }
             })
             .collect();
+        // 3x3 maxima of every layer, so that the 3x3x3 test is three comparisons per sample
+        // (vectorised); ties within the layer are then resolved exactly on the few candidates.
+        let maxima: Vec<Vec<f32>> = layers.iter().map(|l| max3x3(&l.response, gw, gh)).collect();
+        let mut candidates = vec![false; gw];
         for mid in 1..3 {
             let (below, here, above) = (&layers[mid - 1], &layers[mid], &layers[mid + 1]);
             for j in 1..gh - 1 {
-                for i in 1..gw - 1 {
+                let row = j * gw..(j + 1) * gw;
+                nms_candidates(
+                    &here.response[row.clone()],
+                    &maxima[mid][row.clone()],
+                    &maxima[mid - 1][row.clone()],
+                    &maxima[mid + 1][row],
+                    config.hessian_threshold,
+                    &mut candidates,
+                );
+                for i in (1..gw - 1).filter(|&i| candidates[i]) {
                     let v = here.response[j * gw + i];
-                    if v <= config.hessian_threshold {
-                        continue;
-                    }
-                    let mut is_max = true;
-                    'cube: for layer in [below, here, above] {
-                        for dj in 0..3 {
-                            for di in 0..3 {
-                                let idx = (j + dj - 1) * gw + (i + di - 1);
-                                if std::ptr::eq(layer, here) && dj == 1 && di == 1 {
-                                    continue;
-                                }
-                                if layer.response[idx] >= v {
-                                    is_max = false;
-                                    break 'cube;
-                                }
-                            }
-                        }
-                    }
-                    if !is_max {
+                    // Strictly above its 8 neighbours in the layer (the maxima allow ties).
+                    let tie = (0..9).any(|k| {
+                        k != 4 && here.response[(j + k / 3 - 1) * gw + (i + k % 3 - 1)] >= v
+                    });
+                    if tie {
                         continue;
                     }
                     let r = |l: &Layer, dj: isize, di: isize| {
@@ -514,6 +581,77 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
         previous = Some((layers, gx0, gy0, gw, gh, s));
     }
     out
+}
+
+/// The largest of three responses (they are finite: no NaN handling, so it is one instruction
+/// per pair).
+#[inline(always)]
+fn max3(a: f32, b: f32, c: f32) -> f32 {
+    let ab = if a > b { a } else { b };
+    if ab > c {
+        ab
+    } else {
+        c
+    }
+}
+
+/// The maximum over the 3x3 neighbourhood of every interior sample of a `gw x gh` grid (row
+/// and column 0 and the last ones are left at minus infinity: they are never candidates).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2", "x86_64+avx2"))]
+fn max3x3(response: &[f32], gw: usize, gh: usize) -> Vec<f32> {
+    let mut maxima = vec![f32::NEG_INFINITY; gw * gh];
+    if gw < 3 || gh < 3 || response.len() < gw * gh {
+        return maxima;
+    }
+    // Horizontal 3-maxima of three rows at a time, in small buffers that stay in cache.
+    let horizontal = |row: &[f32], out: &mut [f32]| {
+        let (left, mid, right) = (&row[..gw - 2], &row[1..gw - 1], &row[2..]);
+        for (o, ((&a, &b), &c)) in out[1..gw - 1]
+            .iter_mut()
+            .zip(left.iter().zip(mid).zip(right))
+        {
+            *o = max3(a, b, c);
+        }
+    };
+    let mut rows = [
+        vec![f32::NEG_INFINITY; gw],
+        vec![f32::NEG_INFINITY; gw],
+        vec![f32::NEG_INFINITY; gw],
+    ];
+    horizontal(&response[..gw], &mut rows[0]);
+    horizontal(&response[gw..2 * gw], &mut rows[1]);
+    for j in 1..gh - 1 {
+        horizontal(
+            &response[(j + 1) * gw..(j + 2) * gw],
+            &mut rows[(j + 1) % 3],
+        );
+        let (up, here, down) = (&rows[(j - 1) % 3], &rows[j % 3], &rows[(j + 1) % 3]);
+        let out = &mut maxima[j * gw..(j + 1) * gw];
+        for (o, ((&a, &b), &c)) in out.iter_mut().zip(up.iter().zip(here).zip(down)) {
+            *o = max3(a, b, c);
+        }
+    }
+    maxima
+}
+
+/// Marks the samples of one row that are above the threshold, at least the 3x3 maximum of
+/// their own layer and above the 3x3 maxima of the layers below and above.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2", "x86_64+avx2"))]
+fn nms_candidates(
+    response: &[f32],
+    max_here: &[f32],
+    max_below: &[f32],
+    max_above: &[f32],
+    threshold: f32,
+    out: &mut [bool],
+) {
+    let rows = response
+        .iter()
+        .zip(max_here)
+        .zip(max_below.iter().zip(max_above));
+    for (o, ((&v, &here), (&below, &above))) in out.iter_mut().zip(rows) {
+        *o = (v > threshold) & (v >= here) & (v > below) & (v > above);
+    }
 }
 
 /// Hessian determinant of filter size `size` centred on pixel `(x, y)`, `None` when the filter
@@ -659,9 +797,9 @@ fn descriptor_weights() -> &'static [f32; 400] {
 /// Upright Haar responses on the descriptor's 20x20 sample grid, from one shared grid of
 /// integral-image corners: with the sample spacing and the Haar half-size both rounded to
 /// `h = round(s)`, the 2h x 2h Haar squares of neighbouring samples share their corners, so the
-/// 400 samples need 22 x 22 corner reads instead of 400 x 9. Returns `(dx, dy)` row-major
-/// (`v * 20 + u`), or `None` when the grid leaves the domain.
-fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<([f32; 400], [f32; 400])> {
+/// 400 samples need 22 x 22 corner reads instead of 400 x 9. `None` when the grid leaves the
+/// domain.
+fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<UprightGrid> {
     let h = (kp.scale_px.round() as i64).max(1);
     // Sample centres: c_i = c_0 + i h, centred on the keypoint.
     let c0x = (kp.x_px - 9.5 * h as f64).round() as i64;
@@ -679,36 +817,57 @@ fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<([f32; 4
     }
     let data = integral.raw();
     let stride = integral.stride();
-    let mut corners = [0u32; 22 * 22];
-    for l in 0..22usize {
-        let row = (ky0 as usize + l * h as usize) * stride + kx0 as usize;
-        let line = data.get(row..=row + span as usize)?;
-        for k in 0..22usize {
-            corners[l * 22 + k] = line[k * h as usize];
+    let (h, kx0, ky0) = (h as usize, kx0 as usize, ky0 as usize);
+    let mut corners = [[0u32; 22]; 22];
+    for (l, row) in corners.iter_mut().enumerate() {
+        let start = (ky0 + l * h) * stride + kx0;
+        let line = data.get(start..=start + 21 * h)?;
+        for (k, c) in row.iter_mut().enumerate() {
+            *c = line[k * h];
         }
     }
-    // Quadrant sums between corners (k, l) and (k + 1, l + 1).
-    let mut quad = [0f32; 21 * 21];
-    for l in 0..21 {
-        for k in 0..21 {
-            let a = corners[l * 22 + k];
-            let b = corners[l * 22 + k + 1];
-            let c = corners[(l + 1) * 22 + k];
-            let d = corners[(l + 1) * 22 + k + 1];
-            quad[l * 21 + k] = d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as f32 / 16.0;
+    Some(haar_from_corners(&corners))
+}
+
+/// The upright Haar responses of the descriptor's 20x20 samples, `[v][u]`.
+struct UprightGrid {
+    dx: [[f32; 20]; 20],
+    dy: [[f32; 20]; 20],
+}
+
+/// Quadrant sums between neighbouring corners, then the Haar responses as differences of
+/// quadrant pairs: row-wise loops over fixed-size arrays, which vectorise.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2", "x86_64+avx2"))]
+fn haar_from_corners(corners: &[[u32; 22]; 22]) -> UprightGrid {
+    let mut quad = [[0f32; 21]; 21];
+    for (q, (top, bottom)) in quad.iter_mut().zip(corners.iter().zip(&corners[1..])) {
+        let corners = top[..21]
+            .iter()
+            .zip(&top[1..])
+            .zip(bottom[..21].iter().zip(&bottom[1..]));
+        for (o, ((&a, &b), (&c, &d))) in q.iter_mut().zip(corners) {
+            // Quadrant sums are far below 2^31: the signed conversion vectorises.
+            *o = d.wrapping_sub(b).wrapping_sub(c).wrapping_add(a) as i32 as f32 / 16.0;
         }
     }
-    let mut dx = [0f32; 400];
-    let mut dy = [0f32; 400];
-    for v in 0..20 {
-        for u in 0..20 {
-            let (q00, q01) = (quad[v * 21 + u], quad[v * 21 + u + 1]);
-            let (q10, q11) = (quad[(v + 1) * 21 + u], quad[(v + 1) * 21 + u + 1]);
-            dx[v * 20 + u] = (q01 + q11) - (q00 + q10);
-            dy[v * 20 + u] = (q10 + q11) - (q00 + q01);
+    let mut grid = UprightGrid {
+        dx: [[0f32; 20]; 20],
+        dy: [[0f32; 20]; 20],
+    };
+    let rows = grid.dx.iter_mut().zip(grid.dy.iter_mut());
+    for ((dx, dy), (q0, q1)) in rows.zip(quad.iter().zip(&quad[1..])) {
+        let quadrants = q0[..20]
+            .iter()
+            .zip(&q0[1..])
+            .zip(q1[..20].iter().zip(&q1[1..]));
+        for ((x, y), ((&q00, &q01), (&q10, &q11))) in
+            dx.iter_mut().zip(dy.iter_mut()).zip(quadrants)
+        {
+            *x = (q01 + q11) - (q00 + q10);
+            *y = (q10 + q11) - (q00 + q01);
         }
     }
-    Some((dx, dy))
+    grid
 }
 
 /// Dominant orientation of a keypoint (see the module doc).
@@ -771,6 +930,89 @@ fn orientation(integral: &IntegralImage, kp: &Keypoint) -> f64 {
     best.1.atan2(best.0)
 }
 
+/// Adds one weighted sample's responses along (`du`) and across (`dv`) the orientation to a
+/// sub-region's sums: `(du, dv, |du|, |dv|)`, or, extended, those split by the other's sign.
+#[inline(always)]
+fn add_sample(acc: &mut [f32; 8], du: f32, dv: f32, extended: bool) {
+    if extended {
+        if dv >= 0.0 {
+            acc[0] += du;
+            acc[1] += du.abs();
+        } else {
+            acc[2] += du;
+            acc[3] += du.abs();
+        }
+        if du >= 0.0 {
+            acc[4] += dv;
+            acc[5] += dv.abs();
+        } else {
+            acc[6] += dv;
+            acc[7] += dv.abs();
+        }
+    } else {
+        acc[0] += du;
+        acc[1] += dv;
+        acc[2] += du.abs();
+        acc[3] += dv.abs();
+    }
+}
+
+/// The upright descriptor's sub-region sums from the 20x20 Haar responses (along and across are
+/// x and y), weighted first in one pass that vectorises.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+    "x86_64+avx2+fma"
+))]
+fn upright_sums(grid: &UprightGrid, weights: &[f32; 400], extended: bool, d: &mut [f32]) {
+    // Per band of 5 sample rows: column sums of each weighted channel (20 wide, vectorised),
+    // then the 5-column sums of the band's four sub-regions.
+    let k = if extended { 8 } else { 4 };
+    for sj in 0..4 {
+        let mut columns = [[0f32; 20]; 8];
+        for v in sj * 5..sj * 5 + 5 {
+            let (x_row, y_row) = (&grid.dx[v], &grid.dy[v]);
+            let w_row = &weights[v * 20..v * 20 + 20];
+            if extended {
+                for i in 0..20 {
+                    let (u, v) = (w_row[i] * x_row[i], w_row[i] * y_row[i]);
+                    let (u_pos, v_pos) = (u >= 0.0, v >= 0.0);
+                    // du split by the sign of dv, dv by the sign of du.
+                    let channels = [
+                        if v_pos { u } else { 0.0 },
+                        if v_pos { u.abs() } else { 0.0 },
+                        if v_pos { 0.0 } else { u },
+                        if v_pos { 0.0 } else { u.abs() },
+                        if u_pos { v } else { 0.0 },
+                        if u_pos { v.abs() } else { 0.0 },
+                        if u_pos { 0.0 } else { v },
+                        if u_pos { 0.0 } else { v.abs() },
+                    ];
+                    for (c, value) in columns.iter_mut().zip(channels) {
+                        c[i] += value;
+                    }
+                }
+            } else {
+                let [c0, c1, c2, c3, ..] = &mut columns;
+                for i in 0..20 {
+                    let (u, v) = (w_row[i] * x_row[i], w_row[i] * y_row[i]);
+                    c0[i] += u;
+                    c1[i] += v;
+                    c2[i] += u.abs();
+                    c3[i] += v.abs();
+                }
+            }
+        }
+        for si in 0..4 {
+            let base = (sj * 4 + si) * k;
+            for (c, column) in columns.iter().take(k).enumerate() {
+                if let Some(out) = d.get_mut(base + c) {
+                    *out = column[si * 5..si * 5 + 5].iter().sum();
+                }
+            }
+        }
+    }
+}
+
 /// The descriptor of a keypoint, `None` when its square leaves the integral domain.
 fn descriptor(integral: &IntegralImage, kp: &Keypoint, extended: bool) -> Option<Vec<f32>> {
     let s = kp.scale_px;
@@ -785,60 +1027,34 @@ fn descriptor(integral: &IntegralImage, kp: &Keypoint, extended: bool) -> Option
     let len = if extended { 128 } else { 64 };
     let mut d = vec![0f32; len];
     let weights = descriptor_weights();
-    let (sinf, cosf) = (sin as f32, cos as f32);
-    let upright = kp.angle_rad == 0.0;
-    let grid = if upright {
-        Some(upright_haar_grid(integral, kp)?)
+    if kp.angle_rad == 0.0 {
+        let grid = upright_haar_grid(integral, kp)?;
+        upright_sums(&grid, weights, extended, &mut d);
     } else {
-        None
-    };
-    for sj in 0..4 {
-        for si in 0..4 {
-            let mut acc = [0f32; 8];
-            for v in 0..5 {
-                for u in 0..5 {
-                    let (gu, gv) = (si * 5 + u, sj * 5 + v);
-                    let (dx, dy) = match &grid {
-                        Some((gx, gy)) => (gx[gv * 20 + gu], gy[gv * 20 + gu]),
-                        None => {
-                            // Sample offsets in units of s, centred: -9.5 .. 9.5, turned.
-                            let ou = gu as f64 - 9.5;
-                            let ov = gv as f64 - 9.5;
-                            let px = kp.x_px + s * (ou * cos - ov * sin);
-                            let py = kp.y_px + s * (ou * sin + ov * cos);
-                            haar_inside(integral, px.round() as i64, py.round() as i64, half)
-                        }
-                    };
-                    let w = weights[gv * 20 + gu];
-                    // Along (du) and across (dv) the orientation.
-                    let du = w * (dx * cosf + dy * sinf);
-                    let dv = w * (-dx * sinf + dy * cosf);
-                    if extended {
-                        if dv >= 0.0 {
-                            acc[0] += du;
-                            acc[1] += du.abs();
-                        } else {
-                            acc[2] += du;
-                            acc[3] += du.abs();
-                        }
-                        if du >= 0.0 {
-                            acc[4] += dv;
-                            acc[5] += dv.abs();
-                        } else {
-                            acc[6] += dv;
-                            acc[7] += dv.abs();
-                        }
-                    } else {
-                        acc[0] += du;
-                        acc[1] += dv;
-                        acc[2] += du.abs();
-                        acc[3] += dv.abs();
+        for sj in 0..4 {
+            for si in 0..4 {
+                let mut acc = [0f32; 8];
+                for v in 0..5 {
+                    for u in 0..5 {
+                        let (gu, gv) = (si * 5 + u, sj * 5 + v);
+                        // Sample offsets in units of s, centred: -9.5 .. 9.5, turned.
+                        let ou = gu as f64 - 9.5;
+                        let ov = gv as f64 - 9.5;
+                        let px = kp.x_px + s * (ou * cos - ov * sin);
+                        let py = kp.y_px + s * (ou * sin + ov * cos);
+                        let (dx, dy) =
+                            haar_inside(integral, px.round() as i64, py.round() as i64, half);
+                        let w = weights[gv * 20 + gu];
+                        // Along (du) and across (dv) the orientation.
+                        let du = w * (dx * cos as f32 + dy * sin as f32);
+                        let dv = w * (-dx * sin as f32 + dy * cos as f32);
+                        add_sample(&mut acc, du, dv, extended);
                     }
                 }
+                let k = if extended { 8 } else { 4 };
+                let base = (sj * 4 + si) * k;
+                d[base..base + k].copy_from_slice(&acc[..k]);
             }
-            let k = if extended { 8 } else { 4 };
-            let base = (sj * 4 + si) * k;
-            d[base..base + k].copy_from_slice(&acc[..k]);
         }
     }
     let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
@@ -883,6 +1099,150 @@ mod tests {
             width,
             height,
             data,
+        }
+    }
+
+    /// The vectorised layer loops (steps 1, 2, 4, 8 specialised, 3 generic) against the
+    /// determinant computed box by box in f64, including grids that end at the domain's edge
+    /// (where the chunked loads would run past the data).
+    #[test]
+    fn layer_responses_match_the_direct_determinant_for_every_step() {
+        let img = texture(320, 240, 5);
+        let integral = IntegralImage::new(&img, &PixelRect::full(320, 240)).unwrap();
+        let (stride, data) = (integral.stride(), integral.raw());
+        for size in [9usize, 27, 51] {
+            let hs = size / 2;
+            for step in [1usize, 2, 3, 4, 8] {
+                let (gw, gh) = (9usize, 5usize);
+                let last_x = 319 - hs;
+                let last_y = 239 - hs;
+                for (x0, y0) in [
+                    (hs + 3, hs + 1),
+                    (last_x - (gw - 1) * step, last_y - (gh - 1) * step),
+                ] {
+                    let base = integral.corner_index(x0 - hs, y0 - hs);
+                    let filter = LayerFilter::new(size, stride);
+                    let (response, laplacian) =
+                        layer_responses(data, stride, base, &filter, (gw, gh), step);
+                    assert_eq!(response.len(), gw * gh);
+                    assert_eq!(laplacian.len(), gw * gh);
+                    for j in 0..gh {
+                        for i in 0..gw {
+                            let (x, y) = ((x0 + i * step) as i64, (y0 + j * step) as i64);
+                            let direct = determinant_at(&integral, x, y, size).unwrap();
+                            // f32 rounding: each weighted box carries a relative error of a
+                            // few epsilon, and the boxes of a term cancel, so the bound is
+                            // relative to the box magnitudes, propagated through the product.
+                            let at = integral.corner_index(x as usize - hs, y as usize - hs);
+                            let term = |boxes: &[FilterBox]| -> (f64, f64) {
+                                boxes.iter().fold((0.0, 0.0), |(sum, mag), b| {
+                                    let o = BoxOffsets::new(b, stride);
+                                    let v = data[at + o.d]
+                                        .wrapping_sub(data[at + o.b])
+                                        .wrapping_sub(data[at + o.c])
+                                        .wrapping_add(data[at + o.a]);
+                                    let value = v as i32 as f64 * o.weight as f64;
+                                    (sum + value, mag + value.abs())
+                                })
+                            };
+                            let (dxx, dyy, dxy) = hessian_boxes(size);
+                            let ((xx, mxx), (yy, myy), (xy, mxy)) =
+                                (term(&dxx), term(&dyy), term(&dxy));
+                            let eps = 4.0 * f32::EPSILON as f64;
+                            let tolerance = eps
+                                * (yy.abs() * mxx
+                                    + xx.abs() * myy
+                                    + 2.0 * DXY_WEIGHT_SQUARED * xy.abs() * mxy
+                                    + (xx * yy).abs()
+                                    + DXY_WEIGHT_SQUARED * xy * xy)
+                                + eps * eps * (mxx * myy + mxy * mxy);
+                            let got = response[j * gw + i] as f64;
+                            assert!(
+                                (got - direct).abs() <= tolerance,
+                                "size {size} step {step} at ({x}, {y}): {got} vs {direct}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The 3x3 maxima and row candidates, with the tie check of `detect`, give exactly the
+    /// strict 26-neighbour maxima (responses on a coarse integer lattice, so ties are common).
+    #[test]
+    fn vectorised_suppression_equals_the_direct_26_neighbour_test() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let (gw, gh) = (41usize, 29usize);
+        let layers: Vec<Vec<f32>> = (0..3)
+            .map(|_| (0..gw * gh).map(|_| rng.gen_range(0..30) as f32).collect())
+            .collect();
+        let maxima: Vec<Vec<f32>> = layers.iter().map(|l| max3x3(l, gw, gh)).collect();
+        let threshold = 1.0;
+        let mut candidates = vec![false; gw];
+        let mut found = 0;
+        for j in 1..gh - 1 {
+            let row = j * gw..(j + 1) * gw;
+            nms_candidates(
+                &layers[1][row.clone()],
+                &maxima[1][row.clone()],
+                &maxima[0][row.clone()],
+                &maxima[2][row],
+                threshold,
+                &mut candidates,
+            );
+            for i in 1..gw - 1 {
+                let v = layers[1][j * gw + i];
+                let direct = v > threshold
+                    && (0..27).all(|k| {
+                        let (l, dj, di) = (k / 9, k / 3 % 3, k % 3);
+                        k == 13 || layers[l][(j + dj - 1) * gw + (i + di - 1)] < v
+                    });
+                let tie = (0..9)
+                    .any(|k| k != 4 && layers[1][(j + k / 3 - 1) * gw + (i + k % 3 - 1)] >= v);
+                assert_eq!(candidates[i] && !tie, direct, "at ({i}, {j})");
+                found += direct as usize;
+            }
+        }
+        assert!(found > 3, "only {found} maxima: the test exercises nothing");
+    }
+
+    /// The upright sub-region sums against their definition, 64-d and extended.
+    #[test]
+    fn upright_sums_follow_the_definition() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut grid = UprightGrid {
+            dx: [[0f32; 20]; 20],
+            dy: [[0f32; 20]; 20],
+        };
+        for v in 0..20 {
+            for u in 0..20 {
+                grid.dx[v][u] = rng.gen_range(-1.0..1.0);
+                grid.dy[v][u] = rng.gen_range(-1.0..1.0);
+            }
+        }
+        let weights = descriptor_weights();
+        for extended in [false, true] {
+            let mut d = vec![0f32; if extended { 128 } else { 64 }];
+            upright_sums(&grid, weights, extended, &mut d);
+            for sj in 0..4 {
+                for si in 0..4 {
+                    let mut acc = [0f32; 8];
+                    for v in sj * 5..sj * 5 + 5 {
+                        for u in si * 5..si * 5 + 5 {
+                            let w = weights[v * 20 + u];
+                            add_sample(&mut acc, w * grid.dx[v][u], w * grid.dy[v][u], extended);
+                        }
+                    }
+                    let k = if extended { 8 } else { 4 };
+                    let got = &d[(sj * 4 + si) * k..(sj * 4 + si + 1) * k];
+                    for (g, want) in got.iter().zip(&acc[..k]) {
+                        assert!((g - want).abs() < 1e-5, "{extended}: {got:?} vs {acc:?}");
+                    }
+                }
+            }
         }
     }
 
