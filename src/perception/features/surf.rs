@@ -300,9 +300,8 @@ fn layer_rows(
     filter: &LayerFilter,
     (gw, gh): (usize, usize),
     step: usize,
-) -> (Vec<f32>, Vec<bool>) {
+) -> Vec<f32> {
     let mut response = Vec::with_capacity(gw * gh);
-    let mut laplacian_positive = Vec::with_capacity(gw * gh);
     let (mut xx, mut yy, mut xy) = (vec![0f32; gw], vec![0f32; gw], vec![0f32; gw]);
     let w2 = DXY_WEIGHT_SQUARED as f32;
     for j in 0..gh {
@@ -322,9 +321,8 @@ fn layer_rows(
                 .zip(&xy)
                 .map(|((&a, &b), &c)| a * b - w2 * c * c),
         );
-        laplacian_positive.extend(xx.iter().zip(&yy).map(|(&a, &b)| a + b >= 0.0));
     }
-    (response, laplacian_positive)
+    response
 }
 
 /// A filter's boxes as corner offsets in one integral image.
@@ -358,7 +356,7 @@ fn layer_responses(
     filter: &LayerFilter,
     grid: (usize, usize),
     step: usize,
-) -> (Vec<f32>, Vec<bool>) {
+) -> Vec<f32> {
     // The literal steps make `step` a constant inside the inlined loops.
     match step {
         1 => layer_rows(data, stride, base, filter, grid, 1),
@@ -373,7 +371,6 @@ fn layer_responses(
 struct Layer {
     size: usize,
     response: Vec<f32>,
-    laplacian_positive: Vec<bool>,
 }
 
 /// Detects keypoints inside `roi` (clipped to the image) and describes them. An empty, tiny,
@@ -461,17 +458,14 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 return None;
             }
             let mut response = Vec::with_capacity(gw * gh);
-            let mut laplacian_positive = Vec::with_capacity(gw * gh);
             for j in 0..gh {
                 let start = (pj0 as usize + 2 * j) * pgw + pi0 as usize;
                 let row = start..start + 2 * (gw - 1) + 1;
-                response.extend(src.response[row.clone()].iter().step_by(2));
-                laplacian_positive.extend(src.laplacian_positive[row].iter().step_by(2));
+                response.extend(src.response[row].iter().step_by(2));
             }
             Some(Layer {
                 size: src.size,
                 response,
-                laplacian_positive,
             })
         };
         let layers: Vec<Layer> = (0..4)
@@ -484,7 +478,7 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 // Window top-left corner of the first sample, domain-relative.
                 let wx = ((gx0 * s) - hs - dom.x) as usize;
                 let wy = ((gy0 * s) - hs - dom.y) as usize;
-                let (response, laplacian_positive) = layer_responses(
+                let response = layer_responses(
                     data,
                     stride,
                     integral.corner_index(wx, wy),
@@ -492,11 +486,7 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     (gw, gh),
                     step,
                 );
-                Layer {
-                    size,
-                    response,
-                    laplacian_positive,
-                }
+                Layer { size, response }
             })
             .collect();
         // 3x3 maxima of every layer, so that the 3x3x3 test is three comparisons per sample
@@ -545,7 +535,7 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     let dys =
                         (r(above, 1, 0) - r(above, -1, 0) - r(below, 1, 0) + r(below, -1, 0)) / 4.0;
                     let h = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
-                    let Some(offset) = h.lu().solve(&(-g)) else {
+                    let Some(offset) = h.try_inverse().map(|inverse| inverse * -g) else {
                         continue;
                     };
                     if offset.iter().any(|o| !o.is_finite() || o.abs() > 1.0) {
@@ -572,7 +562,12 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                         scale_px: 1.2 * size / 9.0,
                         angle_rad: 0.0,
                         response: v,
-                        laplacian_positive: here.laplacian_positive[j * gw + i],
+                        laplacian_positive: laplacian_positive_at(
+                            integral,
+                            (gx0 + i as i64) * s,
+                            (gy0 + j as i64) * s,
+                            here.size,
+                        ),
                         descriptor: Vec::new(),
                     });
                 }
@@ -652,6 +647,31 @@ fn nms_candidates(
     for (o, ((&v, &here), (&below, &above))) in out.iter_mut().zip(rows) {
         *o = (v > threshold) & (v >= here) & (v > below) & (v > above);
     }
+}
+
+/// The sign of `Dxx + Dyy` at the sample `(x, y)` of filter size `size`, in the f32 arithmetic
+/// of the layer loops (the same boxes, weights and order), so it is the sign those loops see.
+fn laplacian_positive_at(integral: &IntegralImage, x: i64, y: i64, size: usize) -> bool {
+    let hs = (size / 2) as i64;
+    let stride = integral.stride();
+    let data = integral.raw();
+    let base = integral.corner_index(
+        (x - hs - integral.domain.x).max(0) as usize,
+        (y - hs - integral.domain.y).max(0) as usize,
+    );
+    let (dxx, dyy, _) = hessian_boxes(size);
+    let sum = |boxes: &[FilterBox]| -> f32 {
+        boxes.iter().fold(0.0, |acc, b| {
+            let o = BoxOffsets::new(b, stride);
+            let corner = |k: usize| data.get(base + k).copied().unwrap_or(0);
+            let v = corner(o.d)
+                .wrapping_sub(corner(o.b))
+                .wrapping_sub(corner(o.c))
+                .wrapping_add(corner(o.a));
+            acc + o.weight * v as i32 as f32
+        })
+    };
+    sum(&dxx) + sum(&dyy) >= 0.0
 }
 
 /// Hessian determinant of filter size `size` centred on pixel `(x, y)`, `None` when the filter
@@ -819,12 +839,23 @@ fn upright_haar_grid(integral: &IntegralImage, kp: &Keypoint) -> Option<UprightG
     let stride = integral.stride();
     let (h, kx0, ky0) = (h as usize, kx0 as usize, ky0 as usize);
     let mut corners = [[0u32; 22]; 22];
-    for (l, row) in corners.iter_mut().enumerate() {
-        let start = (ky0 + l * h) * stride + kx0;
-        let line = data.get(start..=start + 21 * h)?;
-        for (k, c) in row.iter_mut().enumerate() {
-            *c = line[k * h];
+    // Every h-th corner of 22 rows h apart; the literal spacings of the small scales make the
+    // gathers contiguous loads and shuffles.
+    let gather = |corners: &mut [[u32; 22]; 22], h: usize| -> Option<()> {
+        for (l, row) in corners.iter_mut().enumerate() {
+            let start = (ky0 + l * h) * stride + kx0;
+            let line = data.get(start..start + 21 * h + 1)?;
+            for (c, &v) in row.iter_mut().zip(line.iter().step_by(h)) {
+                *c = v;
+            }
         }
+        Some(())
+    };
+    match h {
+        1 => gather(&mut corners, 1)?,
+        2 => gather(&mut corners, 2)?,
+        3 => gather(&mut corners, 3)?,
+        _ => gather(&mut corners, h)?,
     }
     Some(haar_from_corners(&corners))
 }
@@ -1122,10 +1153,8 @@ mod tests {
                 ] {
                     let base = integral.corner_index(x0 - hs, y0 - hs);
                     let filter = LayerFilter::new(size, stride);
-                    let (response, laplacian) =
-                        layer_responses(data, stride, base, &filter, (gw, gh), step);
+                    let response = layer_responses(data, stride, base, &filter, (gw, gh), step);
                     assert_eq!(response.len(), gw * gh);
-                    assert_eq!(laplacian.len(), gw * gh);
                     for j in 0..gh {
                         for i in 0..gw {
                             let (x, y) = ((x0 + i * step) as i64, (y0 + j * step) as i64);
