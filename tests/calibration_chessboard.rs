@@ -106,6 +106,27 @@ fn all_thirteen_pairs_can_be_kept() {
     assert!((cal.rig.left.fx_px / 535.9157 - 1.0).abs() < 0.01);
 }
 
+/// A view with its corners in the wrong order (a board detected upside down in one camera) is a
+/// gross error: left out, with the reason, and the rest solved as without it.
+#[test]
+fn a_view_with_mis_ordered_corners_is_left_out() {
+    let (left, mut right) = views();
+    right[4].image_px.reverse();
+    let cal = calibrate_stereo_checked(
+        &left,
+        &right,
+        ImageSize::new(640, 480),
+        &CalibrationConfig::default(),
+    )
+    .unwrap();
+    let rejected: Vec<usize> = cal.rejected_views.iter().map(|r| r.0).collect();
+    assert_eq!(rejected, vec![4], "{:?}", cal.rejected_views);
+    assert!(cal.rejected_views[0].1.contains("above 3x the median"));
+    assert_eq!(cal.per_view_rms_px.len(), 12);
+    assert!((cal.rig.left.fx_px / 535.9157 - 1.0).abs() < 0.01);
+    assert!(cal.rms_px < 0.5, "{}", cal.rms_px);
+}
+
 #[test]
 fn stereo_rig_from_the_thirteen_pairs() {
     let (left, right) = views();
@@ -128,12 +149,18 @@ fn stereo_rig_from_the_thirteen_pairs() {
         "{t:?}"
     );
     assert!(cal.rig.convergence_deg() < 3.0);
-    // Pair 2 (left02/right02) is an outlier: 1.23 px against a median of 0.30 px. OpenCV's own
-    // left_intrinsics.yml shows it too (1.18 px for left02, the others 0.16-0.38 px). Left out,
-    // the rest fits at about 0.3 px.
-    let rejected: Vec<usize> = cal.rejected_views.iter().map(|r| r.0).collect();
-    assert_eq!(rejected, vec![1], "{:?}", cal.rejected_views);
-    assert!(cal.rms_px < 0.35, "{}", cal.rms_px);
+    // All 13 pairs are used, as OpenCV uses them. Pair 2 (left02/right02) is the poorest: 1.23 px
+    // against a median of 0.30 px (OpenCV's own left_intrinsics.yml shows 1.18 px for left02, the
+    // others 0.16-0.38 px): kept, under the 2 px floor for gross errors, and named in a warning.
+    assert!(cal.rejected_views.is_empty(), "{:?}", cal.rejected_views);
+    assert_eq!(cal.per_view_rms_px.len(), 13);
+    assert!(
+        cal.warnings.iter().any(|w| w.contains("view 2 (1.2")),
+        "{:?}",
+        cal.warnings
+    );
+    assert!((cal.rig.left.fx_px / 535.9157 - 1.0).abs() < 0.01);
+    assert!(cal.rms_left_px < 0.45 && cal.rms_right_px < 0.5, "{cal:?}");
     // Corner pairs of a consistent rig lie on each other's epipolar lines to about the corner
     // noise (the reprojection RMS per axis is about 0.3 px).
     assert!(cal.epipolar_rms_px < 0.5, "{}", cal.epipolar_rms_px);

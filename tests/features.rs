@@ -131,8 +131,13 @@ fn keypoints_repeat_under_scaling_by_two() {
     }
 }
 
-/// Issue 3 asks for 60 %; the detector reaches about 51 % on this texture (the box filters of the
-/// small scales are not isotropic enough at 30 degrees). Kept, ignored, until it holds:
+/// Issue 3 asks for 60 %; the detector reaches 51 % on this texture (54 % on position alone).
+/// What limits it, measured: under an exact 90 degree turn (no resampling, box filters exactly
+/// invariant) the first octave repeats 100 %, and the coarser octaves lose about a quarter of their
+/// keypoints because their sampling grids (steps 2 and 4) do not map onto themselves; sampling
+/// every octave at step 1 gives 99.9 % at 90 degrees but does not help at 30 degrees (51 %), where
+/// the anisotropy of the box filters dominates at every scale (first octave 61-71 %, larger scales
+/// 20-35 %). Kept, ignored, until it holds:
 /// `cargo test --release --test features -- --ignored` shows the figure.
 #[test]
 #[ignore = "issue 3 target not met yet: repeatability 0.51 < 0.60 under 30 degree rotation"]

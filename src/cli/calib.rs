@@ -82,7 +82,7 @@ pub struct ConvertArgs {
 }
 
 /// `WxH` (`640x480`) as an image size.
-fn parse_image_size(text: &str) -> Result<ImageSize, String> {
+pub fn parse_image_size(text: &str) -> Result<ImageSize, String> {
     let bad = || format!("expected WIDTHxHEIGHT in pixels, like 640x480, found `{text}`");
     let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
     let w: u32 = w.trim().parse().map_err(|_| bad())?;

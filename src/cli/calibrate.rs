@@ -1,4 +1,5 @@
-//! `stereograsp calibrate ...`: calibration that reports how good it is. Hand-eye so far.
+//! `stereograsp calibrate ...`: calibration that reports how good it is: the stereo rig from
+//! chessboard corners, and hand-eye.
 
 use std::path::PathBuf;
 
@@ -7,7 +8,11 @@ use clap::{Args, Subcommand, ValueEnum};
 use nalgebra::Isometry3;
 use serde::Serialize;
 
+use stereograsp::geometry::calibration::{calibrate_stereo_checked, CalibrationConfig};
 use stereograsp::geometry::transform::quaternion_xyzw;
+use stereograsp::geometry::ImageSize;
+use stereograsp::io::calib::write_rig;
+use stereograsp::io::corners::read_stereo_corners;
 use stereograsp::io::poses::{self, Setup};
 use stereograsp::robot::hand_eye::{
     calibrate, motions, solve_ax_xb, HandEyeConfig, Method, PosePair,
@@ -16,6 +21,9 @@ use stereograsp::robot::urdf;
 
 #[derive(Debug, Subcommand)]
 pub enum CalibrateCommand {
+    /// The stereo rig (both cameras' intrinsics and distortion, and right_from_left) from
+    /// chessboard corners seen by both cameras, with a report of how good it is.
+    Stereo(StereoArgs),
     /// Hand-eye calibration (eye-in-hand or eye-to-hand) from robot and camera-target poses.
     HandEye(HandEyeArgs),
 }
@@ -61,10 +69,213 @@ pub struct HandEyeArgs {
     pub report: Option<PathBuf>,
 }
 
+/// Stereo calibration from chessboard corners: each camera alone (Zhang), then one bundle
+/// adjustment of both cameras' intrinsics and distortion, `right_from_left` and the board poses,
+/// so that a converging or imperfectly mounted rig is estimated as it is. Views whose RMS is
+/// more than three times the median view's and above 2 px are left out, and said so; views above
+/// three times the median but under 2 px are kept with a warning.
+#[derive(Debug, Args)]
+pub struct StereoArgs {
+    /// The corners (CSV: pair_id,camera,col,row,x_px,y_px; format in src/io/corners.rs), e.g.
+    /// OpenCV's findChessboardCorners + cornerSubPix output.
+    #[arg(long, value_name = "FILE")]
+    pub corners: PathBuf,
+    /// Inner corners of the board, COLSxROWS (checked against the corner indices).
+    #[arg(long, value_name = "COLSxROWS", value_parser = super::parse_size)]
+    pub pattern: Option<[u32; 2]>,
+    /// Side of a board square, in metres.
+    #[arg(long)]
+    pub square_m: f64,
+    /// Image size WIDTHxHEIGHT in pixels (both cameras).
+    #[arg(long, value_name = "WxH", value_parser = super::calib::parse_image_size)]
+    pub image_size: ImageSize,
+    /// Keep every view, even those the outlier test would leave out.
+    #[arg(long)]
+    pub keep_all_views: bool,
+    /// Where to write the rig: one file (.toml, .yml for OpenCV), or a folder or two files for
+    /// ROS camera_info (left, right).
+    #[arg(long = "out", required = true, num_args = 1, value_name = "FILE")]
+    pub out: Vec<PathBuf>,
+    /// The output format (default: from the output names).
+    #[arg(long, value_enum)]
+    pub format: Option<super::calib::FormatArg>,
+    /// Also write a JSON report (per-view errors, standard deviations, warnings).
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+}
+
 pub fn run(command: CalibrateCommand) -> anyhow::Result<()> {
     match command {
+        CalibrateCommand::Stereo(args) => run_stereo(args),
         CalibrateCommand::HandEye(args) => run_hand_eye(args),
     }
+}
+
+/// Standard deviations of one camera's parameters, named.
+#[derive(Debug, Serialize)]
+struct IntrinsicSigmas {
+    fx_px: f64,
+    fy_px: f64,
+    cx_px: f64,
+    cy_px: f64,
+    /// OpenCV order: k1, k2, p1, p2, k3.
+    distortion: [f64; 5],
+}
+
+impl From<&[f64; 9]> for IntrinsicSigmas {
+    fn from(s: &[f64; 9]) -> Self {
+        Self {
+            fx_px: s[0],
+            fy_px: s[1],
+            cx_px: s[2],
+            cy_px: s[3],
+            distortion: [s[4], s[5], s[6], s[7], s[8]],
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct ViewError {
+    pair_id: String,
+    used: bool,
+    left_rms_px: f64,
+    right_rms_px: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct RejectedView {
+    pair_id: String,
+    reason: String,
+}
+
+#[derive(Debug, Serialize)]
+struct StereoReport {
+    corners_file: String,
+    rms_px: f64,
+    rms_left_px: f64,
+    rms_right_px: f64,
+    /// RMS symmetric epipolar distance of the corner pairs under the calibrated rig (px).
+    epipolar_px: f64,
+    baseline_m: f64,
+    /// Angle between the two optical axes.
+    convergence_deg: f64,
+    views_given: usize,
+    views_used: usize,
+    views_rejected: Vec<RejectedView>,
+    per_view: Vec<ViewError>,
+    sigma_left: IntrinsicSigmas,
+    sigma_right: IntrinsicSigmas,
+    /// right_from_left: rotation vector (mrad) and translation (mm).
+    sigma_rotation_mrad: [f64; 3],
+    sigma_translation_mm: [f64; 3],
+    /// Share of an 8 x 6 grid of image cells holding a corner, left and right.
+    coverage: [f64; 2],
+    board_orientation_spread_deg: f64,
+    iterations: usize,
+    warnings: Vec<String>,
+}
+
+fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
+    let pattern = args.pattern.map(|[c, r]| (c as usize, r as usize));
+    let corners = read_stereo_corners(&args.corners, args.square_m, pattern)?;
+    let config = CalibrationConfig {
+        reject_outlier_views: !args.keep_all_views,
+        ..CalibrationConfig::default()
+    };
+    let cal = calibrate_stereo_checked(&corners.left, &corners.right, args.image_size, &config)
+        .with_context(|| format!("calibrating from {}", args.corners.display()))?;
+    let written = write_rig(&cal.rig, &args.out, args.format.map(Into::into))?;
+    let convergence_deg = cal.rig.convergence_deg();
+    let baseline_m = cal.rig.baseline_m();
+    let rejected: Vec<usize> = cal.rejected_views.iter().map(|(v, _)| *v).collect();
+    let views_used = corners.pair_ids.len() - rejected.len();
+    println!(
+        "stereo calibration from {} ({} of {} views used)",
+        args.corners.display(),
+        views_used,
+        corners.pair_ids.len()
+    );
+    println!(
+        "RMS reprojection {:.3} px (left {:.3}, right {:.3}), epipolar {:.3} px",
+        cal.rms_px, cal.rms_left_px, cal.rms_right_px, cal.epipolar_rms_px
+    );
+    println!(
+        "baseline {:.2} mm, convergence {:.3} deg; left fx {:.2} +- {:.2} px, right fx {:.2} +- {:.2} px",
+        baseline_m * 1e3,
+        convergence_deg,
+        cal.rig.left.fx_px,
+        cal.sigmas_left[0],
+        cal.rig.right.fx_px,
+        cal.sigmas_right[0]
+    );
+    for (view, why) in &cal.rejected_views {
+        println!(
+            "left out: pair {}: {why}",
+            corners.pair_ids.get(*view).map_or("?", String::as_str)
+        );
+    }
+    for w in &cal.warnings {
+        println!("warning: {w}");
+    }
+    for path in &written {
+        println!("wrote {}", path.display());
+    }
+    if let Some(path) = &args.report {
+        // The per-view errors of the final solution cover the views it used; the left-out
+        // views keep the figures that had them rejected.
+        let mut used_errors = cal.per_view_rms_px.iter();
+        let per_view = corners
+            .pair_ids
+            .iter()
+            .enumerate()
+            .map(|(k, pair_id)| {
+                let used = !rejected.contains(&k);
+                let [l, r] = if used {
+                    used_errors.next().copied().unwrap_or([f64::NAN; 2])
+                } else {
+                    [f64::NAN; 2]
+                };
+                ViewError {
+                    pair_id: pair_id.clone(),
+                    used,
+                    left_rms_px: l,
+                    right_rms_px: r,
+                }
+            })
+            .collect();
+        let e = &cal.sigmas_extrinsics;
+        let report = StereoReport {
+            corners_file: args.corners.display().to_string(),
+            rms_px: cal.rms_px,
+            rms_left_px: cal.rms_left_px,
+            rms_right_px: cal.rms_right_px,
+            epipolar_px: cal.epipolar_rms_px,
+            baseline_m,
+            convergence_deg,
+            views_given: corners.pair_ids.len(),
+            views_used,
+            views_rejected: cal
+                .rejected_views
+                .iter()
+                .map(|(v, reason)| RejectedView {
+                    pair_id: corners.pair_ids.get(*v).cloned().unwrap_or_default(),
+                    reason: reason.clone(),
+                })
+                .collect(),
+            per_view,
+            sigma_left: (&cal.sigmas_left).into(),
+            sigma_right: (&cal.sigmas_right).into(),
+            sigma_rotation_mrad: [e[0] * 1e3, e[1] * 1e3, e[2] * 1e3],
+            sigma_translation_mm: [e[3] * 1e3, e[4] * 1e3, e[5] * 1e3],
+            coverage: cal.coverage,
+            board_orientation_spread_deg: cal.board_orientation_spread_deg,
+            iterations: cal.iterations,
+            warnings: cal.warnings.clone(),
+        };
+        super::write_file(path, &serde_json::to_string_pretty(&report)?)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
 }
 
 #[derive(Debug, Serialize)]

@@ -35,7 +35,7 @@ pub struct CalibrationConfig {
     /// Estimate k3 (else fixed at 0).
     pub estimate_k3: bool,
     /// [`calibrate_stereo_checked`]: leave out views whose RMS exceeds three times the median
-    /// view's (and 1 px), and solve again.
+    /// view's and [`GROSS_VIEW_RMS_PX`], and solve again.
     pub reject_outlier_views: bool,
 }
 
@@ -552,9 +552,15 @@ pub fn coverage(views: &[BoardView], size: ImageSize, nx: usize, ny: usize) -> f
     cells.iter().filter(|c| **c).count() as f64 / cells.len().max(1) as f64
 }
 
+/// A view is left out as an outlier only above this RMS (px) as well as above three times the
+/// median view's: a view at 1-2 px is poor (blur, a bent board, corners off by a fraction of a
+/// pixel) but carries information; mis-detected or mis-ordered corners give several pixels.
+pub const GROSS_VIEW_RMS_PX: f64 = 2.0;
+
 /// Calibrates a stereo rig and checks it: a first joint solution; views whose RMS exceeds
-/// three times the median view's (and 1 px) are left out and the rig solved again; then the
-/// epipolar error, coverage and pose-diversity figures, with warnings.
+/// three times the median view's and [`GROSS_VIEW_RMS_PX`] are left out and the rig solved again
+/// (views above three times the median but under that floor are kept, with a warning naming
+/// them); then the epipolar error, coverage and pose-diversity figures, with warnings.
 pub fn calibrate_stereo_checked(
     left: &[BoardView],
     right: &[BoardView],
@@ -570,7 +576,7 @@ pub fn calibrate_stereo_checked(
     let per_view = worst.clone();
     worst.sort_by(f64::total_cmp);
     let median = worst[worst.len() / 2];
-    let limit = (3.0 * median).max(1.0);
+    let limit = (3.0 * median).max(GROSS_VIEW_RMS_PX);
     let rejected: Vec<(usize, String)> = per_view
         .iter()
         .enumerate()
@@ -578,12 +584,25 @@ pub fn calibrate_stereo_checked(
         .map(|(k, &r)| {
             (
                 k,
-                format!("RMS {r:.2} px, above 3x the median view's {median:.2} px (and 1 px)"),
+                format!(
+                    "RMS {r:.2} px, above 3x the median view's {median:.2} px and {GROSS_VIEW_RMS_PX} px"
+                ),
             )
         })
         .collect();
-    let mut cal = if rejected.is_empty() || left.len() - rejected.len() < 3 {
-        first
+    let suspicious: Vec<String> = per_view
+        .iter()
+        .enumerate()
+        .filter(|(_, &r)| r > 3.0 * median && r <= limit)
+        .map(|(k, &r)| format!("view {} ({r:.2} px)", k + 1))
+        .collect();
+    let too_few_left = left.len() - rejected.len() < 3;
+    let mut kept_outliers = None;
+    let (mut cal, rejected) = if rejected.is_empty() || too_few_left {
+        if !rejected.is_empty() {
+            kept_outliers = Some(rejected.len());
+        }
+        (first, Vec::new())
     } else {
         let keep = |k: &usize| !rejected.iter().any(|(r, _)| r == k);
         let l: Vec<BoardView> = (0..left.len())
@@ -594,9 +613,20 @@ pub fn calibrate_stereo_checked(
             .filter(keep)
             .map(|k| right[k].clone())
             .collect();
-        calibrate_stereo(&l, &r, size, config)?
+        (calibrate_stereo(&l, &r, size, config)?, rejected)
     };
     cal.rejected_views = rejected;
+    if let Some(n) = kept_outliers {
+        cal.warnings.push(format!(
+            "{n} views look like outliers (RMS above 3x the median view's and {GROSS_VIEW_RMS_PX} px) but were kept: fewer than 3 views would remain"
+        ));
+    }
+    if !suspicious.is_empty() {
+        cal.warnings.push(format!(
+            "kept, but more than 3x the median view's RMS ({median:.2} px): {} (counted from 1 in input order); check those images (blur, a bent board)",
+            suspicious.join(", ")
+        ));
+    }
     // Epipolar error of the corner pairs that are kept.
     let f = cal.rig.fundamental();
     let (mut sum, mut n) = (0.0, 0usize);

@@ -1,5 +1,6 @@
 //! Layer 4 (io): files and formats. Calibration files now; truth files and reports as they come.
 
 pub mod calib;
+pub mod corners;
 pub mod poses;
 pub mod truth;
