@@ -41,6 +41,11 @@ fn pose_json(t: &Isometry3<f64>) -> serde_json::Value {
 /// Joint configurations around a pose looking down at the table, and the camera's target pose
 /// at each (with noise).
 fn pose_file(n: usize, seed: u64, one_axis: bool) -> serde_json::Value {
+    pose_file_spread(n, seed, one_axis, 0.35)
+}
+
+/// [`pose_file`] with the joints drawn within `+- spread_rad` of the observing posture.
+fn pose_file_spread(n: usize, seed: u64, one_axis: bool, spread_rad: f64) -> serde_json::Value {
     let chain = urdf::read(&root().join("robot/ur5e/ur5e.urdf"))
         .unwrap()
         .chain("base_link", "tool0")
@@ -55,7 +60,7 @@ fn pose_file(n: usize, seed: u64, one_axis: bool) -> serde_json::Value {
             q[5] = 0.4 * k as f64; // only the last wrist joint turns
         } else {
             for v in q.iter_mut() {
-                *v += rng.gen_range(-0.35..0.35);
+                *v += rng.gen_range(-spread_rad..spread_rad);
             }
         }
         let base_from_flange = chain.fk(&q).unwrap();
@@ -171,4 +176,136 @@ fn degenerate_pose_sets_are_refused_with_the_reason() {
     let (output, _) = run(dir.path(), &pose_file(2, 1, false));
     let err = String::from_utf8_lossy(&output.stderr);
     assert!(err.contains("2 poses given; at least 3"), "{err}");
+}
+
+/// `calibrate verify` on new poses: the target origin mapped into the base frame spreads as the
+/// camera-pose noise predicts with the calibration just made, and by as much more as the poses'
+/// turns make of an error, with one whose translation is 15 mm off (which `--max-spread-mm`
+/// then refuses). The check poses turn the wrist more than the calibration's, as a user checking
+/// a calibration should.
+#[test]
+fn verify_spreads_as_the_noise_predicts_and_catches_a_wrong_calibration() {
+    let dir = tempfile::tempdir().unwrap();
+    let (output, calibration) = run(dir.path(), &pose_file(15, 5, false));
+    assert!(output.status.success());
+    // New poses (another seed), the same noise: 2 mrad and 2 mm per axis on the camera poses.
+    let file = pose_file_spread(10, 77, false, 0.8);
+    let check_poses = dir.path().join("check poses.json");
+    std::fs::write(&check_poses, serde_json::to_string(&file).unwrap()).unwrap();
+    let verify = |hand_eye: &std::path::Path, extra: &[&str]| {
+        let report = dir.path().join("verify.json");
+        let out = Command::new(env!("CARGO_BIN_EXE_stereograsp"))
+            .args(["calibrate", "verify"])
+            .arg("--urdf")
+            .arg(root().join("robot/ur5e/ur5e.urdf"))
+            .arg("--poses")
+            .arg(&check_poses)
+            .arg("--hand-eye")
+            .arg(hand_eye)
+            .arg("--report")
+            .arg(&report)
+            .args(extra)
+            .output()
+            .unwrap();
+        let value: Option<serde_json::Value> = std::fs::read_to_string(&report)
+            .ok()
+            .map(|t| serde_json::from_str(&t).unwrap());
+        let _ = std::fs::remove_file(&report);
+        (out, value)
+    };
+    let (out, report) = verify(&calibration, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = report.unwrap();
+    assert_eq!(report["frame"], "base");
+    let rms = report["rms_mm"].as_f64().unwrap();
+    // Prediction: per pose, E|error|^2 = 3 s_t^2 + 2 s_r^2 |p|^2 (p: the target origin in the
+    // camera, a rotation error turns it); about the mean, times (n - 1) / n.
+    let poses = file["poses"].as_array().unwrap();
+    let n = poses.len() as f64;
+    let mean_sq: f64 = poses
+        .iter()
+        .map(|p| {
+            let t: Vec<f64> = p["camera_from_target"]["translation"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            let d2 = t.iter().map(|v| v * v).sum::<f64>();
+            3.0 * 2e-3f64.powi(2) + 2.0 * 2e-3f64.powi(2) * d2
+        })
+        .sum::<f64>()
+        / n;
+    let predicted_mm = (mean_sq * (n - 1.0) / n).sqrt() * 1e3;
+    // 10 poses x 3 axes: the sample RMS is within about +-15 % (1 sigma) of its expectation;
+    // the calibration's own error (under 1 mm) adds a little.
+    assert!(
+        rms > 0.6 * predicted_mm && rms < 1.6 * predicted_mm,
+        "spread {rms:.2} mm against {predicted_mm:.2} mm predicted"
+    );
+
+    // The calibration with its translation 15 mm off along the flange's x axis.
+    let text = std::fs::read_to_string(&calibration).unwrap();
+    let mut value: toml::Value = toml::from_str(&text).unwrap();
+    let tx = value["x"]["translation_m"][0].as_float().unwrap();
+    value["x"]["translation_m"][0] = toml::Value::Float(tx + 0.015);
+    let wrong = dir.path().join("wrong hand eye.toml");
+    std::fs::write(&wrong, toml::to_string(&value).unwrap()).unwrap();
+    let (out, wrong_report) = verify(&wrong, &[]);
+    assert!(out.status.success());
+    let wrong_rms = wrong_report.unwrap()["rms_mm"].as_f64().unwrap();
+    // The error moves the mapped point by R_i d (R_i: base_from_flange's rotation, d the 15 mm):
+    // its spread over the poses adds (in quadrature, independent of the noise) to the spread.
+    let chain = urdf::read(&root().join("robot/ur5e/ur5e.urdf"))
+        .unwrap()
+        .chain("base_link", "tool0")
+        .unwrap();
+    let shifts: Vec<Vector3<f64>> = poses
+        .iter()
+        .map(|p| {
+            let q: Vec<f64> = p["robot"]["joints"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            chain.fk(&q).unwrap().rotation * Vector3::new(0.015, 0.0, 0.0)
+        })
+        .collect();
+    let mean_shift = shifts.iter().sum::<Vector3<f64>>() / n;
+    let shift_spread_mm = (shifts
+        .iter()
+        .map(|v| (v - mean_shift).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt()
+        * 1e3;
+    assert!(
+        shift_spread_mm > 2.0 * predicted_mm,
+        "the check poses turn too little to test anything: {shift_spread_mm:.2} mm"
+    );
+    let expected_wrong = (rms * rms + shift_spread_mm * shift_spread_mm).sqrt();
+    println!(
+        "spread {rms:.2} mm (predicted {predicted_mm:.2}); 15 mm off: {wrong_rms:.2} mm (expected {expected_wrong:.2})"
+    );
+    assert!(
+        (wrong_rms / expected_wrong - 1.0).abs() < 0.25,
+        "a 15 mm error spreads {wrong_rms:.2} mm, expected about {expected_wrong:.2} mm (calibration {rms:.2} mm)"
+    );
+    // A user's gate at three times the predicted spread: the calibration passes, the wrong one
+    // is refused.
+    let gate = format!("{:.2}", 3.0 * predicted_mm);
+    let (out, _) = verify(&calibration, &["--max-spread-mm", &gate]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (out, _) = verify(&wrong, &["--max-spread-mm", &gate]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("exceeds --max-spread-mm"));
 }

@@ -9,13 +9,13 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use stereograsp::geometry::calibration::{calibrate_stereo_checked, CalibrationConfig};
-use stereograsp::geometry::transform::quaternion_xyzw;
 use stereograsp::geometry::ImageSize;
 use stereograsp::io::calib::write_rig;
 use stereograsp::io::corners::read_stereo_corners;
+use stereograsp::io::hand_eye::{self as hand_eye_file, HandEyeFile, PoseOut, Quality};
 use stereograsp::io::poses::{self, Setup};
 use stereograsp::robot::hand_eye::{
-    calibrate, motions, solve_ax_xb, HandEyeConfig, Method, PosePair,
+    calibrate, check_point, motions, solve_ax_xb, HandEyeConfig, Method, PosePair,
 };
 use stereograsp::robot::urdf;
 
@@ -24,6 +24,10 @@ pub enum CalibrateCommand {
     /// The stereo rig (both cameras' intrinsics and distortion, and right_from_left) from
     /// chessboard corners seen by both cameras, with a report of how good it is.
     Stereo(StereoArgs),
+    /// The check to run on the robot: a point on the target, seen at every pose, mapped through
+    /// the robot poses and the hand-eye calibration; its spread (mm) is what the calibration is
+    /// worth there.
+    Verify(VerifyArgs),
     /// Hand-eye calibration (eye-in-hand or eye-to-hand) from robot and camera-target poses.
     HandEye(HandEyeArgs),
 }
@@ -45,14 +49,8 @@ pub struct HandEyeArgs {
     /// The pose file (JSON).
     #[arg(long, value_name = "FILE")]
     pub poses: PathBuf,
-    /// The robot's URDF, for poses given as joint angles.
-    #[arg(long, value_name = "FILE")]
-    pub urdf: Option<PathBuf>,
-    /// Base and flange links of the chain (with --urdf).
-    #[arg(long, default_value = "base_link")]
-    pub base: String,
-    #[arg(long, default_value = "tool0")]
-    pub tip: String,
+    #[command(flatten)]
+    pub robot: RobotModelArgs,
     /// The closed-form solver that starts the refinement.
     #[arg(long, value_enum, default_value = "park-martin")]
     pub method: MethodArg,
@@ -108,7 +106,146 @@ pub fn run(command: CalibrateCommand) -> anyhow::Result<()> {
     match command {
         CalibrateCommand::Stereo(args) => run_stereo(args),
         CalibrateCommand::HandEye(args) => run_hand_eye(args),
+        CalibrateCommand::Verify(args) => run_verify(args),
     }
+}
+
+/// Verification of a hand-eye calibration on the robot. The pose file is a hand-eye pose file
+/// (src/io/poses.rs) of new poses: the robot's pose and the camera's pose of the target at each.
+/// A point on the target (default its origin, the first inner corner of a chessboard) is mapped
+/// at every pose into the frame where it stays still (the base eye-in-hand, the flange
+/// eye-to-hand); the spread of those positions is the figure.
+#[derive(Debug, Args)]
+pub struct VerifyArgs {
+    /// The pose file (JSON), poses not used for the calibration.
+    #[arg(long, value_name = "FILE")]
+    pub poses: PathBuf,
+    /// The hand-eye calibration (written by `calibrate hand-eye`).
+    #[arg(long, value_name = "FILE")]
+    pub hand_eye: PathBuf,
+    #[command(flatten)]
+    pub robot: RobotModelArgs,
+    /// The point on the target, X,Y,Z in the target's frame (m).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, default_value = "0,0,0")]
+    pub point_m: [f64; 3],
+    /// Refuse (exit status 1) when the largest deviation exceeds this (mm).
+    #[arg(long, value_name = "MM")]
+    pub max_spread_mm: Option<f64>,
+    /// Also write a JSON report (per-pose deviations).
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+}
+
+fn parse_point(text: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("`{text}`: {e}; expected X,Y,Z in metres"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("`{text}`: expected three numbers X,Y,Z in metres")),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct VerifyReport {
+    poses_file: String,
+    hand_eye_file: String,
+    setup: String,
+    /// The frame the point stays still in: `base` or `flange`.
+    frame: &'static str,
+    point_in_target_m: [f64; 3],
+    mean_m: [f64; 3],
+    rms_mm: f64,
+    max_mm: f64,
+    deviations_mm: Vec<f64>,
+    /// Largest rotation between two of the robot poses: the check sees an error of the
+    /// calibration in proportion to these turns.
+    largest_turn_deg: f64,
+}
+
+fn run_verify(args: VerifyArgs) -> anyhow::Result<()> {
+    let calibration = hand_eye_file::read(&args.hand_eye)?;
+    let (file, pairs) = read_pose_pairs(&args.poses, &args.robot)?;
+    if file.setup != calibration.setup {
+        anyhow::bail!(
+            "{} is {} but {} is {}: verify with poses of the calibrated setup",
+            args.poses.display(),
+            hand_eye_file::names(file.setup).0,
+            args.hand_eye.display(),
+            calibration.file.setup
+        );
+    }
+    if pairs.len() < 2 {
+        anyhow::bail!(
+            "{}: {} poses; the spread needs at least 2 (5 or more, well apart, say something)",
+            args.poses.display(),
+            pairs.len()
+        );
+    }
+    let [x, y, z] = args.point_m;
+    let check =
+        check_point(&pairs, &calibration.x, &nalgebra::Point3::new(x, y, z)).context("no poses")?;
+    let frame = match file.setup {
+        Setup::EyeInHand => "base",
+        Setup::EyeToHand => "flange",
+    };
+    println!(
+        "point ({x}, {y}, {z}) m of the target, in the {frame} frame over {} poses: mean [{:.4}, {:.4}, {:.4}] m",
+        pairs.len(),
+        check.mean_m[0],
+        check.mean_m[1],
+        check.mean_m[2]
+    );
+    println!(
+        "spread: RMS {:.2} mm, largest {:.2} mm (pose {})",
+        check.rms_m * 1e3,
+        check.max_m * 1e3,
+        check
+            .deviations_m
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |(k, _)| k)
+    );
+    let largest_turn_deg = pairs
+        .iter()
+        .flat_map(|a| {
+            pairs
+                .iter()
+                .map(move |b| (a.robot.rotation.inverse() * b.robot.rotation).angle())
+        })
+        .fold(0.0, f64::max)
+        .to_degrees();
+    println!(
+        "the poses turn by up to {largest_turn_deg:.0} deg: an error of the calibration shows in the spread in proportion to these turns (an offset common to all poses does not show)"
+    );
+    if let Some(path) = &args.report {
+        let report = VerifyReport {
+            poses_file: args.poses.display().to_string(),
+            hand_eye_file: args.hand_eye.display().to_string(),
+            setup: calibration.file.setup.clone(),
+            frame,
+            point_in_target_m: args.point_m,
+            mean_m: check.mean_m,
+            rms_mm: check.rms_m * 1e3,
+            max_mm: check.max_m * 1e3,
+            deviations_mm: check.deviations_m.iter().map(|d| d * 1e3).collect(),
+            largest_turn_deg,
+        };
+        super::write_file(path, &serde_json::to_string_pretty(&report)?)?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(limit) = args.max_spread_mm {
+        if check.max_m * 1e3 > limit {
+            anyhow::bail!(
+                "the largest deviation {:.2} mm exceeds --max-spread-mm {limit} mm",
+                check.max_m * 1e3
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Standard deviations of one camera's parameters, named.
@@ -279,49 +416,6 @@ fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
 }
 
 #[derive(Debug, Serialize)]
-struct PoseOut {
-    translation_m: [f64; 3],
-    quaternion_xyzw: [f64; 4],
-}
-
-impl From<&Isometry3<f64>> for PoseOut {
-    fn from(t: &Isometry3<f64>) -> Self {
-        let v = t.translation.vector;
-        Self {
-            translation_m: [v.x, v.y, v.z],
-            quaternion_xyzw: quaternion_xyzw(&t.rotation),
-        }
-    }
-}
-
-#[derive(Debug, Serialize)]
-struct Quality {
-    poses: usize,
-    rms_rotation_mrad: f64,
-    rms_translation_mm: f64,
-    sigma_rotation_mrad: [f64; 3],
-    sigma_translation_mm: [f64; 3],
-    leave_one_out_rotation_mrad: Option<f64>,
-    leave_one_out_translation_mm: Option<f64>,
-    axis_spread_deg: f64,
-    largest_rotation_deg: f64,
-    refinement_iterations: usize,
-}
-
-#[derive(Debug, Serialize)]
-struct HandEyeFile {
-    format: &'static str,
-    setup: &'static str,
-    /// What `x` is: `flange_from_camera` or `base_from_camera`.
-    x_is: &'static str,
-    x: PoseOut,
-    constant_is: &'static str,
-    constant: PoseOut,
-    quality: Quality,
-    warnings: Vec<String>,
-}
-
-#[derive(Debug, Serialize)]
 struct ResidualOut {
     pose: usize,
     rotation_mrad: f64,
@@ -336,9 +430,27 @@ struct Report<'a> {
     closed_form: Vec<(Method, Option<PoseOut>)>,
 }
 
-fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
-    let chain = match &args.urdf {
-        Some(path) => Some(urdf::read(path)?.chain(&args.base, &args.tip)?),
+/// The robot model (for joint-angle poses), as a chain from `base` to `tip`.
+#[derive(Debug, Args)]
+pub struct RobotModelArgs {
+    /// The robot's URDF, for poses given as joint angles.
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+    /// Base and flange links of the chain (with --urdf).
+    #[arg(long, default_value = "base_link")]
+    pub base: String,
+    #[arg(long, default_value = "tool0")]
+    pub tip: String,
+}
+
+/// Reads a hand-eye pose file as the solver's pairs (`robot` as the module doc of
+/// `robot::hand_eye` says: `base_from_flange` eye-in-hand, `flange_from_base` eye-to-hand).
+fn read_pose_pairs(
+    poses_path: &std::path::Path,
+    robot: &RobotModelArgs,
+) -> anyhow::Result<(poses::HandEyePoses, Vec<PosePair>)> {
+    let chain = match &robot.urdf {
+        Some(path) => Some(urdf::read(path)?.chain(&robot.base, &robot.tip)?),
         None => None,
     };
     let fk = |q: &[f64]| -> Result<Isometry3<f64>, String> {
@@ -349,9 +461,9 @@ fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
             ),
         }
     };
-    let file = poses::read(&args.poses, &fk)?;
+    let file = poses::read(poses_path, &fk)?;
     for w in &file.warnings {
-        eprintln!("warning: {}: {w}", args.poses.display());
+        eprintln!("warning: {}: {w}", poses_path.display());
     }
     let pairs: Vec<PosePair> = file
         .poses
@@ -364,6 +476,11 @@ fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
             camera_from_target: *camera_from_target,
         })
         .collect();
+    Ok((file, pairs))
+}
+
+fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
+    let (file, pairs) = read_pose_pairs(&args.poses, &args.robot)?;
     let method = match args.method {
         MethodArg::TsaiLenz => Method::TsaiLenz,
         MethodArg::ParkMartin => Method::ParkMartin,
@@ -381,18 +498,15 @@ fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
     let result = calibrate(&pairs, &config)
         .with_context(|| format!("{}: hand-eye calibration refused", args.poses.display()))?;
     let (sr, st) = result.sigmas();
-    let (x_is, constant_is, setup) = match file.setup {
-        Setup::EyeInHand => ("flange_from_camera", "base_from_target", "eye_in_hand"),
-        Setup::EyeToHand => ("base_from_camera", "flange_from_target", "eye_to_hand"),
-    };
+    let (setup, x_is, constant_is) = hand_eye_file::names(file.setup);
     let mut warnings = file.warnings.clone();
     warnings.extend(result.warnings.iter().cloned());
     let out = HandEyeFile {
-        format: "stereograsp-hand-eye",
-        setup,
-        x_is,
+        format: hand_eye_file::FORMAT.to_string(),
+        setup: setup.to_string(),
+        x_is: x_is.to_string(),
         x: (&result.x).into(),
-        constant_is,
+        constant_is: constant_is.to_string(),
         constant: (&result.constant).into(),
         quality: Quality {
             poses: pairs.len(),

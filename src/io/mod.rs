@@ -2,5 +2,6 @@
 
 pub mod calib;
 pub mod corners;
+pub mod hand_eye;
 pub mod poses;
 pub mod truth;

@@ -24,8 +24,8 @@
 //! consistency figure.
 
 use nalgebra::{
-    DMatrix, Isometry3, Matrix3, Matrix6, Quaternion, Rotation3, SMatrix, SVector, Translation3,
-    UnitQuaternion, Vector3, Vector6,
+    DMatrix, Isometry3, Matrix3, Matrix6, Point3, Quaternion, Rotation3, SMatrix, SVector,
+    Translation3, UnitQuaternion, Vector3, Vector6,
 };
 use serde::Serialize;
 
@@ -659,6 +659,49 @@ pub fn calibrate(
         leave_one_out,
         warnings,
         iterations,
+    })
+}
+
+/// The check a user runs on the robot: one point fixed on the target, seen at every pose,
+/// mapped through the robot pose and `x` into the frame where it must stay still (the base
+/// eye-in-hand, the flange eye-to-hand: `robot * x * camera_from_target * p` is the same at
+/// every pose). Its spread is what the calibration is worth at that point, in the units a user
+/// grasps with.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PointCheck {
+    /// The point's mean position in the fixed frame (m).
+    pub mean_m: [f64; 3],
+    /// Distance of each pose's mapped point from the mean (m).
+    pub deviations_m: Vec<f64>,
+    /// RMS and largest distance from the mean (m).
+    pub rms_m: f64,
+    pub max_m: f64,
+}
+
+/// [`PointCheck`] of `point_in_target` over `pairs` with the calibration `x`; `None` without
+/// poses.
+pub fn check_point(
+    pairs: &[PosePair],
+    x: &Isometry3<f64>,
+    point_in_target: &Point3<f64>,
+) -> Option<PointCheck> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let mapped: Vec<Point3<f64>> = pairs
+        .iter()
+        .map(|p| p.robot * (x * (p.camera_from_target * point_in_target)))
+        .collect();
+    let mean = mapped.iter().fold(Vector3::zeros(), |s, q| s + q.coords) / mapped.len() as f64;
+    let deviations_m: Vec<f64> = mapped.iter().map(|q| (q.coords - mean).norm()).collect();
+    let rms_m =
+        (deviations_m.iter().map(|d| d * d).sum::<f64>() / deviations_m.len() as f64).sqrt();
+    let max_m = deviations_m.iter().copied().fold(0.0, f64::max);
+    Some(PointCheck {
+        mean_m: [mean.x, mean.y, mean.z],
+        deviations_m,
+        rms_m,
+        max_m,
     })
 }
 
