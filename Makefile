@@ -5,6 +5,9 @@ CARGO ?= cargo
 DEMO_OUT ?= out/demo
 SEED ?= 1
 BIN := $(or $(CARGO_TARGET_DIR),target)/release/stereograsp
+# OpenCV (Debian's libopencv-dev, installed by tools/setup.sh): chessboard corners in
+# `calibrate stereo --images`, and the side-by-side tests and benchmark rows.
+FEATURES ?= --features opencv
 
 .PHONY: all setup build test demo bench experiment model fmt clean
 
@@ -14,13 +17,14 @@ setup:
 	@bash tools/setup.sh
 
 build: setup
-	$(CARGO) build --release
+	$(CARGO) build --release $(FEATURES)
 
 test: setup
 	$(CARGO) fmt --check
 	$(CARGO) clippy --all-targets -- -D warnings
-	$(CARGO) test --all-targets
-	$(CARGO) test --doc
+	$(CARGO) clippy --all-targets $(FEATURES) -- -D warnings
+	$(CARGO) test --all-targets $(FEATURES)
+	$(CARGO) test --doc $(FEATURES)
 
 # Until later issues give it the pick-and-place job, the demo renders a ground-truth stereo
 # scene, detects and pairs its objects with the shipped model, shows its calibration, and prints
@@ -42,10 +46,9 @@ experiment: build
 model: build
 	BIN=$(BIN) bash tools/make_model.sh
 
-# The features benchmark's OpenCV rows (SIFT, ORB, AKAZE) need Debian's OpenCV and libclang.
+# The features benchmark's OpenCV rows (SIFT, ORB, AKAZE) need the opencv feature.
 bench: setup
-	@EXTRA_APT_PACKAGES="libopencv-dev clang libclang-dev" bash tools/setup.sh
-	$(CARGO) bench --features opencv
+	$(CARGO) bench $(FEATURES)
 
 fmt:
 	$(CARGO) fmt

@@ -7,14 +7,13 @@
 //! no ground truth exists, so the figures are compared with tolerances, not digits.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use nalgebra::Point2;
 use stereograsp::geometry::calibration::{
     calibrate_camera, calibrate_stereo_checked, BoardView, CalibrationConfig,
 };
 use stereograsp::geometry::ImageSize;
+use stereograsp::io::corners::read_stereo_corners;
 
 const SQUARE_M: f64 = 0.025;
 /// `avg_reprojection_error` of OpenCV's shipped `left_intrinsics.yml` (it happens to be close to
@@ -26,34 +25,8 @@ const OPENCV_LEFT_RMS_PX: f64 = 0.392_590_99;
 fn views() -> (Vec<BoardView>, Vec<BoardView>) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/opencv_stereo_chessboard/opencv5.1_corners_subpix.csv");
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut by: BTreeMap<(u32, String), BoardView> = BTreeMap::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let pair: u32 = f[0].parse().unwrap();
-        let (col, row): (f64, f64) = (f[3].parse().unwrap(), f[4].parse().unwrap());
-        let (x, y): (f64, f64) = (f[5].parse().unwrap(), f[6].parse().unwrap());
-        let view = by.entry((pair, f[1].to_string())).or_insert(BoardView {
-            board_m: Vec::new(),
-            image_px: Vec::new(),
-        });
-        view.board_m
-            .push(Point2::new(col * SQUARE_M, row * SQUARE_M));
-        view.image_px.push(Point2::new(x, y));
-    }
-    let pairs: Vec<u32> = by
-        .keys()
-        .map(|k| k.0)
-        .collect::<std::collections::BTreeSet<_>>()
-        .into_iter()
-        .collect();
-    let take = |side: &str| {
-        pairs
-            .iter()
-            .map(|p| by[&(*p, side.to_string())].clone())
-            .collect::<Vec<_>>()
-    };
-    (take("left"), take("right"))
+    let c = read_stereo_corners(&path, SQUARE_M, Some((9, 6))).unwrap();
+    (c.left, c.right)
 }
 
 #[test]

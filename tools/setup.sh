@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Installs what `make test` and `make demo` need on a fresh Debian machine, and nothing twice.
 # System packages come from apt; the Rust toolchain (cargo, rustfmt, clippy) is the machine's.
-# `make bench` adds libopencv-dev clang libclang-dev (the opencv feature). The ONNX Runtime
+# libopencv-dev, clang and libclang-dev are for the opencv feature (the `opencv` crate builds
+# its bindings with libclang against Debian's OpenCV 4.6). The ONNX Runtime
 # shared library (loaded at run time by `ort`, feature onnx) is taken from the PyPI onnxruntime
 # wheel into .deps/onnxruntime/; the detector finds it there unless ORT_DYLIB_PATH says otherwise.
 set -euo pipefail
 
-APT_PACKAGES=(pkg-config)
-# Extra packages a target asks for (make bench: OpenCV for the comparison rows).
+APT_PACKAGES=(pkg-config libopencv-dev clang libclang-dev)
+# Extra packages, if a caller needs more.
 read -r -a EXTRA <<<"${EXTRA_APT_PACKAGES:-}"
 APT_PACKAGES+=("${EXTRA[@]}")
 

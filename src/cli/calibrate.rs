@@ -73,20 +73,29 @@ pub struct HandEyeArgs {
 /// more than three times the median view's and above 2 px are left out, and said so; views above
 /// three times the median but under 2 px are kept with a warning.
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["images", "corners"])))]
 pub struct StereoArgs {
-    /// The corners (CSV: pair_id,camera,col,row,x_px,y_px; format in src/io/corners.rs), e.g.
-    /// OpenCV's findChessboardCorners + cornerSubPix output.
+    /// A folder of stereo pairs, left*.png|jpg and right*.png|jpg with the same name after the
+    /// prefix; the boards are found with OpenCV (builds with the `opencv` feature).
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
+    /// Corners found elsewhere (CSV: pair_id,camera,col,row,x_px,y_px; src/io/corners.rs).
     #[arg(long, value_name = "FILE")]
-    pub corners: PathBuf,
-    /// Inner corners of the board, COLSxROWS (checked against the corner indices).
+    pub corners: Option<PathBuf>,
+    /// Inner corners of the board, COLSxROWS (needed with --images; with --corners, checked
+    /// against the corner indices).
     #[arg(long, value_name = "COLSxROWS", value_parser = super::parse_size)]
     pub pattern: Option<[u32; 2]>,
     /// Side of a board square, in metres.
     #[arg(long)]
     pub square_m: f64,
-    /// Image size WIDTHxHEIGHT in pixels (both cameras).
+    /// Image size WIDTHxHEIGHT in pixels (both cameras; with --corners: the images' size is not
+    /// in the corner file).
     #[arg(long, value_name = "WxH", value_parser = super::calib::parse_image_size)]
-    pub image_size: ImageSize,
+    pub image_size: Option<ImageSize>,
+    /// With --images: also write the corners found (CSV, the --corners format).
+    #[arg(long, value_name = "FILE")]
+    pub save_corners: Option<PathBuf>,
     /// Keep every view, even those the outlier test would leave out.
     #[arg(long)]
     pub keep_all_views: bool,
@@ -248,6 +257,38 @@ fn run_verify(args: VerifyArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The corners of the stereo pairs in `dir`, found with OpenCV; warnings for boards not found.
+#[cfg(feature = "opencv")]
+fn corners_from_images(
+    dir: &std::path::Path,
+    pattern: Option<(usize, usize)>,
+    square_m: f64,
+) -> anyhow::Result<(stereograsp::io::corners::StereoCorners, ImageSize)> {
+    let pattern = pattern.context("--images needs --pattern COLSxROWS (inner corners)")?;
+    let (corners, size, warnings) = stereograsp::io::corners::from_images(dir, pattern, square_m)?;
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    println!(
+        "found the board in both images of {} pairs in {}",
+        corners.pair_ids.len(),
+        dir.display()
+    );
+    Ok((corners, size))
+}
+
+#[cfg(not(feature = "opencv"))]
+fn corners_from_images(
+    dir: &std::path::Path,
+    _pattern: Option<(usize, usize)>,
+    _square_m: f64,
+) -> anyhow::Result<(stereograsp::io::corners::StereoCorners, ImageSize)> {
+    anyhow::bail!(
+        "{}: finding chessboards in images needs OpenCV, and this build has no `opencv` feature: build with `cargo build --release --features opencv` (needs libopencv-dev clang libclang-dev; `make build` does it), or give the corners with --corners",
+        dir.display()
+    )
+}
+
 /// Standard deviations of one camera's parameters, named.
 #[derive(Debug, Serialize)]
 struct IntrinsicSigmas {
@@ -287,7 +328,8 @@ struct RejectedView {
 
 #[derive(Debug, Serialize)]
 struct StereoReport {
-    corners_file: String,
+    /// The corner file or the image folder.
+    corners_from: String,
     rms_px: f64,
     rms_left_px: f64,
     rms_right_px: f64,
@@ -314,13 +356,48 @@ struct StereoReport {
 
 fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
     let pattern = args.pattern.map(|[c, r]| (c as usize, r as usize));
-    let corners = read_stereo_corners(&args.corners, args.square_m, pattern)?;
+    let (source, corners, image_size) = match (&args.images, &args.corners) {
+        (Some(dir), _) => {
+            let (corners, size) = corners_from_images(dir, pattern, args.square_m)?;
+            if let Some(given) = args.image_size {
+                if given != size {
+                    anyhow::bail!(
+                        "--image-size {}x{} but the images in {} are {}x{}",
+                        given.width_px,
+                        given.height_px,
+                        dir.display(),
+                        size.width_px,
+                        size.height_px
+                    );
+                }
+            }
+            if let (Some(path), Some((cols, _))) = (&args.save_corners, pattern) {
+                super::write_file(path, &stereograsp::io::corners::to_csv(&corners, cols))?;
+                println!("wrote {}", path.display());
+            }
+            (dir.clone(), corners, size)
+        }
+        (None, Some(file)) => {
+            let size = args.image_size.with_context(|| {
+                format!(
+                    "{}: give --image-size WxH (a corner file does not record the image size)",
+                    file.display()
+                )
+            })?;
+            (
+                file.clone(),
+                read_stereo_corners(file, args.square_m, pattern)?,
+                size,
+            )
+        }
+        (None, None) => anyhow::bail!("give --images DIR or --corners FILE"),
+    };
     let config = CalibrationConfig {
         reject_outlier_views: !args.keep_all_views,
         ..CalibrationConfig::default()
     };
-    let cal = calibrate_stereo_checked(&corners.left, &corners.right, args.image_size, &config)
-        .with_context(|| format!("calibrating from {}", args.corners.display()))?;
+    let cal = calibrate_stereo_checked(&corners.left, &corners.right, image_size, &config)
+        .with_context(|| format!("calibrating from {}", source.display()))?;
     let written = write_rig(&cal.rig, &args.out, args.format.map(Into::into))?;
     let convergence_deg = cal.rig.convergence_deg();
     let baseline_m = cal.rig.baseline_m();
@@ -328,7 +405,7 @@ fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
     let views_used = corners.pair_ids.len() - rejected.len();
     println!(
         "stereo calibration from {} ({} of {} views used)",
-        args.corners.display(),
+        source.display(),
         views_used,
         corners.pair_ids.len()
     );
@@ -382,7 +459,7 @@ fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
             .collect();
         let e = &cal.sigmas_extrinsics;
         let report = StereoReport {
-            corners_file: args.corners.display().to_string(),
+            corners_from: source.display().to_string(),
             rms_px: cal.rms_px,
             rms_left_px: cal.rms_left_px,
             rms_right_px: cal.rms_right_px,

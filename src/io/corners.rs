@@ -13,9 +13,11 @@ use nalgebra::Point2;
 
 use crate::geometry::calibration::BoardView;
 
-/// Why a corner file could not be read.
+/// Why a corner file could not be read (or corners found in images).
 #[derive(Debug, thiserror::Error)]
 pub enum CornerError {
+    #[error("{path}: {problem}")]
+    Images { path: PathBuf, problem: String },
     #[error("{path}: cannot read: {source}")]
     Read {
         path: PathBuf,
@@ -180,6 +182,149 @@ pub fn parse_stereo_corners(
         left,
         right,
     })
+}
+
+/// Writes corners in the format [`read_stereo_corners`] reads (with a `corner_index` column).
+pub fn to_csv(corners: &StereoCorners, cols: usize) -> String {
+    let mut out = String::from("pair_id,camera,corner_index,col,row,x_px,y_px\n");
+    for (k, pair) in corners.pair_ids.iter().enumerate() {
+        for (camera, views) in [("left", &corners.left), ("right", &corners.right)] {
+            let Some(view) = views.get(k) else { continue };
+            for (i, p) in view.image_px.iter().enumerate() {
+                let (col, row) = (i % cols.max(1), i / cols.max(1));
+                out.push_str(&format!(
+                    "{pair},{camera},{i},{col},{row},{:.6},{:.6}\n",
+                    p.x, p.y
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// Corners found in stereo image pairs (feature `opencv`): the images of `dir` whose names start
+/// with `left` and `right` (any case) and agree after that prefix (`left01.jpg` with
+/// `right01.png`) are the pairs; each board is found with OpenCV
+/// ([`crate::perception::chessboard`]). Pairs where either board is not found are left out and
+/// named in the returned warnings. Returns the corners and the image size (all images must share
+/// it).
+#[cfg(feature = "opencv")]
+pub fn from_images(
+    dir: &Path,
+    (cols, rows): (usize, usize),
+    square_m: f64,
+) -> Result<(StereoCorners, crate::geometry::ImageSize, Vec<String>), CornerError> {
+    use crate::perception::{chessboard, image::load_gray};
+    let fail = |path: &Path, problem: String| CornerError::Images {
+        path: path.to_path_buf(),
+        problem,
+    };
+    if !(square_m.is_finite() && square_m > 0.0) {
+        return Err(fail(
+            dir,
+            format!("square size {square_m} m: expected a positive length"),
+        ));
+    }
+    let entries = std::fs::read_dir(dir).map_err(|source| CornerError::Read {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    // key (the name after the prefix, without extension) -> (left, right)
+    let mut pairs: BTreeMap<String, (Option<PathBuf>, Option<PathBuf>)> = BTreeMap::new();
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let is_image = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str()));
+        let Some(stem) = path.file_stem().and_then(|s| s.to_str()) else {
+            continue;
+        };
+        if !is_image || !path.is_file() {
+            continue;
+        }
+        let lower = stem.to_ascii_lowercase();
+        if let Some(key) = lower.strip_prefix("left") {
+            pairs.entry(key.to_string()).or_default().0 = Some(path.clone());
+        } else if let Some(key) = lower.strip_prefix("right") {
+            pairs.entry(key.to_string()).or_default().1 = Some(path.clone());
+        }
+    }
+    let mut warnings = Vec::new();
+    let mut size: Option<(crate::geometry::ImageSize, PathBuf)> = None;
+    let mut found = StereoCorners {
+        pair_ids: Vec::new(),
+        left: Vec::new(),
+        right: Vec::new(),
+    };
+    for (key, (left, right)) in &pairs {
+        let (Some(left), Some(right)) = (left, right) else {
+            let have = left
+                .as_ref()
+                .or(right.as_ref())
+                .map(|p| p.display().to_string());
+            warnings.push(format!(
+                "{}: no image of the other camera with the same name after left/right; left out",
+                have.unwrap_or_default()
+            ));
+            continue;
+        };
+        let mut views = Vec::with_capacity(2);
+        for path in [left, right] {
+            let image = load_gray(path).map_err(|e| fail(path, e.to_string()))?;
+            let this = crate::geometry::ImageSize::new(image.width as u32, image.height as u32);
+            match &size {
+                None => size = Some((this, path.clone())),
+                Some((s, first)) if *s != this => {
+                    return Err(fail(
+                        path,
+                        format!(
+                            "{}x{} pixels, but {} is {}x{}: the images of a calibration must share one size",
+                            this.width_px, this.height_px, first.display(), s.width_px, s.height_px
+                        ),
+                    ))
+                }
+                Some(_) => {}
+            }
+            let corners = chessboard::find_corners(&image, cols, rows)
+                .map_err(|e| fail(path, e.to_string()))?;
+            match corners {
+                Some(c) => views.push(c),
+                None => {
+                    warnings.push(format!(
+                        "{}: no {cols}x{rows} chessboard found; pair {key:?} left out",
+                        path.display()
+                    ));
+                    break;
+                }
+            }
+        }
+        if let [l, r] = views.as_slice() {
+            let board: Vec<Point2<f64>> = (0..cols * rows)
+                .map(|i| Point2::new((i % cols) as f64 * square_m, (i / cols) as f64 * square_m))
+                .collect();
+            found.pair_ids.push(if key.is_empty() {
+                "0".into()
+            } else {
+                key.clone()
+            });
+            found.left.push(BoardView {
+                board_m: board.clone(),
+                image_px: l.clone(),
+            });
+            found.right.push(BoardView {
+                board_m: board,
+                image_px: r.clone(),
+            });
+        }
+    }
+    let Some((size, _)) = size else {
+        return Err(fail(
+            dir,
+            "no stereo pairs: expected images named left*.png|jpg and right*.png|jpg".into(),
+        ));
+    };
+    Ok((found, size, warnings))
 }
 
 #[cfg(test)]

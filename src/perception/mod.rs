@@ -2,6 +2,8 @@
 //! ([`features`]), object detection and left-right box pairing ([`detect`]); object
 //! localisation in a later issue. Uses only the geometry layer.
 
+#[cfg(feature = "opencv")]
+pub mod chessboard;
 pub mod color;
 pub mod detect;
 pub mod features;
