@@ -51,6 +51,8 @@ pub struct HandEyeArgs {
     pub poses: PathBuf,
     #[command(flatten)]
     pub robot: RobotModelArgs,
+    #[command(flatten)]
+    pub board: BoardImageArgs,
     /// The closed-form solver that starts the refinement.
     #[arg(long, value_enum, default_value = "park-martin")]
     pub method: MethodArg,
@@ -134,6 +136,8 @@ pub struct VerifyArgs {
     pub hand_eye: PathBuf,
     #[command(flatten)]
     pub robot: RobotModelArgs,
+    #[command(flatten)]
+    pub board: BoardImageArgs,
     /// The point on the target, X,Y,Z in the target's frame (m).
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, default_value = "0,0,0")]
     pub point_m: [f64; 3],
@@ -176,7 +180,7 @@ struct VerifyReport {
 
 fn run_verify(args: VerifyArgs) -> anyhow::Result<()> {
     let calibration = hand_eye_file::read(&args.hand_eye)?;
-    let (file, pairs) = read_pose_pairs(&args.poses, &args.robot)?;
+    let (file, pairs) = read_pose_pairs(&args.poses, &args.robot, Some(&args.board))?;
     if file.setup != calibration.setup {
         anyhow::bail!(
             "{} is {} but {} is {}: verify with poses of the calibrated setup",
@@ -520,11 +524,80 @@ pub struct RobotModelArgs {
     pub tip: String,
 }
 
+/// For pose-file entries given as board images (`"image": FILE`): the calibrated camera and the
+/// board, for PnP.
+#[derive(Debug, Args)]
+pub struct BoardImageArgs {
+    /// The calibrated rig (any format `calib show` reads), for entries given as images.
+    #[arg(long, value_name = "FILE")]
+    pub calib: Option<PathBuf>,
+    /// Which camera of the rig took the images.
+    #[arg(long, value_enum, default_value = "left")]
+    pub camera: CameraArg,
+    /// Inner corners of the board, COLSxROWS, and its square size (m).
+    #[arg(long, value_name = "COLSxROWS", value_parser = super::parse_size)]
+    pub pattern: Option<[u32; 2]>,
+    #[arg(long)]
+    pub square_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CameraArg {
+    Left,
+    Right,
+}
+
+/// The camera's pose of the board in one image (PnP with the calibrated camera).
+#[cfg(feature = "opencv")]
+fn target_from_image(
+    image: &std::path::Path,
+    camera: &stereograsp::geometry::PinholeCamera,
+    (cols, rows): (usize, usize),
+    square_m: f64,
+) -> Result<Isometry3<f64>, String> {
+    use stereograsp::perception::chessboard;
+    let gray = stereograsp::perception::image::load_gray(image).map_err(|e| e.to_string())?;
+    if (gray.width as u32, gray.height as u32)
+        != (camera.image_size.width_px, camera.image_size.height_px)
+    {
+        return Err(format!(
+            "{}: {}x{} pixels, but the calibrated camera is {}x{}",
+            image.display(),
+            gray.width,
+            gray.height,
+            camera.image_size.width_px,
+            camera.image_size.height_px
+        ));
+    }
+    let corners = chessboard::find_corners(&gray, cols, rows)
+        .map_err(|e| format!("{}: {e}", image.display()))?
+        .ok_or_else(|| format!("{}: no {cols}x{rows} chessboard found", image.display()))?;
+    let board: Vec<nalgebra::Point2<f64>> = (0..cols * rows)
+        .map(|i| nalgebra::Point2::new((i % cols) as f64 * square_m, (i / cols) as f64 * square_m))
+        .collect();
+    chessboard::board_pose(&corners, &board, camera)
+        .map_err(|e| format!("{}: {e}", image.display()))
+}
+
+#[cfg(not(feature = "opencv"))]
+fn target_from_image(
+    image: &std::path::Path,
+    _camera: &stereograsp::geometry::PinholeCamera,
+    _pattern: (usize, usize),
+    _square_m: f64,
+) -> Result<Isometry3<f64>, String> {
+    Err(format!(
+        "{}: finding the board in an image needs OpenCV; this build has no `opencv` feature (`make build` has it)",
+        image.display()
+    ))
+}
+
 /// Reads a hand-eye pose file as the solver's pairs (`robot` as the module doc of
 /// `robot::hand_eye` says: `base_from_flange` eye-in-hand, `flange_from_base` eye-to-hand).
 fn read_pose_pairs(
     poses_path: &std::path::Path,
     robot: &RobotModelArgs,
+    board: Option<&BoardImageArgs>,
 ) -> anyhow::Result<(poses::HandEyePoses, Vec<PosePair>)> {
     let chain = match &robot.urdf {
         Some(path) => Some(urdf::read(path)?.chain(&robot.base, &robot.tip)?),
@@ -538,7 +611,35 @@ fn read_pose_pairs(
             ),
         }
     };
-    let file = poses::read(poses_path, &fk)?;
+    let camera = match board.and_then(|b| b.calib.as_ref().map(|c| (b, c))) {
+        Some((b, path)) => {
+            let rig = stereograsp::io::calib::read_rig(
+                std::slice::from_ref(path),
+                &stereograsp::io::calib::ReadOptions::default(),
+            )?;
+            Some(match b.camera {
+                CameraArg::Left => rig.left,
+                CameraArg::Right => rig.right,
+            })
+        }
+        None => None,
+    };
+    let target_from = |image: &std::path::Path| -> Result<Isometry3<f64>, String> {
+        let (Some(camera), Some(b)) = (&camera, board) else {
+            return Err(format!(
+                "{}: poses given as images need --calib (the calibrated camera), --pattern and --square-m",
+                image.display()
+            ));
+        };
+        let (Some([cols, rows]), Some(square_m)) = (b.pattern, b.square_m) else {
+            return Err(format!(
+                "{}: poses given as images need --pattern COLSxROWS and --square-m",
+                image.display()
+            ));
+        };
+        target_from_image(image, camera, (cols as usize, rows as usize), square_m)
+    };
+    let file = poses::read_with_images(poses_path, &fk, &target_from)?;
     for w in &file.warnings {
         eprintln!("warning: {}: {w}", poses_path.display());
     }
@@ -557,7 +658,7 @@ fn read_pose_pairs(
 }
 
 fn run_hand_eye(args: HandEyeArgs) -> anyhow::Result<()> {
-    let (file, pairs) = read_pose_pairs(&args.poses, &args.robot)?;
+    let (file, pairs) = read_pose_pairs(&args.poses, &args.robot, Some(&args.board))?;
     let method = match args.method {
         MethodArg::TsaiLenz => Method::TsaiLenz,
         MethodArg::ParkMartin => Method::ParkMartin,

@@ -15,7 +15,11 @@
 //! }
 //! ```
 //!
-//! `units` (`m` or `mm`) applies to every translation; `setup` is `eye_in_hand` (camera on the
+//! An entry may give `"image": "pose07.png"` (relative to the pose file's folder) instead of
+//! `camera_from_target`: a picture of the board at that pose, whose pose the caller finds (PnP
+//! with the calibrated camera, [`read_with_images`]).
+//!
+//! `units` (`m` or `mm`) applies to every translation in the file; `setup` is `eye_in_hand` (camera on the
 //! flange, target fixed) or `eye_to_hand` (camera fixed, target on the flange);
 //! `robot_poses_are` says the direction of the robot poses, `base_from_flange` (what a robot
 //! reports) or `flange_from_base`. Joint angles (radians) need the robot model's forward
@@ -87,7 +91,10 @@ pub enum PoseSpec {
 #[serde(deny_unknown_fields)]
 struct Entry {
     robot: PoseSpec,
-    camera_from_target: PoseSpec,
+    /// The camera's pose of the target, or `image`: a picture of the board at that pose, from
+    /// which the caller finds the pose (PnP).
+    camera_from_target: Option<PoseSpec>,
+    image: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -112,9 +119,26 @@ pub struct HandEyePoses {
 /// Forward kinematics for joint-angle poses: `base_from_flange` (m) or why not.
 pub type ForwardKinematics<'a> = &'a dyn Fn(&[f64]) -> Result<Isometry3<f64>, String>;
 
+/// The camera's pose of the target from a picture of it (`camera_from_target`, m), or why not.
+pub type TargetFromImage<'a> = &'a dyn Fn(&Path) -> Result<Isometry3<f64>, String>;
+
 /// Reads a pose file; `fk(joints)` gives `base_from_flange` (metres) for joint-angle poses, or an
-/// error message (no robot model given, wrong joint count, ...).
+/// error message (no robot model given, wrong joint count, ...). Entries with an `image` instead
+/// of `camera_from_target` are refused: see [`read_with_images`].
 pub fn read(path: &Path, fk: ForwardKinematics) -> Result<HandEyePoses, PoseFileError> {
+    let no_images = |_: &Path| -> Result<Isometry3<f64>, String> {
+        Err("this command reads camera_from_target poses, not images".to_string())
+    };
+    read_with_images(path, fk, &no_images)
+}
+
+/// [`read`], where an entry may give `"image": "FILE"` (relative to the pose file's folder)
+/// instead of `camera_from_target`; `target_from_image` finds the pose in it.
+pub fn read_with_images(
+    path: &Path,
+    fk: ForwardKinematics,
+    target_from_image: TargetFromImage,
+) -> Result<HandEyePoses, PoseFileError> {
     let text = std::fs::read_to_string(path).map_err(|reason| PoseFileError::Read {
         path: path.to_path_buf(),
         reason,
@@ -175,16 +199,28 @@ pub fn read(path: &Path, fk: ForwardKinematics) -> Result<HandEyePoses, PoseFile
     let mut translations = Vec::new();
     for (i, entry) in file.poses.iter().enumerate() {
         let (robot, from_fk) = to_iso(&entry.robot, format!("poses[{i}].robot"))?;
-        let (camera, _) = to_iso(
-            &entry.camera_from_target,
-            format!("poses[{i}].camera_from_target"),
-        )?;
-        if matches!(entry.camera_from_target, PoseSpec::Joints { .. }) {
-            return Err(field_err(
-                format!("poses[{i}].camera_from_target"),
-                "expected a matrix or translation + quaternion, not joints".to_string(),
-            ));
-        }
+        let camera = match (&entry.camera_from_target, &entry.image) {
+            (Some(spec), None) => {
+                if matches!(spec, PoseSpec::Joints { .. }) {
+                    return Err(field_err(
+                        format!("poses[{i}].camera_from_target"),
+                        "expected a matrix or translation + quaternion, not joints".to_string(),
+                    ));
+                }
+                to_iso(spec, format!("poses[{i}].camera_from_target"))?.0
+            }
+            (None, Some(image)) => {
+                let image_path = path.parent().unwrap_or(Path::new("")).join(image);
+                target_from_image(&image_path)
+                    .map_err(|e| field_err(format!("poses[{i}].image"), e))?
+            }
+            _ => {
+                return Err(field_err(
+                    format!("poses[{i}]"),
+                    "give camera_from_target or image (one of them)".to_string(),
+                ))
+            }
+        };
         // Joint-angle poses come from the model in metres: they say nothing of the file's unit.
         if !from_fk {
             translations.push(robot.translation.vector.norm());
@@ -297,5 +333,45 @@ mod tests {
             err.contains("poses file.json") && err.contains("inch"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn image_entries_go_through_the_callers_pose_finder() {
+        let text = r#"{"units": "m", "setup": "eye_in_hand", "robot_poses_are": "base_from_flange",
+                "poses": [{"robot": {"translation": [0.5, 0, 0.4], "quaternion_xyzw": [0, 0, 0, 1]},
+                           "image": "pose 01.png"}]}"#;
+        let (_d, path) = write(text);
+        let seen = std::cell::RefCell::new(Vec::new());
+        let finder = |image: &Path| -> Result<Isometry3<f64>, String> {
+            seen.borrow_mut().push(image.to_path_buf());
+            Ok(Isometry3::translation(0.0, 0.0, 0.45))
+        };
+        let poses = read_with_images(&path, &no_fk, &finder).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(seen.borrow().len(), 1);
+        assert_eq!(
+            seen.borrow()[0],
+            path.parent().unwrap_or(Path::new("")).join("pose 01.png")
+        );
+        assert!((poses.poses[0].1.translation.vector.z - 0.45).abs() < 1e-12);
+        // Without a finder, and with both or neither of image and camera_from_target: refused.
+        let e = read(&path, &no_fk).unwrap_err().to_string();
+        assert!(
+            e.contains("poses[0].image") && e.contains("not images"),
+            "{e}"
+        );
+        let both = text.replace(
+            r#""image": "pose 01.png""#,
+            r#""image": "a.png", "camera_from_target": {"translation": [0, 0, 0.4], "quaternion_xyzw": [0, 0, 0, 1]}"#,
+        );
+        let (_d2, path2) = write(&both);
+        let e = read_with_images(&path2, &no_fk, &finder)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("one of them"), "{e}");
+        let failing = |_: &Path| -> Result<Isometry3<f64>, String> { Err("no board".into()) };
+        let e = read_with_images(&path, &no_fk, &failing)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("poses[0].image: no board"), "{e}");
     }
 }

@@ -8,7 +8,10 @@ use nalgebra::Point2;
 use opencv::core::{Mat, Point2f, Size, TermCriteria, TermCriteria_Type, Vector, CV_8UC1};
 use opencv::prelude::*;
 
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+
 use super::image::GrayImage;
+use crate::geometry::PinholeCamera;
 
 /// OpenCV failed (it reports bad arguments, not "no board": that is `Ok(None)`).
 #[derive(Debug, thiserror::Error)]
@@ -73,5 +76,69 @@ pub fn find_corners(
             .iter()
             .map(|p| Point2::new(p.x as f64, p.y as f64))
             .collect(),
+    ))
+}
+
+/// The camera's pose of a planar board (`camera_from_target`, metres) from its corners:
+/// OpenCV's `solvePnP` with IPPE (planar targets), the camera's intrinsics and distortion.
+/// `board_m` are the corners on the board plane (z = 0).
+pub fn board_pose(
+    image_px: &[Point2<f64>],
+    board_m: &[Point2<f64>],
+    camera: &PinholeCamera,
+) -> Result<Isometry3<f64>, ChessboardError> {
+    if image_px.len() != board_m.len() || image_px.len() < 4 {
+        return Err(ChessboardError(format!(
+            "{} image and {} board points: need at least 4 pairs",
+            image_px.len(),
+            board_m.len()
+        )));
+    }
+    let object: Vector<opencv::core::Point3d> = board_m
+        .iter()
+        .map(|p| opencv::core::Point3d::new(p.x, p.y, 0.0))
+        .collect();
+    let image: Vector<opencv::core::Point2d> = image_px
+        .iter()
+        .map(|p| opencv::core::Point2d::new(p.x, p.y))
+        .collect();
+    let k = cv(Mat::from_slice_2d(&[
+        [camera.fx_px, 0.0, camera.cx_px],
+        [0.0, camera.fy_px, camera.cy_px],
+        [0.0, 0.0, 1.0],
+    ]))?;
+    let coefficients = camera.distortion.to_opencv();
+    let d = cv(Mat::from_slice(&coefficients))?;
+    let (mut rvec, mut tvec) = (Mat::default(), Mat::default());
+    let ok = cv(opencv::calib3d::solve_pnp(
+        &object,
+        &image,
+        &k,
+        &d,
+        &mut rvec,
+        &mut tvec,
+        false,
+        opencv::calib3d::SOLVEPNP_IPPE,
+    ))?;
+    if !ok {
+        return Err(ChessboardError("solvePnP found no pose".into()));
+    }
+    let mut r = Mat::default();
+    cv(opencv::calib3d::rodrigues(
+        &rvec,
+        &mut r,
+        &mut Mat::default(),
+    ))?;
+    let at = |m: &Mat, i: i32, j: i32| cv(m.at_2d::<f64>(i, j).copied());
+    let mut rot = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            rot[(i, j)] = at(&r, i as i32, j as i32)?;
+        }
+    }
+    let t = Vector3::new(at(&tvec, 0, 0)?, at(&tvec, 1, 0)?, at(&tvec, 2, 0)?);
+    Ok(Isometry3::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::from_matrix(&rot),
     ))
 }
