@@ -102,12 +102,12 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.823;
-const PRECISION_300: f64 = 0.806;
-/// 314 wrong-class detections of 2671 at the operating threshold.
-const WRONG_CLASS_SHARE_300: f64 = 0.1176;
-const MEDIAN_EDGE_300_PX: f64 = 1.35;
-const P95_EDGE_300_PX: f64 = 5.94;
+const RECALL_300: f64 = 0.830;
+const PRECISION_300: f64 = 0.854;
+/// 199 wrong-class detections of 2546 at the operating threshold.
+const WRONG_CLASS_SHARE_300: f64 = 0.0782;
+const MEDIAN_EDGE_300_PX: f64 = 1.26;
+const P95_EDGE_300_PX: f64 = 5.56;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))
