@@ -222,29 +222,18 @@ fn verify_spreads_as_the_noise_predicts_and_catches_a_wrong_calibration() {
     let report = report.unwrap();
     assert_eq!(report["frame"], "base");
     let rms = report["rms_mm"].as_f64().unwrap();
-    // Prediction: per pose, E|error|^2 = 3 s_t^2 + 2 s_r^2 |p|^2 (p: the target origin in the
-    // camera, a rotation error turns it); about the mean, times (n - 1) / n.
+    // Prediction: the noise multiplies camera_from_target on the right (target-frame
+    // perturbation), so the target origin moves by the translation noise alone:
+    // E|error|^2 = 3 s_t^2 per pose; about the mean, times (n - 1) / n.
     let poses = file["poses"].as_array().unwrap();
     let n = poses.len() as f64;
-    let mean_sq: f64 = poses
-        .iter()
-        .map(|p| {
-            let t: Vec<f64> = p["camera_from_target"]["translation"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap())
-                .collect();
-            let d2 = t.iter().map(|v| v * v).sum::<f64>();
-            3.0 * 2e-3f64.powi(2) + 2.0 * 2e-3f64.powi(2) * d2
-        })
-        .sum::<f64>()
-        / n;
+    let mean_sq = 3.0 * 2e-3f64.powi(2);
     let predicted_mm = (mean_sq * (n - 1.0) / n).sqrt() * 1e3;
-    // 10 poses x 3 axes: the sample RMS is within about +-15 % (1 sigma) of its expectation;
-    // the calibration's own error (under 1 mm) adds a little.
+    // 10 poses x 3 axes, 27 degrees of freedom about the mean: the sample RMS is within about
+    // +-14 % (1 sigma) of its expectation, so +-40 % is 3 sigma; the calibration's own error
+    // (a fraction of a millimetre) adds a little on top.
     assert!(
-        rms > 0.6 * predicted_mm && rms < 1.6 * predicted_mm,
+        rms > 0.6 * predicted_mm && rms < 1.45 * predicted_mm,
         "spread {rms:.2} mm against {predicted_mm:.2} mm predicted"
     );
 

@@ -48,11 +48,9 @@ fn calibrates_the_opencv_sample_and_reports_how_good_it_is() {
     assert_eq!(report["views_given"], 13);
     assert_eq!(report["views_used"], 13);
     assert_eq!(report["per_view"].as_array().unwrap().len(), 13);
-    assert!(report["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|w| w.as_str().unwrap().contains("view 2")));
+    let suspicious = report["views_suspicious"].as_array().unwrap();
+    assert_eq!(suspicious.len(), 1, "{suspicious:?}");
+    assert_eq!(suspicious[0]["pair_id"], "2");
     let rms = report["rms_px"].as_f64().unwrap();
     let epipolar = report["epipolar_px"].as_f64().unwrap();
     let baseline = report["baseline_m"].as_f64().unwrap();

@@ -94,7 +94,8 @@ fn a_view_with_mis_ordered_corners_is_left_out() {
     .unwrap();
     let rejected: Vec<usize> = cal.rejected_views.iter().map(|r| r.0).collect();
     assert_eq!(rejected, vec![4], "{:?}", cal.rejected_views);
-    assert!(cal.rejected_views[0].1.contains("above 3x the median"));
+    assert!(cal.rejected_views[0].1.contains("the median view's"));
+    assert_eq!(cal.first_pass_view_rms_px.len(), 13);
     assert_eq!(cal.per_view_rms_px.len(), 12);
     assert!((cal.rig.left.fx_px / 535.9157 - 1.0).abs() < 0.01);
     assert!(cal.rms_px < 0.5, "{}", cal.rms_px);
@@ -127,11 +128,10 @@ fn stereo_rig_from_the_thirteen_pairs() {
     // others 0.16-0.38 px): kept, under the 2 px floor for gross errors, and named in a warning.
     assert!(cal.rejected_views.is_empty(), "{:?}", cal.rejected_views);
     assert_eq!(cal.per_view_rms_px.len(), 13);
-    assert!(
-        cal.warnings.iter().any(|w| w.contains("view 2 (1.2")),
-        "{:?}",
-        cal.warnings
-    );
+    assert_eq!(cal.suspicious_views.len(), 1, "{:?}", cal.suspicious_views);
+    assert_eq!(cal.suspicious_views[0].0, 1);
+    assert!((cal.suspicious_views[0].1 - 1.23).abs() < 0.01);
+    assert!(cal.warnings.iter().any(|w| w.contains("suspicious_views")));
     assert!((cal.rig.left.fx_px / 535.9157 - 1.0).abs() < 0.01);
     assert!(cal.rms_left_px < 0.45 && cal.rms_right_px < 0.5, "{cal:?}");
     // Corner pairs of a consistent rig lie on each other's epipolar lines to about the corner

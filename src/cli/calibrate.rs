@@ -96,7 +96,12 @@ pub struct StereoArgs {
     #[arg(long, value_name = "WxH", value_parser = super::calib::parse_image_size)]
     pub image_size: Option<ImageSize>,
     /// With --images: also write the corners found (CSV, the --corners format).
-    #[arg(long, value_name = "FILE")]
+    #[arg(
+        long,
+        value_name = "FILE",
+        requires = "images",
+        conflicts_with = "corners"
+    )]
     pub save_corners: Option<PathBuf>,
     /// Keep every view, even those the outlier test would leave out.
     #[arg(long)]
@@ -325,6 +330,13 @@ struct ViewError {
 }
 
 #[derive(Debug, Serialize)]
+struct SuspiciousView {
+    pair_id: String,
+    /// The worse camera's RMS in the first solution.
+    rms_px: f64,
+}
+
+#[derive(Debug, Serialize)]
 struct RejectedView {
     pair_id: String,
     reason: String,
@@ -344,6 +356,8 @@ struct StereoReport {
     convergence_deg: f64,
     views_given: usize,
     views_used: usize,
+    /// Views kept although above three times the median view's RMS.
+    views_suspicious: Vec<SuspiciousView>,
     views_rejected: Vec<RejectedView>,
     per_view: Vec<ViewError>,
     sigma_left: IntrinsicSigmas,
@@ -435,12 +449,26 @@ fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
     for w in &cal.warnings {
         println!("warning: {w}");
     }
+    let suspicious: Vec<SuspiciousView> = cal
+        .suspicious_views
+        .iter()
+        .map(|&(k, rms_px)| SuspiciousView {
+            pair_id: corners.pair_ids.get(k).cloned().unwrap_or_default(),
+            rms_px,
+        })
+        .collect();
+    for v in &suspicious {
+        println!(
+            "check pair {}: RMS {:.2} px, more than 3x the median view's (kept)",
+            v.pair_id, v.rms_px
+        );
+    }
     for path in &written {
         println!("wrote {}", path.display());
     }
     if let Some(path) = &args.report {
         // The per-view errors of the final solution cover the views it used; the left-out
-        // views keep the figures that had them rejected.
+        // views keep the figures that had them rejected (the first solution's).
         let mut used_errors = cal.per_view_rms_px.iter();
         let per_view = corners
             .pair_ids
@@ -449,10 +477,11 @@ fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
             .map(|(k, pair_id)| {
                 let used = !rejected.contains(&k);
                 let [l, r] = if used {
-                    used_errors.next().copied().unwrap_or([f64::NAN; 2])
+                    used_errors.next().copied()
                 } else {
-                    [f64::NAN; 2]
-                };
+                    cal.first_pass_view_rms_px.get(k).copied()
+                }
+                .unwrap_or([f64::NAN; 2]);
                 ViewError {
                     pair_id: pair_id.clone(),
                     used,
@@ -472,6 +501,7 @@ fn run_stereo(args: StereoArgs) -> anyhow::Result<()> {
             convergence_deg,
             views_given: corners.pair_ids.len(),
             views_used,
+            views_suspicious: suspicious,
             views_rejected: cal
                 .rejected_views
                 .iter()

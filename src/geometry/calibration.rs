@@ -528,6 +528,12 @@ pub struct StereoCalibration {
     pub iterations: usize,
     /// Views left out as outliers, with why (their RMS against the others').
     pub rejected_views: Vec<(usize, String)>,
+    /// The first solution's `[left, right]` RMS (px) of every view given, in input order: the
+    /// figures the outlier test judged (a left-out view has no figure in the final solution).
+    pub first_pass_view_rms_px: Vec<[f64; 2]>,
+    /// Views kept although their RMS exceeds three times the median view's: `(view, rms_px)`,
+    /// input order, for the caller to name (see the warnings).
+    pub suspicious_views: Vec<(usize, f64)>,
     /// Share of an 8 x 6 grid of image cells holding a corner, left and right: low coverage
     /// leaves the distortion at the image border unconstrained.
     pub coverage: [f64; 2],
@@ -552,15 +558,17 @@ pub fn coverage(views: &[BoardView], size: ImageSize, nx: usize, ny: usize) -> f
     cells.iter().filter(|c| **c).count() as f64 / cells.len().max(1) as f64
 }
 
-/// A view is left out as an outlier only above this RMS (px) as well as above three times the
-/// median view's: a view at 1-2 px is poor (blur, a bent board, corners off by a fraction of a
-/// pixel) but carries information; mis-detected or mis-ordered corners give several pixels.
+/// A view is left out as an outlier above this RMS (px) as well as above three times the median
+/// view's (or above six times the median): a view at 1-2 px is poor (blur, a bent board, corners
+/// off by a fraction of a pixel) but carries information; mis-detected or mis-ordered corners
+/// give several pixels.
 pub const GROSS_VIEW_RMS_PX: f64 = 2.0;
 
 /// Calibrates a stereo rig and checks it: a first joint solution; views whose RMS exceeds
-/// three times the median view's and [`GROSS_VIEW_RMS_PX`] are left out and the rig solved again
-/// (views above three times the median but under that floor are kept, with a warning naming
-/// them); then the epipolar error, coverage and pose-diversity figures, with warnings.
+/// three times the median view's and [`GROSS_VIEW_RMS_PX`] (or six times the median and half a
+/// pixel) are left out and the rig solved again (views above three times the median that stay
+/// are listed in `suspicious_views`, with a warning); then the epipolar error, coverage and
+/// pose-diversity figures, with warnings.
 pub fn calibrate_stereo_checked(
     left: &[BoardView],
     right: &[BoardView],
@@ -576,7 +584,11 @@ pub fn calibrate_stereo_checked(
     let per_view = worst.clone();
     worst.sort_by(f64::total_cmp);
     let median = worst[worst.len() / 2];
-    let limit = (3.0 * median).max(GROSS_VIEW_RMS_PX);
+    // A gross error: above three times the median view's and GROSS_VIEW_RMS_PX, or above six
+    // times the median (and half a pixel) whatever the floor.
+    let limit = (3.0 * median)
+        .max(GROSS_VIEW_RMS_PX)
+        .min((6.0 * median).max(0.5));
     let rejected: Vec<(usize, String)> = per_view
         .iter()
         .enumerate()
@@ -585,19 +597,15 @@ pub fn calibrate_stereo_checked(
             (
                 k,
                 format!(
-                    "RMS {r:.2} px, above 3x the median view's {median:.2} px and {GROSS_VIEW_RMS_PX} px"
+                    "RMS {r:.2} px, {:.1}x the median view's {median:.2} px (the limit for a gross error: {limit:.2} px)",
+                    r / median.max(1e-12)
                 ),
             )
         })
         .collect();
-    let suspicious: Vec<String> = per_view
-        .iter()
-        .enumerate()
-        .filter(|(_, &r)| r > 3.0 * median && r <= limit)
-        .map(|(k, &r)| format!("view {} ({r:.2} px)", k + 1))
-        .collect();
     let too_few_left = left.len() - rejected.len() < 3;
     let mut kept_outliers = None;
+    let first_pass_view_rms_px = first.per_view_rms_px.clone();
     let (mut cal, rejected) = if rejected.is_empty() || too_few_left {
         if !rejected.is_empty() {
             kept_outliers = Some(rejected.len());
@@ -616,15 +624,24 @@ pub fn calibrate_stereo_checked(
         (calibrate_stereo(&l, &r, size, config)?, rejected)
     };
     cal.rejected_views = rejected;
+    cal.first_pass_view_rms_px = first_pass_view_rms_px;
+    // Every view above three times the median that stays in the solution (kept by the limit,
+    // by --keep-all-views, or because too few views would remain) is named.
+    cal.suspicious_views = per_view
+        .iter()
+        .enumerate()
+        .filter(|(k, &r)| r > 3.0 * median && !cal.rejected_views.iter().any(|(v, _)| v == k))
+        .map(|(k, &r)| (k, r))
+        .collect();
     if let Some(n) = kept_outliers {
         cal.warnings.push(format!(
-            "{n} views look like outliers (RMS above 3x the median view's and {GROSS_VIEW_RMS_PX} px) but were kept: fewer than 3 views would remain"
+            "{n} views look like gross outliers but were kept: fewer than 3 views would remain"
         ));
     }
-    if !suspicious.is_empty() {
+    if !cal.suspicious_views.is_empty() {
         cal.warnings.push(format!(
-            "kept, but more than 3x the median view's RMS ({median:.2} px): {} (counted from 1 in input order); check those images (blur, a bent board)",
-            suspicious.join(", ")
+            "{} views kept with more than 3x the median view's RMS ({median:.2} px): check those images (blur, a bent board); they are listed in suspicious_views",
+            cal.suspicious_views.len()
         ));
     }
     // Epipolar error of the corner pairs that are kept.
@@ -772,6 +789,8 @@ pub fn calibrate_stereo(
         epipolar_rms_px: 0.0,
         iterations,
         rejected_views: Vec::new(),
+        first_pass_view_rms_px: Vec::new(),
+        suspicious_views: Vec::new(),
         coverage: [0.0; 2],
         board_orientation_spread_deg: 0.0,
         warnings: Vec::new(),

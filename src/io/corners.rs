@@ -156,23 +156,50 @@ pub fn parse_stereo_corners(
     }
     let mut pair_ids: Vec<String> = views.keys().map(|(p, _)| p.clone()).collect();
     pair_ids.dedup();
-    // Numeric pair ids in numeric order (2 before 10), others as text.
-    pair_ids.sort_by(|a, b| match (a.parse::<u64>(), b.parse::<u64>()) {
-        (Ok(x), Ok(y)) => x.cmp(&y),
-        _ => a.cmp(b),
-    });
+    sort_pair_ids(&mut pair_ids);
     let mut left = Vec::with_capacity(pair_ids.len());
     let mut right = Vec::with_capacity(pair_ids.len());
     for pair in &pair_ids {
-        for (is_right, out) in [(false, &mut left), (true, &mut right)] {
-            let (view, _) = views.remove(&(pair.clone(), is_right)).ok_or_else(|| {
+        let mut sides = Vec::with_capacity(2);
+        for is_right in [false, true] {
+            let (view, seen) = views.remove(&(pair.clone(), is_right)).ok_or_else(|| {
                 fail(format!(
                     "pair {pair} has corners for one camera only (no {} view)",
                     if is_right { "right" } else { "left" }
                 ))
             })?;
-            out.push(view);
+            // Row by row, column fastest, whatever the file's line order: left and right then
+            // pair up by board corner.
+            let mut order: Vec<usize> = (0..seen.len()).collect();
+            order.sort_by_key(|&k| (seen[k].1, seen[k].0));
+            let sorted = BoardView {
+                board_m: order.iter().map(|&k| view.board_m[k]).collect(),
+                image_px: order.iter().map(|&k| view.image_px[k]).collect(),
+            };
+            let keys: Vec<(usize, usize)> = order.iter().map(|&k| seen[k]).collect();
+            sides.push((sorted, keys));
         }
+        let (r, rk) = sides
+            .pop()
+            .ok_or_else(|| fail(format!("pair {pair}: no views")))?;
+        let (l, lk) = sides
+            .pop()
+            .ok_or_else(|| fail(format!("pair {pair}: no views")))?;
+        if lk != rk {
+            return Err(fail(format!(
+                "pair {pair}: the left view has {} corners and the right {}, not the same ones: both cameras must see the same corners",
+                lk.len(),
+                rk.len()
+            )));
+        }
+        if lk.len() < 4 {
+            return Err(fail(format!(
+                "pair {pair}: {} corners; a view needs at least 4",
+                lk.len()
+            )));
+        }
+        left.push(l);
+        right.push(r);
     }
     if pair_ids.is_empty() {
         return Err(fail("no corners after the header".into()));
@@ -182,6 +209,15 @@ pub fn parse_stereo_corners(
         left,
         right,
     })
+}
+
+/// Sorts pair ids as a person numbers them: numbers in numeric order (2 before 10), then the
+/// others as text (a total order).
+fn sort_pair_ids(ids: &mut [String]) {
+    ids.sort_by_key(|p| {
+        let n = p.parse::<u64>().ok();
+        (n.is_none(), n, p.clone())
+    });
 }
 
 /// Writes corners in the format [`read_stereo_corners`] reads (with a `corner_index` column).
@@ -244,11 +280,25 @@ pub fn from_images(
             continue;
         }
         let lower = stem.to_ascii_lowercase();
-        if let Some(key) = lower.strip_prefix("left") {
-            pairs.entry(key.to_string()).or_default().0 = Some(path.clone());
+        let (key, is_right) = if let Some(key) = lower.strip_prefix("left") {
+            (key, false)
         } else if let Some(key) = lower.strip_prefix("right") {
-            pairs.entry(key.to_string()).or_default().1 = Some(path.clone());
+            (key, true)
+        } else {
+            continue;
+        };
+        let entry = pairs.entry(key.to_string()).or_default();
+        let slot = if is_right { &mut entry.1 } else { &mut entry.0 };
+        if let Some(other) = slot {
+            return Err(fail(
+                &path,
+                format!(
+                    "{} has the same name after left/right: one image per camera and pose",
+                    other.display()
+                ),
+            ));
         }
+        *slot = Some(path.clone());
     }
     let mut warnings = Vec::new();
     let mut size: Option<(crate::geometry::ImageSize, PathBuf)> = None;
@@ -257,7 +307,12 @@ pub fn from_images(
         left: Vec::new(),
         right: Vec::new(),
     };
-    for (key, (left, right)) in &pairs {
+    let mut keys: Vec<String> = pairs.keys().cloned().collect();
+    sort_pair_ids(&mut keys);
+    for key in &keys {
+        let Some((left, right)) = pairs.get(key) else {
+            continue;
+        };
         let (Some(left), Some(right)) = (left, right) else {
             let have = left
                 .as_ref()
@@ -331,19 +386,46 @@ pub fn from_images(
 mod tests {
     use super::*;
 
+    /// Pairs 2 and 10, four corners each (the left view of pair 10 in shuffled line order).
     const GOOD: &str = "pair_id,camera,corner_index,col,row,x_px,y_px\n\
         2,left,0,0,0,10.5,20.25\n\
+        2,left,1,1,0,40,20\n\
+        2,left,9,0,1,10,50\n\
+        2,left,10,1,1,40,50\n\
         2,right,0,0,0,8.5,20.0\n\
-        10,left,0,1,0,30,40\n\
-        10,right,0,1,0,28,40\n";
+        2,right,1,1,0,38,20\n\
+        2,right,9,0,1,8,50\n\
+        2,right,10,1,1,38,50\n\
+        10,left,10,1,1,60,70\n\
+        10,left,0,0,0,30,40\n\
+        10,left,9,0,1,30,70\n\
+        10,left,1,1,0,60,40\n\
+        10,right,0,0,0,28,40\n\
+        10,right,1,1,0,58,40\n\
+        10,right,9,0,1,28,70\n\
+        10,right,10,1,1,58,70\n";
 
     #[test]
     fn reads_views_in_numeric_pair_order_with_board_coordinates() {
         let c = parse_stereo_corners(GOOD, Path::new("c.csv"), 0.025, Some((9, 6))).unwrap();
         assert_eq!(c.pair_ids, vec!["2", "10"]);
-        assert_eq!(c.left[1].board_m[0], Point2::new(0.025, 0.0));
         assert_eq!(c.left[0].image_px[0], Point2::new(10.5, 20.25));
         assert_eq!(c.right[0].image_px[0], Point2::new(8.5, 20.0));
+        // Sorted row by row whatever the line order, so left and right pair up by corner.
+        assert_eq!(c.left[1].board_m[0], Point2::new(0.0, 0.0));
+        assert_eq!(c.left[1].board_m[1], Point2::new(0.025, 0.0));
+        assert_eq!(c.left[1].board_m[3], Point2::new(0.025, 0.025));
+        assert_eq!(c.left[1].image_px[3], Point2::new(60.0, 70.0));
+        assert_eq!(c.left[1].board_m, c.right[1].board_m);
+        let mut ids = vec![
+            "b".to_string(),
+            "10".into(),
+            "9".into(),
+            "1a".into(),
+            "2".into(),
+        ];
+        sort_pair_ids(&mut ids);
+        assert_eq!(ids, vec!["2", "9", "10", "1a", "b"]);
     }
 
     #[test]
@@ -358,11 +440,28 @@ mod tests {
         let e = err(&GOOD.replace("10.5", "ten"), None);
         assert!(e.contains("line 2") && e.contains("x_px"), "{e}");
         let e = err(&GOOD.replace("2,right", "2,middle"), None);
-        assert!(e.contains("line 3") && e.contains("left` or `right"), "{e}");
+        assert!(e.contains("line 6") && e.contains("left` or `right"), "{e}");
         let e = err(GOOD, Some((1, 6)));
         assert!(e.contains("outside the 1x6 pattern"), "{e}");
-        let e = err(&GOOD.replace("10,right,0,1,0,28,40\n", ""), None);
+        let right_10: String = GOOD
+            .lines()
+            .filter(|l| !l.starts_with("10,right"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let e = err(&right_10, None);
         assert!(e.contains("pair 10") && e.contains("no right view"), "{e}");
+        let e = err(&GOOD.replace("10,right,10,1,1,58,70\n", ""), None);
+        assert!(
+            e.contains("pair 10") && e.contains("not the same ones"),
+            "{e}"
+        );
+        let few: String = GOOD
+            .lines()
+            .filter(|l| !l.contains(",10,1,1,"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let e = err(&few, None);
+        assert!(e.contains("3 corners") && e.contains("at least 4"), "{e}");
         let e = err(&format!("{GOOD}2,left,0,0,0,11,21\n"), None);
         assert!(e.contains("given twice"), "{e}");
         assert!(parse_stereo_corners(GOOD, Path::new("c.csv"), 0.0, None).is_err());

@@ -508,10 +508,7 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 for i in (1..gw - 1).filter(|&i| candidates[i]) {
                     let v = here.response[j * gw + i];
                     // Strictly above its 8 neighbours in the layer (the maxima allow ties).
-                    let tie = (0..9).any(|k| {
-                        k != 4 && here.response[(j + k / 3 - 1) * gw + (i + k % 3 - 1)] >= v
-                    });
-                    if tie {
+                    if !above_its_neighbours(&here.response, gw, i, j) {
                         continue;
                     }
                     let r = |l: &Layer, dj: isize, di: isize| {
@@ -627,6 +624,13 @@ fn max3x3(response: &[f32], gw: usize, gh: usize) -> Vec<f32> {
         }
     }
     maxima
+}
+
+/// Whether the interior sample `(i, j)` of a `gw`-wide grid is strictly above its 8 neighbours:
+/// the tie check after [`nms_candidates`], whose 3x3 maximum of the own layer allows ties.
+fn above_its_neighbours(response: &[f32], gw: usize, i: usize, j: usize) -> bool {
+    let v = response[j * gw + i];
+    (0..9).all(|k| k == 4 || response[(j + k / 3 - 1) * gw + (i + k % 3 - 1)] < v)
 }
 
 /// Marks the samples of one row that are above the threshold, at least the 3x3 maximum of
@@ -1228,9 +1232,8 @@ mod tests {
                         let (l, dj, di) = (k / 9, k / 3 % 3, k % 3);
                         k == 13 || layers[l][(j + dj - 1) * gw + (i + di - 1)] < v
                     });
-                let tie = (0..9)
-                    .any(|k| k != 4 && layers[1][(j + k / 3 - 1) * gw + (i + k % 3 - 1)] >= v);
-                assert_eq!(candidates[i] && !tie, direct, "at ({i}, {j})");
+                let kept = candidates[i] && above_its_neighbours(&layers[1], gw, i, j);
+                assert_eq!(kept, direct, "at ({i}, {j})");
                 found += direct as usize;
             }
         }
