@@ -84,8 +84,9 @@ fn render_board(camera_from_target: &Isometry3<f64>) -> image::GrayImage {
     })
 }
 
-/// Joint configurations around a posture looking down at the board, each with its picture.
-fn poses(dir: &Path, name: &str, n: usize, seed: u64) -> PathBuf {
+/// Joint configurations around a posture looking down at the board, each with its picture
+/// (named in the pose file when `named`, else only in the folder, in order).
+fn poses(dir: &Path, name: &str, n: usize, seed: u64, named: bool) -> PathBuf {
     let chain = urdf::read(&root().join("robot/ur5e/ur5e.urdf"))
         .unwrap()
         .chain("base_link", "tool0")
@@ -134,7 +135,11 @@ fn poses(dir: &Path, name: &str, n: usize, seed: u64) -> PathBuf {
             render_board(&camera_from_target)
                 .save(dir.join(&file))
                 .unwrap();
-            entries.push(json!({"robot": {"joints": q}, "image": file}));
+            entries.push(if named {
+                json!({"robot": {"joints": q}, "image": file})
+            } else {
+                json!({"robot": {"joints": q}})
+            });
             k += 1;
         }
     }
@@ -159,7 +164,7 @@ fn hand_eye_from_board_pictures_and_its_verification() {
     let rig = StereoRig::new(camera(), camera(), Isometry3::translation(-0.06, 0.0, 0.0)).unwrap();
     let rig_path = dir.join("rig.toml");
     write_rig(&rig, std::slice::from_ref(&rig_path), None).unwrap();
-    let calibration_poses = poses(&dir, "calibration", 12, 3);
+    let calibration_poses = poses(&dir, "calibration", 12, 3, true);
     let out_path = dir.join("hand_eye.toml");
     let urdf_path = root().join("robot/ur5e/ur5e.urdf");
     let board = ["--pattern", "9x6", "--square-m", "0.03"].map(std::ffi::OsStr::new);
@@ -234,7 +239,12 @@ fn hand_eye_from_board_pictures_and_its_verification() {
     );
 
     // Verification on new pictures: the board origin stays put in the base frame.
-    let check_poses = poses(&dir, "check", 6, 11);
+    // The check pictures in a folder of their own, given with --images (the pose file names none).
+    let pictures = dir.join("check pictures");
+    std::fs::create_dir_all(&pictures).unwrap();
+    let check_poses = poses(&pictures, "check", 6, 11, false);
+    std::fs::rename(&check_poses, dir.join("check.json")).unwrap();
+    let check_poses = dir.join("check.json");
     let report = dir.join("verify.json");
     let mut args: Vec<&std::ffi::OsStr> = ["calibrate", "verify", "--poses"]
         .map(std::ffi::OsStr::new)
@@ -247,6 +257,8 @@ fn hand_eye_from_board_pictures_and_its_verification() {
         urdf_path.as_os_str(),
         "--calib".as_ref(),
         rig_path.as_os_str(),
+        "--images".as_ref(),
+        pictures.as_os_str(),
         "--report".as_ref(),
         report.as_os_str(),
     ]);
@@ -265,7 +277,7 @@ fn hand_eye_from_board_pictures_and_its_verification() {
 
     // A picture without a board is named in the error.
     image::GrayImage::from_pixel(W, H, image::Luma([128u8]))
-        .save(dir.join("check_00.png"))
+        .save(pictures.join("check_00.png"))
         .unwrap();
     let out = stereograsp(&args);
     assert!(!out.status.success());

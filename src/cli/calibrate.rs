@@ -558,6 +558,11 @@ pub struct RobotModelArgs {
 /// board, for PnP.
 #[derive(Debug, Args)]
 pub struct BoardImageArgs {
+    /// A folder of board pictures: `"image"` names in the pose file are relative to it, and the
+    /// poses that give neither `camera_from_target` nor `image` take its pictures (PNG/JPEG) in
+    /// name order (numbers in numeric order), one per pose.
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
     /// The calibrated rig (any format `calib show` reads), for entries given as images.
     #[arg(long, value_name = "FILE")]
     pub calib: Option<PathBuf>,
@@ -622,6 +627,47 @@ fn target_from_image(
     ))
 }
 
+/// The PNG/JPEG files of a folder in name order, numbers in numeric order (pose2 before pose10).
+fn pictures_in(dir: &std::path::Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str())
+                })
+        })
+        .collect();
+    // Natural order: runs of digits compare as numbers.
+    let key = |p: &PathBuf| -> Vec<(String, u64)> {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let mut out = Vec::new();
+        let (mut text, mut digits) = (String::new(), String::new());
+        for c in name.chars() {
+            if c.is_ascii_digit() {
+                digits.push(c);
+            } else {
+                if !digits.is_empty() {
+                    out.push((
+                        std::mem::take(&mut text),
+                        digits.parse().unwrap_or(u64::MAX),
+                    ));
+                    digits.clear();
+                }
+                text.push(c);
+            }
+        }
+        out.push((text, digits.parse().unwrap_or(0)));
+        out
+    };
+    files.sort_by_key(key);
+    if files.is_empty() {
+        anyhow::bail!("{}: no PNG or JPEG pictures", dir.display());
+    }
+    Ok(files)
+}
+
 /// Reads a hand-eye pose file as the solver's pairs (`robot` as the module doc of
 /// `robot::hand_eye` says: `base_from_flange` eye-in-hand, `flange_from_base` eye-to-hand).
 fn read_pose_pairs(
@@ -669,7 +715,20 @@ fn read_pose_pairs(
         };
         target_from_image(image, camera, (cols as usize, rows as usize), square_m)
     };
-    let file = poses::read_with_images(poses_path, &fk, &target_from)?;
+    let images_dir = board.and_then(|b| b.images.as_deref());
+    let pictures = match images_dir {
+        Some(dir) => Some(pictures_in(dir)?),
+        None => None,
+    };
+    let file = poses::read_with_images(
+        poses_path,
+        &fk,
+        &target_from,
+        poses::PoseImages {
+            dir: images_dir,
+            in_order: pictures.as_deref(),
+        },
+    )?;
     for w in &file.warnings {
         eprintln!("warning: {}: {w}", poses_path.display());
     }

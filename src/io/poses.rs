@@ -129,15 +129,27 @@ pub fn read(path: &Path, fk: ForwardKinematics) -> Result<HandEyePoses, PoseFile
     let no_images = |_: &Path| -> Result<Isometry3<f64>, String> {
         Err("this command reads camera_from_target poses, not images".to_string())
     };
-    read_with_images(path, fk, &no_images)
+    read_with_images(path, fk, &no_images, PoseImages::default())
 }
 
-/// [`read`], where an entry may give `"image": "FILE"` (relative to the pose file's folder)
-/// instead of `camera_from_target`; `target_from_image` finds the pose in it.
+/// Where the board pictures of a pose file are.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PoseImages<'a> {
+    /// Folder that `"image"` names are relative to (default: the pose file's folder).
+    pub dir: Option<&'a Path>,
+    /// Pictures for the entries that give neither `camera_from_target` nor `image`, in entry
+    /// order (a folder's pictures, sorted by the caller); their count must match.
+    pub in_order: Option<&'a [PathBuf]>,
+}
+
+/// [`read`], where an entry may give `"image": "FILE"` instead of `camera_from_target`, or
+/// neither when `images.in_order` supplies its picture; `target_from_image` finds the pose in
+/// each picture.
 pub fn read_with_images(
     path: &Path,
     fk: ForwardKinematics,
     target_from_image: TargetFromImage,
+    images: PoseImages,
 ) -> Result<HandEyePoses, PoseFileError> {
     let text = std::fs::read_to_string(path).map_err(|reason| PoseFileError::Read {
         path: path.to_path_buf(),
@@ -197,6 +209,7 @@ pub fn read_with_images(
     };
     let mut poses = Vec::new();
     let mut translations = Vec::new();
+    let mut next_in_order = 0usize;
     for (i, entry) in file.poses.iter().enumerate() {
         let (robot, from_fk) = to_iso(&entry.robot, format!("poses[{i}].robot"))?;
         let camera = match (&entry.camera_from_target, &entry.image) {
@@ -210,11 +223,35 @@ pub fn read_with_images(
                 to_iso(spec, format!("poses[{i}].camera_from_target"))?.0
             }
             (None, Some(image)) => {
-                let image_path = path.parent().unwrap_or(Path::new("")).join(image);
-                target_from_image(&image_path)
+                let base = images
+                    .dir
+                    .unwrap_or_else(|| path.parent().unwrap_or(Path::new("")));
+                target_from_image(&base.join(image))
                     .map_err(|e| field_err(format!("poses[{i}].image"), e))?
             }
-            _ => {
+            (None, None) => {
+                let Some(list) = images.in_order else {
+                    return Err(field_err(
+                        format!("poses[{i}]"),
+                        "give camera_from_target or image (or the pictures with --images DIR)"
+                            .to_string(),
+                    ));
+                };
+                let Some(picture) = list.get(next_in_order) else {
+                    return Err(field_err(
+                        format!("poses[{i}]"),
+                        format!(
+                            "only {} pictures for the poses without camera_from_target or image",
+                            list.len()
+                        ),
+                    ));
+                };
+                next_in_order += 1;
+                target_from_image(picture).map_err(|e| {
+                    field_err(format!("poses[{i}] (picture {})", picture.display()), e)
+                })?
+            }
+            (Some(_), Some(_)) => {
                 return Err(field_err(
                     format!("poses[{i}]"),
                     "give camera_from_target or image (one of them)".to_string(),
@@ -231,6 +268,18 @@ pub fn read_with_images(
             RobotPoseDirection::FlangeFromBase => robot.inverse(),
         };
         poses.push((base_from_flange, camera));
+    }
+    if let Some(list) = images.in_order {
+        if next_in_order != list.len() && next_in_order > 0 {
+            return Err(field_err(
+                "poses".to_string(),
+                format!(
+                    "{} poses without camera_from_target or image, but {} pictures: one picture per pose",
+                    next_in_order,
+                    list.len()
+                ),
+            ));
+        }
     }
     let mut warnings = Vec::new();
     let largest_m = translations.iter().copied().fold(0.0f64, f64::max);
@@ -346,7 +395,8 @@ mod tests {
             seen.borrow_mut().push(image.to_path_buf());
             Ok(Isometry3::translation(0.0, 0.0, 0.45))
         };
-        let poses = read_with_images(&path, &no_fk, &finder).unwrap_or_else(|e| panic!("{e}"));
+        let poses = read_with_images(&path, &no_fk, &finder, PoseImages::default())
+            .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(seen.borrow().len(), 1);
         assert_eq!(
             seen.borrow()[0],
@@ -364,12 +414,12 @@ mod tests {
             r#""image": "a.png", "camera_from_target": {"translation": [0, 0, 0.4], "quaternion_xyzw": [0, 0, 0, 1]}"#,
         );
         let (_d2, path2) = write(&both);
-        let e = read_with_images(&path2, &no_fk, &finder)
+        let e = read_with_images(&path2, &no_fk, &finder, PoseImages::default())
             .unwrap_err()
             .to_string();
         assert!(e.contains("one of them"), "{e}");
         let failing = |_: &Path| -> Result<Isometry3<f64>, String> { Err("no board".into()) };
-        let e = read_with_images(&path, &no_fk, &failing)
+        let e = read_with_images(&path, &no_fk, &failing, PoseImages::default())
             .unwrap_err()
             .to_string();
         assert!(e.contains("poses[0].image: no board"), "{e}");
