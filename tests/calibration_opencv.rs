@@ -53,6 +53,24 @@ fn corners_found_in_the_images_are_opencvs() {
     assert!(worst < 0.05, "largest corner difference {worst:.4} px");
 }
 
+/// `calibrate stereo --images DIR` for the 9x6, 25 mm sample board.
+fn calibrate_images(images: &std::path::Path, out: &std::path::Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_stereograsp"));
+    cmd.args([
+        "calibrate",
+        "stereo",
+        "--pattern",
+        "9x6",
+        "--square-m",
+        "0.025",
+    ])
+    .arg("--images")
+    .arg(images)
+    .arg("--out")
+    .arg(out);
+    cmd
+}
+
 /// The CLI on a copy of the images in a folder with a space, plus a pair without a board and an
 /// image whose partner is missing: both named in warnings, the 13 good pairs used.
 #[test]
@@ -69,19 +87,7 @@ fn calibrate_stereo_from_images_names_what_it_leaves_out() {
     blank.save(images.join("right99.png")).unwrap();
     blank.save(images.join("left50.png")).unwrap();
     let report = dir.path().join("report.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_stereograsp"))
-        .args([
-            "calibrate",
-            "stereo",
-            "--pattern",
-            "9x6",
-            "--square-m",
-            "0.025",
-        ])
-        .arg("--images")
-        .arg(&images)
-        .arg("--out")
-        .arg(dir.path().join("rig.toml"))
+    let out = calibrate_images(&images, &dir.path().join("rig.toml"))
         .arg("--report")
         .arg(&report)
         .output()
@@ -102,19 +108,7 @@ fn calibrate_stereo_from_images_names_what_it_leaves_out() {
     // An unreadable image is an error naming it.
     std::fs::write(images.join("left77.png"), b"not a png").unwrap();
     std::fs::write(images.join("right77.png"), b"not a png").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_stereograsp"))
-        .args([
-            "calibrate",
-            "stereo",
-            "--pattern",
-            "9x6",
-            "--square-m",
-            "0.025",
-        ])
-        .arg("--images")
-        .arg(&images)
-        .arg("--out")
-        .arg(dir.path().join("rig.toml"))
+    let out = calibrate_images(&images, &dir.path().join("rig.toml"))
         .output()
         .unwrap();
     assert!(!out.status.success());

@@ -607,9 +607,7 @@ fn target_from_image(
     let corners = chessboard::find_corners(&gray, cols, rows)
         .map_err(|e| format!("{}: {e}", image.display()))?
         .ok_or_else(|| format!("{}: no {cols}x{rows} chessboard found", image.display()))?;
-    let board: Vec<nalgebra::Point2<f64>> = (0..cols * rows)
-        .map(|i| nalgebra::Point2::new((i % cols) as f64 * square_m, (i / cols) as f64 * square_m))
-        .collect();
+    let board = stereograsp::io::corners::board_points(cols, rows, square_m);
     chessboard::board_pose(&corners, &board, camera)
         .map_err(|e| format!("{}: {e}", image.display()))
 }

@@ -211,6 +211,14 @@ pub fn parse_stereo_corners(
     })
 }
 
+/// The inner corners of a `cols x rows` board on its plane (m), in OpenCV's order: row by row,
+/// the column index fastest, the first corner at the origin.
+pub fn board_points(cols: usize, rows: usize, square_m: f64) -> Vec<Point2<f64>> {
+    (0..cols * rows)
+        .map(|i| Point2::new((i % cols) as f64 * square_m, (i / cols) as f64 * square_m))
+        .collect()
+}
+
 /// Sorts pair ids as a person numbers them: numbers in numeric order (2 before 10), then the
 /// others as text (a total order).
 fn sort_pair_ids(ids: &mut [String]) {
@@ -355,9 +363,7 @@ pub fn from_images(
             }
         }
         if let [l, r] = views.as_slice() {
-            let board: Vec<Point2<f64>> = (0..cols * rows)
-                .map(|i| Point2::new((i % cols) as f64 * square_m, (i / cols) as f64 * square_m))
-                .collect();
+            let board = board_points(cols, rows, square_m);
             found.pair_ids.push(if key.is_empty() {
                 "0".into()
             } else {
