@@ -330,6 +330,7 @@ struct LayerFilter {
     dxx: [BoxOffsets; 2],
     dyy: [BoxOffsets; 2],
     dxy: [BoxOffsets; 4],
+    size: usize,
 }
 
 impl LayerFilter {
@@ -339,8 +340,107 @@ impl LayerFilter {
             dxx: dxx.map(|b| BoxOffsets::new(&b, stride)),
             dyy: dyy.map(|b| BoxOffsets::new(&b, stride)),
             dxy: dxy.map(|b| BoxOffsets::new(&b, stride)),
+            size,
         }
     }
+}
+
+/// [`layer_rows`] at step 1, with the corners the boxes share read once. The boxes of
+/// [`hessian_boxes`] line up: the two of `Dxx` span the same rows, so with the row difference
+/// `V = R(yhi) - R(ylo)` each is `V(x1) - V(x0)`; the two of `Dyy` span the same columns, so
+/// each is a difference of the column differences `H(r) = R(r)(yhi) - R(r)(ylo)`, kept for every
+/// corner row of the layer; the four of `Dxy` pair up by rows, so their signed sum is four reads
+/// of `D = R(a1) - R(a0) - R(b1) + R(b0)`. Each filter is then one exact integer (lobe weights
+/// +1 and -3 for `Dxx` and `Dyy`, +-1 for `Dxy`) times `1 / size^2`. `None` when the layer's
+/// corners leave `data`.
+#[inline(always)]
+fn layer_rows_dense(
+    data: &[u32],
+    stride: usize,
+    base: usize,
+    size: usize,
+    (gw, gh): (usize, usize),
+) -> Option<Vec<f32>> {
+    let (l, c) = (size / 3, size / 2);
+    let (ylo, yhi) = (c + 1 - l, c + l);
+    let (a0, a1, b0, b1) = (c - l, c, c + 1, c + 1 + l);
+    // Every corner read: rows up to gh - 1 + size, columns up to gw - 1 + size.
+    let last = base + (gh - 1 + size) * stride + gw - 1 + size;
+    if gw == 0 || gh == 0 || last >= data.len() {
+        return None;
+    }
+    let inv_area = 1.0 / (size * size) as f32;
+    let w2 = DXY_WEIGHT_SQUARED as f32;
+    let row = |y: usize, len: usize| &data[base + y * stride..base + y * stride + len];
+    // H for corner rows 0 .. gh + 3l, gw columns each.
+    let mut h = Vec::with_capacity((gh + 3 * l) * gw);
+    for r in 0..gh + 3 * l {
+        let line = &data[base + r * stride..base + r * stride + gw + yhi];
+        h.extend(
+            line[yhi..]
+                .iter()
+                .zip(&line[ylo..])
+                .map(|(&hi, &lo)| hi.wrapping_sub(lo)),
+        );
+    }
+    let mut response = Vec::with_capacity(gw * gh);
+    let (mut v, mut d) = (vec![0u32; gw + 3 * l], vec![0u32; gw + b1]);
+    let (mut xx, mut yy) = (vec![0f32; gw], vec![0f32; gw]);
+    for j in 0..gh {
+        for (o, (&hi, &lo)) in v.iter_mut().zip(
+            row(j + yhi, gw + 3 * l)
+                .iter()
+                .zip(row(j + ylo, gw + 3 * l)),
+        ) {
+            *o = hi.wrapping_sub(lo);
+        }
+        let lobes = v[3 * l..]
+            .iter()
+            .zip(&v[..gw])
+            .zip(v[2 * l..].iter().zip(&v[l..]));
+        for (o, ((&x3, &x0), (&x2, &x1))) in xx.iter_mut().zip(lobes) {
+            let whole = x3.wrapping_sub(x0);
+            let middle = x2.wrapping_sub(x1);
+            *o = whole.wrapping_sub(middle.wrapping_mul(3)) as i32 as f32 * inv_area;
+        }
+        let (h0, h1, h2, h3) = (
+            &h[j * gw..(j + 1) * gw],
+            &h[(j + l) * gw..(j + l + 1) * gw],
+            &h[(j + 2 * l) * gw..(j + 2 * l + 1) * gw],
+            &h[(j + 3 * l) * gw..(j + 3 * l + 1) * gw],
+        );
+        for (o, ((&y3, &y0), (&y2, &y1))) in
+            yy.iter_mut().zip(h3.iter().zip(h0).zip(h2.iter().zip(h1)))
+        {
+            let whole = y3.wrapping_sub(y0);
+            let middle = y2.wrapping_sub(y1);
+            *o = whole.wrapping_sub(middle.wrapping_mul(3)) as i32 as f32 * inv_area;
+        }
+        let rows = (
+            row(j + a0, gw + b1),
+            row(j + a1, gw + b1),
+            row(j + b0, gw + b1),
+            row(j + b1, gw + b1),
+        );
+        for (o, (((&ra0, &ra1), &rb0), &rb1)) in d
+            .iter_mut()
+            .zip(rows.0.iter().zip(rows.1).zip(rows.2).zip(rows.3))
+        {
+            *o = ra1.wrapping_sub(ra0).wrapping_sub(rb1).wrapping_add(rb0);
+        }
+        let lobes = d[a1..]
+            .iter()
+            .zip(&d[a0..])
+            .zip(d[b1..].iter().zip(&d[b0..]));
+        response.extend(xx.iter().zip(&yy).zip(lobes).map(
+            |((&x, &y), ((&p1, &p0), (&q1, &q0)))| {
+                let xy =
+                    p1.wrapping_sub(p0).wrapping_sub(q1).wrapping_add(q0) as i32 as f32 * inv_area;
+                x * y - w2 * xy * xy
+            },
+        ));
+    }
+    Some(response)
 }
 
 /// [`layer_rows`], specialised for the sample steps of the presets (1, 2, 4, 8 pixels; any other
@@ -359,7 +459,8 @@ fn layer_responses(
 ) -> Vec<f32> {
     // The literal steps make `step` a constant inside the inlined loops.
     match step {
-        1 => layer_rows(data, stride, base, filter, grid, 1),
+        1 => layer_rows_dense(data, stride, base, filter.size, grid)
+            .unwrap_or_else(|| layer_rows(data, stride, base, filter, grid, 1)),
         2 => layer_rows(data, stride, base, filter, grid, 2),
         4 => layer_rows(data, stride, base, filter, grid, 4),
         8 => layer_rows(data, stride, base, filter, grid, 8),
@@ -492,7 +593,8 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
         // 3x3 maxima of every layer, so that the 3x3x3 test is three comparisons per sample
         // (vectorised); ties within the layer are then resolved exactly on the few candidates.
         let maxima: Vec<Vec<f32>> = layers.iter().map(|l| max3x3(&l.response, gw, gh)).collect();
-        let mut candidates = vec![false; gw];
+        let mut candidates = vec![0u8; gw];
+        let mut hits = Vec::new();
         for mid in 1..3 {
             let (below, here, above) = (&layers[mid - 1], &layers[mid], &layers[mid + 1]);
             for j in 1..gh - 1 {
@@ -505,7 +607,9 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     config.hessian_threshold,
                     &mut candidates,
                 );
-                for i in (1..gw - 1).filter(|&i| candidates[i]) {
+                hits.clear();
+                marked_indices(&candidates, &mut hits);
+                for &i in hits.iter().filter(|&&i| i >= 1 && i < gw - 1) {
                     let v = here.response[j * gw + i];
                     // Strictly above its 8 neighbours in the layer (the maxima allow ties).
                     if !above_its_neighbours(&here.response, gw, i, j) {
@@ -642,15 +746,32 @@ fn nms_candidates(
     max_below: &[f32],
     max_above: &[f32],
     threshold: f32,
-    out: &mut [bool],
+    out: &mut [u8],
 ) {
     let rows = response
         .iter()
         .zip(max_here)
         .zip(max_below.iter().zip(max_above));
     for (o, ((&v, &here), (&below, &above))) in out.iter_mut().zip(rows) {
-        *o = (v > threshold) & (v >= here) & (v > below) & (v > above);
+        *o = ((v > threshold) & (v >= here) & (v > below) & (v > above)) as u8;
     }
+}
+
+/// Appends the indices of the non-zero flags to `out`, skipping eight zero flags at a time
+/// (candidates are sparse: a few per row of hundreds of samples).
+fn marked_indices(flags: &[u8], out: &mut Vec<usize>) {
+    let mut chunks = flags.chunks_exact(8);
+    let mut base = 0;
+    for chunk in chunks.by_ref() {
+        let mut word = [0u8; 8];
+        word.copy_from_slice(chunk);
+        if u64::from_ne_bytes(word) != 0 {
+            out.extend((0..8).filter(|&k| chunk[k] != 0).map(|k| base + k));
+        }
+        base += 8;
+    }
+    let rest = chunks.remainder();
+    out.extend((0..rest.len()).filter(|&k| rest[k] != 0).map(|k| base + k));
 }
 
 /// The sign of `Dxx + Dyy` at the sample `(x, y)` of filter size `size`, in the f32 arithmetic
@@ -745,12 +866,14 @@ fn refine_on_pixel_grid(
         let hxx = v[1][2] + v[1][0] - 2.0 * v[1][1];
         let hyy = v[2][1] + v[0][1] - 2.0 * v[1][1];
         let hxy = (v[2][2] - v[2][0] - v[0][2] + v[0][0]) / 4.0;
-        let h = nalgebra::Matrix2::new(hxx, hxy, hxy, hyy);
-        let o = h.lu().solve(&nalgebra::Vector2::new(-gx, -gy))?;
-        if !(o.x.abs() <= 1.0 && o.y.abs() <= 1.0) {
+        // The 2x2 system H o = -g by Cramer's rule (a singular H gives non-finite offsets,
+        // refused below).
+        let det = hxx * hyy - hxy * hxy;
+        let (ox, oy) = ((hxy * gy - hyy * gx) / det, (hxy * gx - hxx * gy) / det);
+        if !(ox.abs() <= 1.0 && oy.abs() <= 1.0) {
             return None;
         }
-        return Some((cx as f64 + o.x, cy as f64 + o.y));
+        return Some((cx as f64 + ox, cy as f64 + oy));
     }
     None
 }
@@ -1092,7 +1215,14 @@ fn descriptor(integral: &IntegralImage, kp: &Keypoint, extended: bool) -> Option
             }
         }
     }
-    let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+    // Eight partial sums (the length is 64 or 128), so the sum of squares vectorises.
+    let mut lanes = [0f32; 8];
+    for chunk in d.chunks_exact(8) {
+        for (l, v) in lanes.iter_mut().zip(chunk) {
+            *l += v * v;
+        }
+    }
+    let norm = lanes.iter().sum::<f32>().sqrt();
     if !(norm > 0.0) {
         return None;
     }
@@ -1137,9 +1267,9 @@ mod tests {
         }
     }
 
-    /// The vectorised layer loops (steps 1, 2, 4, 8 specialised, 3 generic) against the
-    /// determinant computed box by box in f64, including grids that end at the domain's edge
-    /// (where the chunked loads would run past the data).
+    /// The vectorised layer loops (step 1 with shared corners, steps 2, 4, 8 specialised, 3
+    /// generic) against the determinant computed box by box in f64, including grids that end at
+    /// the domain's edge (where the chunked loads would run past the data).
     #[test]
     fn layer_responses_match_the_direct_determinant_for_every_step() {
         let img = texture(320, 240, 5);
@@ -1159,6 +1289,11 @@ mod tests {
                     let filter = LayerFilter::new(size, stride);
                     let response = layer_responses(data, stride, base, &filter, (gw, gh), step);
                     assert_eq!(response.len(), gw * gh);
+                    if step == 1 {
+                        // Step 1 takes the shared-corner loops, up to the domain's last corner.
+                        let dense = layer_rows_dense(data, stride, base, size, (gw, gh));
+                        assert_eq!(dense.as_deref(), Some(&response[..]));
+                    }
                     for j in 0..gh {
                         for i in 0..gw {
                             let (x, y) = ((x0 + i * step) as i64, (y0 + j * step) as i64);
@@ -1213,7 +1348,8 @@ mod tests {
             .collect();
         let maxima: Vec<Vec<f32>> = layers.iter().map(|l| max3x3(l, gw, gh)).collect();
         let threshold = 1.0;
-        let mut candidates = vec![false; gw];
+        let mut candidates = vec![0u8; gw];
+        let mut hits = Vec::new();
         let mut found = 0;
         for j in 1..gh - 1 {
             let row = j * gw..(j + 1) * gw;
@@ -1225,6 +1361,8 @@ mod tests {
                 threshold,
                 &mut candidates,
             );
+            hits.clear();
+            marked_indices(&candidates, &mut hits);
             for i in 1..gw - 1 {
                 let v = layers[1][j * gw + i];
                 let direct = v > threshold
@@ -1232,7 +1370,7 @@ mod tests {
                         let (l, dj, di) = (k / 9, k / 3 % 3, k % 3);
                         k == 13 || layers[l][(j + dj - 1) * gw + (i + di - 1)] < v
                     });
-                let kept = candidates[i] && above_its_neighbours(&layers[1], gw, i, j);
+                let kept = hits.contains(&i) && above_its_neighbours(&layers[1], gw, i, j);
                 assert_eq!(kept, direct, "at ({i}, {j})");
                 found += direct as usize;
             }
