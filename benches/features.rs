@@ -3,9 +3,13 @@
 //! rows on the same images). Without `--bench` (as `cargo test` runs it) it does one quick pass.
 //!
 //! Rows:
-//! * `detect_describe`: one thread, median of repeated runs: our U-SURF / SURF / fast presets on a
-//!   640x480 real image (OpenCV's Leuven view, resized) and on a rendered 1280x720 tabletop scene
-//!   inside three 200x200 regions around objects; OpenCV's detectors on the same images.
+//! * `detect_describe`: one thread, median of repeated runs: our U-SURF / SURF /
+//!   rotation-invariant SURF / fast presets on a 640x480 real image (OpenCV's Leuven view,
+//!   resized) and on a rendered 1280x720 tabletop scene inside three 200x200 regions around
+//!   objects; OpenCV's detectors on the same images.
+//! * `repeatability_turn_30deg`: the share of keypoints found again after a 30 degree turn of a
+//!   rendered texture (the pair of `tests/features.rs`): our box-filter and Gaussian-derivative
+//!   presets, OpenCV's detectors beside them.
 //! * `match_1000x1000`: brute force against the epipolar matcher on 1000 x 1000 keypoints.
 //! * `precision`: epipolar vs brute force on rendered scenes (tabletop, converging rig) and on
 //!   Middlebury Aloe, before and after sub-pixel refinement.
@@ -15,6 +19,7 @@ use serde_json::json;
 use stereograsp::experiment::features::{
     count, disparity_truth, evaluate_rendered, ideal_rectified_rig, MatchCounts,
 };
+use stereograsp::experiment::repeatability::{left_view_square, repeatability, Turn};
 use stereograsp::perception::features::matching::{
     match_brute_force, BruteForceConfig, EpipolarConfig, EpipolarMatcher,
 };
@@ -115,6 +120,13 @@ fn main() {
                 },
             ),
             (
+                "surf_rotation_invariant",
+                SurfConfig {
+                    max_keypoints: usize::MAX,
+                    ..SurfConfig::rotation_invariant()
+                },
+            ),
+            (
                 "usurf_fast",
                 SurfConfig {
                     max_keypoints: usize::MAX,
@@ -145,6 +157,43 @@ fn main() {
         #[cfg(feature = "opencv")]
         opencv_rows::detect(image_name, image, rois, reps);
     }
+
+    // --- repeatability under a 30 degree turn ---------------------------------------------
+    // The pair of tests/features.rs: a 400x400 square of a rendered tabletop view, turned about
+    // its centre; the reference keypoints within 130 px of the centre, found again within 1.5 px.
+    let texture = left_view_square(&tabletop, 440, 160, 400).unwrap();
+    let turn = Turn {
+        centre: 199.5,
+        angle_rad: 30f64.to_radians(),
+    };
+    let turned = turn.apply(&texture);
+    let inside =
+        |x: f64, y: f64| (x - 199.5f64).powi(2) + (y - 199.5f64).powi(2) < 130.0f64.powi(2);
+    for (preset, config) in [
+        ("surf_oriented", SurfConfig::oriented()),
+        ("surf_rotation_invariant", SurfConfig::rotation_invariant()),
+    ] {
+        let config = SurfConfig {
+            max_keypoints: usize::MAX,
+            ..config
+        };
+        let full = PixelRect::full(400, 400);
+        let (a, b) = (
+            detect_and_describe(&texture, &full, &config),
+            detect_and_describe(&turned, &full, &config),
+        );
+        let forward = |x, y| turn.forward(x, y);
+        let (with_scale, n) = repeatability(&a, &b, forward, 1.0, 1.5, Some(0.3), inside);
+        let (position, _) = repeatability(&a, &b, forward, 1.0, 1.5, None, inside);
+        println!(
+            "{}",
+            json!({"row": "repeatability_turn_30deg", "impl": format!("stereograsp_{preset}"),
+                   "reference_keypoints": n, "repeatability_position": position,
+                   "repeatability_position_and_scale": with_scale})
+        );
+    }
+    #[cfg(feature = "opencv")]
+    opencv_rows::repeatability(&texture, &turned, &turn, inside);
 
     // --- matching 1000 x 1000 ------------------------------------------------------------
     let table_right = gray_of(&tabletop, true);
@@ -266,6 +315,45 @@ mod opencv_rows {
                 .unwrap();
         m.data_bytes_mut().unwrap().copy_from_slice(&bytes);
         m
+    }
+
+    /// OpenCV's detectors on the turned pair (position only: their sizes are not SURF scales).
+    pub fn repeatability(
+        texture: &GrayImage,
+        turned: &GrayImage,
+        turn: &Turn,
+        inside: impl Fn(f64, f64) -> bool + Copy,
+    ) {
+        let mut detectors: Vec<(&str, Ptr<opencv::features2d::Feature2D>)> = vec![
+            ("opencv_sift", SIFT::create_def().unwrap().into()),
+            ("opencv_orb", ORB::create_def().unwrap().into()),
+            ("opencv_akaze", AKAZE::create_def().unwrap().into()),
+        ];
+        for (name, det) in detectors.iter_mut() {
+            let mut find = |img: &GrayImage| -> Vec<Keypoint> {
+                let mut kps = Vector::new();
+                det.detect(&to_mat(img), &mut kps, &Mat::default()).unwrap();
+                kps.iter()
+                    .map(|k| Keypoint {
+                        x_px: k.pt().x as f64,
+                        y_px: k.pt().y as f64,
+                        scale_px: k.size() as f64,
+                        angle_rad: 0.0,
+                        response: k.response(),
+                        laplacian_positive: true,
+                        descriptor: Vec::new(),
+                    })
+                    .collect()
+            };
+            let (a, b) = (find(texture), find(turned));
+            let forward = |x, y| turn.forward(x, y);
+            let (position, n) = super::repeatability(&a, &b, forward, 1.0, 1.5, None, inside);
+            println!(
+                "{}",
+                json!({"row": "repeatability_turn_30deg", "impl": name, "reference_keypoints": n,
+                       "repeatability_position": position})
+            );
+        }
     }
 
     pub fn detect(image_name: &str, image: &GrayImage, rois: &[PixelRect], reps: usize) {

@@ -5,6 +5,9 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use stereograsp::experiment::features::evaluate_rendered;
+use stereograsp::experiment::repeatability::{
+    left_view_square, repeatability as repeatability_share, warp, Turn,
+};
 use stereograsp::perception::features::pipeline::{MatcherKind, StereoFeatureConfig};
 use stereograsp::perception::features::{detect_and_describe, Keypoint, PixelRect, SurfConfig};
 use stereograsp::perception::image::GrayImage;
@@ -21,46 +24,11 @@ fn scene(name: &str, seed: u64) -> RenderedScene {
 
 /// A 400x400 crop of a rendered tabletop scene (table grain, objects, shadows).
 fn rendered_texture() -> GrayImage {
-    let s = scene("tabletop", 1);
-    let g = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(s.left.image.clone()));
-    let (x0, y0, n) = (440usize, 160usize, 400usize);
-    let mut data = Vec::with_capacity(n * n);
-    for y in y0..y0 + n {
-        data.extend_from_slice(&g.data[y * g.width + x0..y * g.width + x0 + n]);
-    }
-    GrayImage {
-        width: n,
-        height: n,
-        data,
-    }
+    left_view_square(&scene("tabletop", 1), 440, 160, 400).unwrap()
 }
 
-/// Resamples `src` through `inverse` (destination pixel -> source position), bilinear.
-fn warp(
-    src: &GrayImage,
-    width: usize,
-    height: usize,
-    inverse: impl Fn(f64, f64) -> (f64, f64),
-) -> GrayImage {
-    let mut data = vec![0.5f32; width * height];
-    for y in 0..height {
-        for x in 0..width {
-            let (sx, sy) = inverse(x as f64, y as f64);
-            if let Some(v) = src.sample_bilinear(sx, sy) {
-                data[y * width + x] = v;
-            }
-        }
-    }
-    GrayImage {
-        width,
-        height,
-        data,
-    }
-}
-
-/// Share of the reference keypoints (inside `keep`) that have a keypoint of the transformed
-/// image within 1.5 px (in reference pixels) after mapping, at a scale within 30 % of the mapped
-/// scale.
+/// Repeatability at 1.5 px and a scale within 30 % (the issue's criterion, with the scale), over
+/// more than 50 reference keypoints.
 fn repeatability(
     reference: &[Keypoint],
     transformed: &[Keypoint],
@@ -68,21 +36,17 @@ fn repeatability(
     scale_factor: f64,
     keep: impl Fn(f64, f64) -> bool,
 ) -> f64 {
-    let mut counted = 0;
-    let mut repeated = 0;
-    for k in reference.iter().filter(|k| keep(k.x_px, k.y_px)) {
-        counted += 1;
-        let (x, y) = forward(k.x_px, k.y_px);
-        let s = k.scale_px * scale_factor;
-        if transformed.iter().any(|t| {
-            let d = ((t.x_px - x).powi(2) + (t.y_px - y).powi(2)).sqrt() / scale_factor;
-            d <= 1.5 && (t.scale_px / s - 1.0).abs() <= 0.3
-        }) {
-            repeated += 1;
-        }
-    }
+    let (r, counted) = repeatability_share(
+        reference,
+        transformed,
+        forward,
+        scale_factor,
+        1.5,
+        Some(0.3),
+        keep,
+    );
     assert!(counted > 50, "only {counted} reference keypoints");
-    repeated as f64 / counted as f64
+    r
 }
 
 fn all(config: &SurfConfig, img: &GrayImage) -> Vec<Keypoint> {
@@ -104,6 +68,10 @@ fn keypoints_repeat_under_scaling_by_two() {
     for (name, config) in [
         ("U-SURF", SurfConfig::stereo()),
         ("SURF", SurfConfig::oriented()),
+        (
+            "SURF, Gaussian derivatives",
+            SurfConfig::rotation_invariant(),
+        ),
     ] {
         let reference = all(
             &SurfConfig {
@@ -131,30 +99,34 @@ fn keypoints_repeat_under_scaling_by_two() {
     }
 }
 
-/// Issue 3 asks for 60 %; the detector reaches 51 % on this texture (54 % on position alone).
-/// What limits it, measured: under an exact 90 degree turn (no resampling, box filters exactly
-/// invariant) the first octave repeats 100 %, and the coarser octaves lose about a quarter of their
-/// keypoints because their sampling grids (steps 2 and 4) do not map onto themselves; sampling
-/// every octave at step 1 gives 99.9 % at 90 degrees but does not help at 30 degrees (51 %), where
-/// the anisotropy of the box filters dominates at every scale (first octave 61-71 %, larger scales
-/// 20-35 %). Kept, ignored, until it holds:
-/// `cargo test --release --test features -- --ignored` shows the figure.
+/// Issue 3 asks for 60 % under a 30 degree turn. Bay et al.'s box filters reach 51 % on this
+/// texture (the box preset, printed for comparison): under an exact 90 degree turn the first
+/// octave repeats 100 %, so what loses the keypoints at 30 degrees is the box filters'
+/// anisotropy (a structure's response depends on its angle to the pixel grid), at every scale.
+/// The rotation-invariant preset takes Gaussian second derivatives on the same scales
+/// (`SecondDerivatives::Gaussian`), which are isotropic up to sampling; it must hold the 60 %.
 #[test]
-#[ignore = "issue 3 target not met yet: repeatability 0.51 < 0.60 under 30 degree rotation"]
 fn oriented_keypoints_repeat_under_rotation_by_30_degrees() {
-    let (reference, turned, forward, c, _) = rotation_case();
-    let r = repeatability(&reference, &turned, forward, 1.0, |x, y| {
-        (x - c).powi(2) + (y - c).powi(2) < 130.0f64.powi(2)
-    });
+    let inside =
+        |c: f64| move |x: f64, y: f64| (x - c).powi(2) + (y - c).powi(2) < 130.0f64.powi(2);
+    let (reference, turned, forward, c, _) = rotation_case(&SurfConfig::oriented());
+    let box_filters = repeatability(&reference, &turned, forward, 1.0, inside(c));
+    let (reference, turned, forward, c, _) = rotation_case(&SurfConfig::rotation_invariant());
+    let gaussian = repeatability(&reference, &turned, forward, 1.0, inside(c));
+    println!(
+        "repeatability under a 30 degree turn: box filters {box_filters:.3}, Gaussian derivatives {gaussian:.3}"
+    );
     assert!(
-        r >= 0.6,
-        "SURF repeatability under 30 degree rotation {r:.3}"
+        gaussian >= 0.6,
+        "SURF (Gaussian derivatives) repeatability under 30 degree rotation {gaussian:.3}"
     );
 }
 
 /// The texture, and its oriented keypoints before and after a 30 degree turn about the centre.
 #[allow(clippy::type_complexity)]
-fn rotation_case() -> (
+fn rotation_case(
+    config: &SurfConfig,
+) -> (
     Vec<Keypoint>,
     Vec<Keypoint>,
     impl Fn(f64, f64) -> (f64, f64),
@@ -162,53 +134,50 @@ fn rotation_case() -> (
     f64,
 ) {
     let img = rendered_texture();
-    let (c, a) = (199.5, 30f64.to_radians());
-    let (sin, cos) = a.sin_cos();
-    let forward = move |x: f64, y: f64| {
-        (
-            c + cos * (x - c) - sin * (y - c),
-            c + sin * (x - c) + cos * (y - c),
-        )
+    let turn = Turn {
+        centre: 199.5,
+        angle_rad: 30f64.to_radians(),
     };
-    let inverse = move |x: f64, y: f64| {
-        (
-            c + cos * (x - c) + sin * (y - c),
-            c - sin * (x - c) + cos * (y - c),
-        )
-    };
-    let rotated = warp(&img, 400, 400, inverse);
-    let config = SurfConfig::oriented();
-    let reference = all(&config, &img);
-    let turned = all(&config, &rotated);
-    (reference, turned, forward, c, a)
+    let reference = all(config, &img);
+    let turned = all(config, &turn.apply(&img));
+    (
+        reference,
+        turned,
+        move |x, y| turn.forward(x, y),
+        turn.centre,
+        turn.angle_rad,
+    )
 }
 
 #[test]
 fn orientation_follows_a_30_degree_rotation() {
-    let (reference, turned, forward, c, a) = rotation_case();
-    // The orientation follows the rotation: repeated keypoints turn by about 30 degrees.
-    let mut turns = Vec::new();
-    for k in reference
-        .iter()
-        .filter(|k| (k.x_px - c).powi(2) + (k.y_px - c).powi(2) < 130.0f64.powi(2))
-    {
-        let (x, y) = forward(k.x_px, k.y_px);
-        if let Some(t) = turned
+    for config in [SurfConfig::oriented(), SurfConfig::rotation_invariant()] {
+        let (reference, turned, forward, c, a) = rotation_case(&config);
+        // The orientation follows the rotation: repeated keypoints turn by about 30 degrees.
+        let mut turns = Vec::new();
+        for k in reference
             .iter()
-            .find(|t| ((t.x_px - x).powi(2) + (t.y_px - y).powi(2)).sqrt() <= 1.0)
+            .filter(|k| (k.x_px - c).powi(2) + (k.y_px - c).powi(2) < 130.0f64.powi(2))
         {
-            let mut d = (t.angle_rad - k.angle_rad - a).to_degrees();
-            d = (d + 540.0).rem_euclid(360.0) - 180.0;
-            turns.push(d.abs());
+            let (x, y) = forward(k.x_px, k.y_px);
+            if let Some(t) = turned
+                .iter()
+                .find(|t| ((t.x_px - x).powi(2) + (t.y_px - y).powi(2)).sqrt() <= 1.0)
+            {
+                let mut d = (t.angle_rad - k.angle_rad - a).to_degrees();
+                d = (d + 540.0).rem_euclid(360.0) - 180.0;
+                turns.push(d.abs());
+            }
         }
+        turns.sort_by(f64::total_cmp);
+        let median = turns[turns.len() / 2];
+        assert!(
+            median < 10.0,
+            "{:?}: median orientation error {median:.1} deg over {} keypoints",
+            config.derivatives,
+            turns.len()
+        );
     }
-    turns.sort_by(f64::total_cmp);
-    let median = turns[turns.len() / 2];
-    assert!(
-        median < 10.0,
-        "median orientation error {median:.1} deg over {} keypoints",
-        turns.len()
-    );
 }
 
 /// A regression floor, not the published figure (that one is measured by `benches/features.rs`):

@@ -2,4 +2,5 @@
 
 pub mod detection;
 pub mod features;
+pub mod repeatability;
 pub mod rig_model;

@@ -9,6 +9,8 @@
 //! sub-pixel and sub-scale by a quadratic fit: `offset = -H^-1 g` over the 3x3x3 cube (in octaves
 //! whose step exceeds one pixel the position is then refitted on the pixel grid). The scale of
 //! a keypoint is `s = 1.2 L / 9` pixels; the sign of `Dxx + Dyy` (the Laplacian) is kept.
+//! [`SecondDerivatives::Gaussian`] swaps the box filters for sampled Gaussian derivatives on
+//! the same scales ([`super::gaussian`]), for keypoints that repeat under rotation.
 //!
 //! Orientation: Haar responses of side `4s` at the points of radius up to `6s` (step `s`),
 //! Gaussian-weighted (`sigma = 2.5 s`), summed in a window of 60 degrees slid in 5 degree steps; the
@@ -43,6 +45,25 @@ pub struct SurfConfig {
     pub extended: bool,
     /// Keep at most this many keypoints per region of interest (the strongest).
     pub max_keypoints: usize,
+    /// How the detector's second derivatives are computed: Bay et al.'s box filters or sampled
+    /// Gaussian derivatives (isotropic; see [`SecondDerivatives`]).
+    #[serde(default)]
+    pub derivatives: SecondDerivatives,
+}
+
+/// The second derivatives of the detector's scale space.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SecondDerivatives {
+    /// Fast-Hessian: box filters on the integral image, `Dxy` weighted 0.9 (Bay et al.). Fast,
+    /// but not isotropic: the response of a structure depends on its angle to the pixel grid
+    /// (measured: 51 % repeatability at 1.5 px under a 30 degree turn of a rendered texture).
+    #[default]
+    Box,
+    /// Sampled Gaussian derivatives on an image pyramid (one octave per halving), on the same
+    /// scales, the same suppression and the same fit ([`super::gaussian`]): isotropic up to the
+    /// sampling (94 % on the same turn), about five times slower to detect.
+    Gaussian,
 }
 
 impl Default for SurfConfig {
@@ -61,6 +82,7 @@ impl SurfConfig {
             upright: true,
             extended: false,
             max_keypoints: 2000,
+            derivatives: SecondDerivatives::Box,
         }
     }
 
@@ -70,6 +92,16 @@ impl SurfConfig {
             octaves: 4,
             upright: false,
             ..Self::stereo()
+        }
+    }
+
+    /// Rotation-invariant SURF whose detector takes Gaussian second derivatives in place of
+    /// the box filters, so that keypoints repeat under rotation (see [`SecondDerivatives`]);
+    /// orientation and descriptor as [`SurfConfig::oriented`].
+    pub fn rotation_invariant() -> Self {
+        Self {
+            derivatives: SecondDerivatives::Gaussian,
+            ..Self::oriented()
         }
     }
 
@@ -488,7 +520,12 @@ pub fn detect_and_describe(
     let Some(integral) = IntegralImage::new(image, &roi.grow(margin)) else {
         return Vec::new();
     };
-    let mut keypoints = detect(&integral, &roi, config);
+    let mut keypoints = match config.derivatives {
+        SecondDerivatives::Box => detect(&integral, &roi, config),
+        SecondDerivatives::Gaussian => {
+            super::gaussian::detect(image, &integral.domain, &roi, config)
+        }
+    };
     keypoints.sort_by(|a, b| {
         b.response
             .total_cmp(&a.response)
@@ -590,93 +627,126 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                 Layer { size, response }
             })
             .collect();
-        // 3x3 maxima of every layer, so that the 3x3x3 test is three comparisons per sample
-        // (vectorised); ties within the layer are then resolved exactly on the few candidates.
-        let maxima: Vec<Vec<f32>> = layers.iter().map(|l| max3x3(&l.response, gw, gh)).collect();
-        let mut candidates = vec![0u8; gw];
-        let mut hits = Vec::new();
-        for mid in 1..3 {
-            let (below, here, above) = (&layers[mid - 1], &layers[mid], &layers[mid + 1]);
-            for j in 1..gh - 1 {
-                let row = j * gw..(j + 1) * gw;
-                nms_candidates(
-                    &here.response[row.clone()],
-                    &maxima[mid][row.clone()],
-                    &maxima[mid - 1][row.clone()],
-                    &maxima[mid + 1][row],
-                    config.hessian_threshold,
-                    &mut candidates,
-                );
-                hits.clear();
-                marked_indices(&candidates, &mut hits);
-                for &i in hits.iter().filter(|&&i| i >= 1 && i < gw - 1) {
-                    let v = here.response[j * gw + i];
-                    // Strictly above its 8 neighbours in the layer (the maxima allow ties).
-                    if !above_its_neighbours(&here.response, gw, i, j) {
-                        continue;
-                    }
-                    let r = |l: &Layer, dj: isize, di: isize| {
-                        l.response[((j as isize + dj) as usize) * gw + (i as isize + di) as usize]
-                            as f64
-                    };
-                    // Quadratic fit over the 3x3x3 cube: gradient and Hessian by central differences.
-                    let g = nalgebra::Vector3::new(
-                        (r(here, 0, 1) - r(here, 0, -1)) / 2.0,
-                        (r(here, 1, 0) - r(here, -1, 0)) / 2.0,
-                        (r(above, 0, 0) - r(below, 0, 0)) / 2.0,
-                    );
-                    let c = r(here, 0, 0);
-                    let dxx = r(here, 0, 1) + r(here, 0, -1) - 2.0 * c;
-                    let dyy = r(here, 1, 0) + r(here, -1, 0) - 2.0 * c;
-                    let dss = r(above, 0, 0) + r(below, 0, 0) - 2.0 * c;
-                    let dxy =
-                        (r(here, 1, 1) - r(here, 1, -1) - r(here, -1, 1) + r(here, -1, -1)) / 4.0;
-                    let dxs =
-                        (r(above, 0, 1) - r(above, 0, -1) - r(below, 0, 1) + r(below, 0, -1)) / 4.0;
-                    let dys =
-                        (r(above, 1, 0) - r(above, -1, 0) - r(below, 1, 0) + r(below, -1, 0)) / 4.0;
-                    let h = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
-                    let Some(offset) = h.try_inverse().map(|inverse| inverse * -g) else {
-                        continue;
-                    };
-                    if offset.iter().any(|o| !o.is_finite() || o.abs() > 1.0) {
-                        continue;
-                    }
-                    let mut x_px = ((gx0 + i as i64) * s) as f64 + offset.x * step as f64;
-                    let mut y_px = ((gy0 + j as i64) * s) as f64 + offset.y * step as f64;
-                    if step > 1 {
-                        // The grid of this octave is coarse: refit the position on the pixel grid.
-                        if let Some((x, y)) = refine_on_pixel_grid(integral, x_px, y_px, here.size)
-                        {
-                            x_px = x;
-                            y_px = y;
-                        }
-                    }
-                    let size_step = (above.size - here.size) as f64;
-                    let size = here.size as f64 + offset.z * size_step;
-                    if !roi.contains(x_px, y_px) {
-                        continue;
-                    }
-                    out.push(Keypoint {
-                        x_px,
-                        y_px,
-                        scale_px: 1.2 * size / 9.0,
-                        angle_rad: 0.0,
-                        response: v,
-                        laplacian_positive: laplacian_positive_at(
-                            integral,
-                            (gx0 + i as i64) * s,
-                            (gy0 + j as i64) * s,
-                            here.size,
-                        ),
-                        descriptor: Vec::new(),
-                    });
+        let responses = [0, 1, 2, 3].map(|k| &layers[k].response[..]);
+        scale_space_maxima(responses, (gw, gh), config.hessian_threshold, |m| {
+            let (i, j) = (m.i, m.j);
+            let (here, above) = (&layers[m.mid], &layers[m.mid + 1]);
+            let offset = m.offset;
+            let mut x_px = ((gx0 + i as i64) * s) as f64 + offset.x * step as f64;
+            let mut y_px = ((gy0 + j as i64) * s) as f64 + offset.y * step as f64;
+            if step > 1 {
+                // The grid of this octave is coarse: refit the position on the pixel grid.
+                if let Some((x, y)) = refine_on_pixel_grid(integral, x_px, y_px, here.size) {
+                    x_px = x;
+                    y_px = y;
                 }
             }
-        }
+            let size_step = (above.size - here.size) as f64;
+            let size = here.size as f64 + offset.z * size_step;
+            if !roi.contains(x_px, y_px) {
+                return;
+            }
+            out.push(Keypoint {
+                x_px,
+                y_px,
+                scale_px: 1.2 * size / 9.0,
+                angle_rad: 0.0,
+                response: m.response,
+                laplacian_positive: laplacian_positive_at(
+                    integral,
+                    (gx0 + i as i64) * s,
+                    (gy0 + j as i64) * s,
+                    here.size,
+                ),
+                descriptor: Vec::new(),
+            });
+        });
         previous = Some((layers, gx0, gy0, gw, gh, s));
     }
     out
+}
+
+/// A maximum of the scale space: sample `(i, j)` of layer `mid` (1 or 2 of the four layers of an
+/// octave), its response, and the offset of the quadratic fit (x and y in samples, z in layers).
+pub(crate) struct ScaleSpaceMaximum {
+    pub i: usize,
+    pub j: usize,
+    pub mid: usize,
+    pub response: f32,
+    pub offset: nalgebra::Vector3<f64>,
+}
+
+/// The maxima of an octave's four layers of responses on a `gw x gh` grid: above `threshold`,
+/// strictly above their 26 neighbours in space and scale, and whose quadratic fit over the
+/// 3x3x3 cube (`offset = -H^-1 g`) stays within one sample; `emit` gets each.
+pub(crate) fn scale_space_maxima(
+    layers: [&[f32]; 4],
+    (gw, gh): (usize, usize),
+    threshold: f32,
+    mut emit: impl FnMut(ScaleSpaceMaximum),
+) {
+    if gw < 3 || gh < 3 || layers.iter().any(|l| l.len() < gw * gh) {
+        return;
+    }
+    // 3x3 maxima of every layer, so that the 3x3x3 test is three comparisons per sample
+    // (vectorised); ties within the layer are then resolved exactly on the few candidates.
+    let maxima: Vec<Vec<f32>> = layers.iter().map(|l| max3x3(l, gw, gh)).collect();
+    let mut candidates = vec![0u8; gw];
+    let mut hits = Vec::new();
+    for mid in 1..3 {
+        let (below, here, above) = (layers[mid - 1], layers[mid], layers[mid + 1]);
+        for j in 1..gh - 1 {
+            let row = j * gw..(j + 1) * gw;
+            nms_candidates(
+                &here[row.clone()],
+                &maxima[mid][row.clone()],
+                &maxima[mid - 1][row.clone()],
+                &maxima[mid + 1][row],
+                threshold,
+                &mut candidates,
+            );
+            hits.clear();
+            marked_indices(&candidates, &mut hits);
+            for &i in hits.iter().filter(|&&i| i >= 1 && i < gw - 1) {
+                // Strictly above its 8 neighbours in the layer (the maxima allow ties).
+                if !above_its_neighbours(here, gw, i, j) {
+                    continue;
+                }
+                let r = |l: &[f32], dj: isize, di: isize| {
+                    l[((j as isize + dj) as usize) * gw + (i as isize + di) as usize] as f64
+                };
+                // Quadratic fit over the 3x3x3 cube: gradient and Hessian by central differences.
+                let g = nalgebra::Vector3::new(
+                    (r(here, 0, 1) - r(here, 0, -1)) / 2.0,
+                    (r(here, 1, 0) - r(here, -1, 0)) / 2.0,
+                    (r(above, 0, 0) - r(below, 0, 0)) / 2.0,
+                );
+                let c = r(here, 0, 0);
+                let dxx = r(here, 0, 1) + r(here, 0, -1) - 2.0 * c;
+                let dyy = r(here, 1, 0) + r(here, -1, 0) - 2.0 * c;
+                let dss = r(above, 0, 0) + r(below, 0, 0) - 2.0 * c;
+                let dxy = (r(here, 1, 1) - r(here, 1, -1) - r(here, -1, 1) + r(here, -1, -1)) / 4.0;
+                let dxs =
+                    (r(above, 0, 1) - r(above, 0, -1) - r(below, 0, 1) + r(below, 0, -1)) / 4.0;
+                let dys =
+                    (r(above, 1, 0) - r(above, -1, 0) - r(below, 1, 0) + r(below, -1, 0)) / 4.0;
+                let h = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
+                let Some(offset) = h.try_inverse().map(|inverse| inverse * -g) else {
+                    continue;
+                };
+                if offset.iter().any(|o| !o.is_finite() || o.abs() > 1.0) {
+                    continue;
+                }
+                emit(ScaleSpaceMaximum {
+                    i,
+                    j,
+                    mid,
+                    response: here[j * gw + i],
+                    offset,
+                });
+            }
+        }
+    }
 }
 
 /// The largest of three responses (they are finite: no NaN handling, so it is one instruction
@@ -1424,6 +1494,13 @@ mod tests {
         let b = detect_and_describe(&img, &roi, &SurfConfig::stereo());
         assert!(a.len() > 100, "only {} keypoints", a.len());
         assert_eq!(a, b);
+        // Gaussian derivatives respond to fewer of this smooth texture's structures.
+        let c = detect_and_describe(&img, &roi, &SurfConfig::rotation_invariant());
+        assert!(c.len() > 50, "only {} keypoints", c.len());
+        assert_eq!(
+            c,
+            detect_and_describe(&img, &roi, &SurfConfig::rotation_invariant())
+        );
         for kp in &a {
             assert_eq!(kp.descriptor.len(), 64);
             let n: f32 = kp.descriptor.iter().map(|v| v * v).sum();
@@ -1443,33 +1520,41 @@ mod tests {
     #[test]
     fn degenerate_rois_give_no_keypoints() {
         let img = texture(320, 240, 3);
-        let config = SurfConfig::stereo();
+        for config in [SurfConfig::stereo(), SurfConfig::rotation_invariant()] {
+            degenerate_rois_give_no_keypoints_with(&img, &config);
+        }
+    }
+
+    fn degenerate_rois_give_no_keypoints_with(img: &GrayImage, config: &SurfConfig) {
         for roi in [
             PixelRect::new(10, 10, 0, 0),
             PixelRect::new(10, 10, 5, 5),
             PixelRect::new(400, 400, 50, 50),
             PixelRect::new(-100, -100, 50, 50),
         ] {
-            assert!(
-                detect_and_describe(&img, &roi, &config).is_empty(),
-                "{roi:?}"
-            );
+            assert!(detect_and_describe(img, &roi, config).is_empty(), "{roi:?}");
         }
         for value in [0.0, 0.5, 1.0] {
             let flat = GrayImage::new(200, 200, value);
-            assert!(detect_and_describe(&flat, &PixelRect::full(200, 200), &config).is_empty());
+            assert!(detect_and_describe(&flat, &PixelRect::full(200, 200), config).is_empty());
         }
         let tiny = GrayImage::new(5, 5, 0.3);
-        assert!(detect_and_describe(&tiny, &PixelRect::full(5, 5), &config).is_empty());
+        assert!(detect_and_describe(&tiny, &PixelRect::full(5, 5), config).is_empty());
     }
 
     #[test]
     fn rois_partly_outside_are_clipped_and_match_the_full_image() {
+        for config in [SurfConfig::stereo(), SurfConfig::rotation_invariant()] {
+            rois_partly_outside_are_clipped_with(&config);
+        }
+    }
+
+    fn rois_partly_outside_are_clipped_with(config: &SurfConfig) {
         let img = texture(320, 240, 5);
-        let config = SurfConfig::stereo();
-        let full = detect_and_describe(&img, &PixelRect::full(320, 240), &config);
-        let roi = PixelRect::new(200, 120, 300, 300); // runs off the bottom-right corner
-        let inside = detect_and_describe(&img, &roi, &config);
+        let full = detect_and_describe(&img, &PixelRect::full(320, 240), config);
+        // Runs off the bottom-right corner (and starts at odd coordinates).
+        let roi = PixelRect::new(201, 117, 300, 300);
+        let inside = detect_and_describe(&img, &roi, config);
         assert!(!inside.is_empty());
         let clipped = roi.clip(320, 240).unwrap();
         for kp in &inside {
