@@ -13,13 +13,18 @@
 //! image pyramid), where its scales are `s / 2^o`: between 0.85 and 3.6 samples for every
 //! octave, so the separable kernels stay short (radius `ceil(3 sigma)`). The smoothing of the
 //! block averages (variance `(1 - 4^-o) / 12` samples squared) is taken off the kernels'. The
-//! determinant is scale-normalised (`s^4 det H`) and put in the box filters' units, so that
-//! [`SurfConfig::hessian_threshold`] means the same for both: on a quadratic image the 9x9 box
-//! filter's `Dxx` (area-normalised, integral image at 16 levels per grey level) is
-//! `16 * 135 / 81` times `Lxx`, where `s^2 Lxx` is `1.44` times it.
+//! fit of a maximum is on the octave's own samples (no refit on the pixel grid: a level is an
+//! image, not a subsampled response).
+//!
+//! The determinant is scale-normalised (`s^4 det H`) and put in the box filters' units, so that
+//! [`SurfConfig::hessian_threshold`] means about the same for both: on a quadratic image the
+//! 9x9 box filter's `Dxx` (area-normalised, integral image at 16 levels per grey level) is
+//! `16 * 135 / 81 = 26.7` times `Lxx`, where `s^2 Lxx` is `1.44` times it. The box gain grows
+//! with the filter size (18.5 times `s^2 Lxx` at 9, 20 at 15, towards 22 for large filters), so
+//! at coarse scales the same threshold is up to about 1.4 times stricter here.
 
 use super::integral::PixelRect;
-use super::surf::{scale_space_maxima, Keypoint, SurfConfig};
+use super::surf::{detected, scale_space_maxima, Keypoint, SurfConfig};
 use crate::perception::image::GrayImage;
 
 /// Gaussian `s^4 det H` to box-filter determinant units (module doc).
@@ -236,17 +241,9 @@ pub(crate) fn detect(
             if !roi.contains(x_px, y_px) {
                 return;
             }
-            let (here, above) = (sizes[m.mid] as f64, sizes[m.mid + 1] as f64);
-            let size = here + m.offset.z * (above - here);
-            out.push(Keypoint {
-                x_px,
-                y_px,
-                scale_px: 1.2 * size / 9.0,
-                angle_rad: 0.0,
-                response: m.response,
-                laplacian_positive: layers[m.mid].1[m.j * gw + m.i],
-                descriptor: Vec::new(),
-            });
+            let laplacian_positive = layers[m.mid].1[m.j * gw + m.i];
+            let sizes = (sizes[m.mid], sizes[m.mid + 1]);
+            out.push(detected(&m, (x_px, y_px), sizes, laplacian_positive));
         });
     }
     out

@@ -60,9 +60,11 @@ pub enum SecondDerivatives {
     /// (measured: 51 % repeatability at 1.5 px under a 30 degree turn of a rendered texture).
     #[default]
     Box,
-    /// Sampled Gaussian derivatives on an image pyramid (one octave per halving), on the same
-    /// scales, the same suppression and the same fit ([`super::gaussian`]): isotropic up to the
-    /// sampling (94 % on the same turn), about five times slower to detect.
+    /// Sampled Gaussian derivatives on an image pyramid (octave `o` on `2^o x 2^o` block means,
+    /// so it samples every `2^o` pixels whatever `initial_step_px` says), on the same scales,
+    /// with the same suppression and quadratic fit (on the octave's own samples, which need no
+    /// refit on the pixel grid; [`super::gaussian`]): isotropic up to the sampling (91 % on the
+    /// same turn); detection and description about a third slower (`benches/features.rs`).
     Gaussian,
 }
 
@@ -396,9 +398,12 @@ fn layer_rows_dense(
     let (l, c) = (size / 3, size / 2);
     let (ylo, yhi) = (c + 1 - l, c + l);
     let (a0, a1, b0, b1) = (c - l, c, c + 1, c + 1 + l);
+    if gw == 0 || gh == 0 {
+        return Some(Vec::new());
+    }
     // Every corner read: rows up to gh - 1 + size, columns up to gw - 1 + size.
     let last = base + (gh - 1 + size) * stride + gw - 1 + size;
-    if gw == 0 || gh == 0 || last >= data.len() {
+    if last >= data.len() {
         return None;
     }
     let inv_area = 1.0 / (size * size) as f32;
@@ -506,8 +511,9 @@ struct Layer {
     response: Vec<f32>,
 }
 
-/// Detects keypoints inside `roi` (clipped to the image) and describes them. An empty, tiny,
-/// uniform or saturated region gives no keypoints.
+/// Detects keypoints inside `roi` (clipped to the image) and describes them. An empty, tiny
+/// (narrower or lower than the smallest filter, 9 px), uniform or saturated region gives no
+/// keypoints.
 pub fn detect_and_describe(
     image: &GrayImage,
     roi: &PixelRect,
@@ -516,6 +522,10 @@ pub fn detect_and_describe(
     let Some(roi) = roi.clip(image.width, image.height) else {
         return Vec::new();
     };
+    let smallest = SurfConfig::filter_size(0, 0) as i64;
+    if roi.width < smallest || roi.height < smallest {
+        return Vec::new();
+    }
     let margin = config.filter_margin_px();
     let Some(integral) = IntegralImage::new(image, &roi.grow(margin)) else {
         return Vec::new();
@@ -641,25 +651,21 @@ fn detect(integral: &IntegralImage, roi: &PixelRect, config: &SurfConfig) -> Vec
                     y_px = y;
                 }
             }
-            let size_step = (above.size - here.size) as f64;
-            let size = here.size as f64 + offset.z * size_step;
             if !roi.contains(x_px, y_px) {
                 return;
             }
-            out.push(Keypoint {
-                x_px,
-                y_px,
-                scale_px: 1.2 * size / 9.0,
-                angle_rad: 0.0,
-                response: m.response,
-                laplacian_positive: laplacian_positive_at(
-                    integral,
-                    (gx0 + i as i64) * s,
-                    (gy0 + j as i64) * s,
-                    here.size,
-                ),
-                descriptor: Vec::new(),
-            });
+            let laplacian_positive = laplacian_positive_at(
+                integral,
+                (gx0 + i as i64) * s,
+                (gy0 + j as i64) * s,
+                here.size,
+            );
+            out.push(detected(
+                &m,
+                (x_px, y_px),
+                (here.size, above.size),
+                laplacian_positive,
+            ));
         });
         previous = Some((layers, gx0, gy0, gw, gh, s));
     }
@@ -674,6 +680,26 @@ pub(crate) struct ScaleSpaceMaximum {
     pub mid: usize,
     pub response: f32,
     pub offset: nalgebra::Vector3<f64>,
+}
+
+/// The keypoint of a maximum at `position`, its scale interpolated between the filter sizes of
+/// its layer and the next (`s = 1.2 L / 9`), not yet oriented or described.
+pub(crate) fn detected(
+    m: &ScaleSpaceMaximum,
+    (x_px, y_px): (f64, f64),
+    (here, above): (usize, usize),
+    laplacian_positive: bool,
+) -> Keypoint {
+    let size = here as f64 + m.offset.z * (above - here) as f64;
+    Keypoint {
+        x_px,
+        y_px,
+        scale_px: 1.2 * size / 9.0,
+        angle_rad: 0.0,
+        response: m.response,
+        laplacian_positive,
+        descriptor: Vec::new(),
+    }
 }
 
 /// The maxima of an octave's four layers of responses on a `gw x gh` grid: above `threshold`,
@@ -844,8 +870,8 @@ fn marked_indices(flags: &[u8], out: &mut Vec<usize>) {
     out.extend((0..rest.len()).filter(|&k| rest[k] != 0).map(|k| base + k));
 }
 
-/// The sign of `Dxx + Dyy` at the sample `(x, y)` of filter size `size`, in the f32 arithmetic
-/// of the layer loops (the same boxes, weights and order), so it is the sign those loops see.
+/// The sign of `Dxx + Dyy` at the sample `(x, y)` of filter size `size`, from the exact integer
+/// box sums (the lobes weigh +1 and -3 times the common factor `1 / size^2`).
 fn laplacian_positive_at(integral: &IntegralImage, x: i64, y: i64, size: usize) -> bool {
     let hs = (size / 2) as i64;
     let stride = integral.stride();
@@ -855,18 +881,22 @@ fn laplacian_positive_at(integral: &IntegralImage, x: i64, y: i64, size: usize) 
         (y - hs - integral.domain.y).max(0) as usize,
     );
     let (dxx, dyy, _) = hessian_boxes(size);
-    let sum = |boxes: &[FilterBox]| -> f32 {
-        boxes.iter().fold(0.0, |acc, b| {
-            let o = BoxOffsets::new(b, stride);
-            let corner = |k: usize| data.get(base + k).copied().unwrap_or(0);
-            let v = corner(o.d)
-                .wrapping_sub(corner(o.b))
-                .wrapping_sub(corner(o.c))
-                .wrapping_add(corner(o.a));
-            acc + o.weight * v as i32 as f32
-        })
+    let area = (size * size) as f32;
+    let sum = |boxes: &[FilterBox]| -> i64 {
+        boxes
+            .iter()
+            .map(|b| {
+                let o = BoxOffsets::new(b, stride);
+                let corner = |k: usize| data.get(base + k).copied().unwrap_or(0);
+                let v = corner(o.d)
+                    .wrapping_sub(corner(o.b))
+                    .wrapping_sub(corner(o.c))
+                    .wrapping_add(corner(o.a));
+                (o.weight * area).round() as i64 * v as i32 as i64
+            })
+            .sum()
     };
-    sum(&dxx) + sum(&dyy) >= 0.0
+    sum(&dxx) + sum(&dyy) >= 0
 }
 
 /// Hessian determinant of filter size `size` centred on pixel `(x, y)`, `None` when the filter
@@ -1357,48 +1387,52 @@ mod tests {
                 ] {
                     let base = integral.corner_index(x0 - hs, y0 - hs);
                     let filter = LayerFilter::new(size, stride);
-                    let response = layer_responses(data, stride, base, &filter, (gw, gh), step);
-                    assert_eq!(response.len(), gw * gh);
+                    let mut results =
+                        vec![layer_responses(data, stride, base, &filter, (gw, gh), step)];
                     if step == 1 {
-                        // Step 1 takes the shared-corner loops, up to the domain's last corner.
-                        let dense = layer_rows_dense(data, stride, base, size, (gw, gh));
-                        assert_eq!(dense.as_deref(), Some(&response[..]));
+                        // Step 1 takes the shared-corner loops (up to the domain's last corner
+                        // here); the box-by-box loops they replace must agree as well.
+                        assert!(layer_rows_dense(data, stride, base, size, (gw, gh)).is_some());
+                        results.push(layer_rows(data, stride, base, &filter, (gw, gh), 1));
                     }
-                    for j in 0..gh {
-                        for i in 0..gw {
-                            let (x, y) = ((x0 + i * step) as i64, (y0 + j * step) as i64);
-                            let direct = determinant_at(&integral, x, y, size).unwrap();
-                            // f32 rounding: each weighted box carries a relative error of a
-                            // few epsilon, and the boxes of a term cancel, so the bound is
-                            // relative to the box magnitudes, propagated through the product.
-                            let at = integral.corner_index(x as usize - hs, y as usize - hs);
-                            let term = |boxes: &[FilterBox]| -> (f64, f64) {
-                                boxes.iter().fold((0.0, 0.0), |(sum, mag), b| {
-                                    let o = BoxOffsets::new(b, stride);
-                                    let v = data[at + o.d]
-                                        .wrapping_sub(data[at + o.b])
-                                        .wrapping_sub(data[at + o.c])
-                                        .wrapping_add(data[at + o.a]);
-                                    let value = v as i32 as f64 * o.weight as f64;
-                                    (sum + value, mag + value.abs())
-                                })
-                            };
-                            let (dxx, dyy, dxy) = hessian_boxes(size);
-                            let ((xx, mxx), (yy, myy), (xy, mxy)) =
-                                (term(&dxx), term(&dyy), term(&dxy));
-                            let eps = 4.0 * f32::EPSILON as f64;
-                            let tolerance = eps
-                                * (yy.abs() * mxx
-                                    + xx.abs() * myy
-                                    + 2.0 * DXY_WEIGHT_SQUARED * xy.abs() * mxy
-                                    + (xx * yy).abs()
-                                    + DXY_WEIGHT_SQUARED * xy * xy)
-                                + eps * eps * (mxx * myy + mxy * mxy);
-                            let got = response[j * gw + i] as f64;
-                            assert!(
-                                (got - direct).abs() <= tolerance,
-                                "size {size} step {step} at ({x}, {y}): {got} vs {direct}"
-                            );
+                    for response in &results {
+                        assert_eq!(response.len(), gw * gh);
+                        for j in 0..gh {
+                            for i in 0..gw {
+                                let (x, y) = ((x0 + i * step) as i64, (y0 + j * step) as i64);
+                                let direct = determinant_at(&integral, x, y, size).unwrap();
+                                // f32 rounding: each weighted box carries a relative error of a
+                                // few epsilon, and the boxes of a term cancel, so the bound is
+                                // relative to the box magnitudes, propagated through the product.
+                                let at = integral.corner_index(x as usize - hs, y as usize - hs);
+                                let term = |boxes: &[FilterBox]| -> (f64, f64) {
+                                    boxes.iter().fold((0.0, 0.0), |(sum, mag), b| {
+                                        let o = BoxOffsets::new(b, stride);
+                                        let v = data[at + o.d]
+                                            .wrapping_sub(data[at + o.b])
+                                            .wrapping_sub(data[at + o.c])
+                                            .wrapping_add(data[at + o.a]);
+                                        let value = v as i32 as f64 * o.weight as f64;
+                                        (sum + value, mag + value.abs())
+                                    })
+                                };
+                                let (dxx, dyy, dxy) = hessian_boxes(size);
+                                let ((xx, mxx), (yy, myy), (xy, mxy)) =
+                                    (term(&dxx), term(&dyy), term(&dxy));
+                                let eps = 4.0 * f32::EPSILON as f64;
+                                let tolerance = eps
+                                    * (yy.abs() * mxx
+                                        + xx.abs() * myy
+                                        + 2.0 * DXY_WEIGHT_SQUARED * xy.abs() * mxy
+                                        + (xx * yy).abs()
+                                        + DXY_WEIGHT_SQUARED * xy * xy)
+                                    + eps * eps * (mxx * myy + mxy * mxy);
+                                let got = response[j * gw + i] as f64;
+                                assert!(
+                                    (got - direct).abs() <= tolerance,
+                                    "size {size} step {step} at ({x}, {y}): {got} vs {direct}"
+                                );
+                            }
                         }
                     }
                 }
@@ -1517,6 +1551,45 @@ mod tests {
         assert!(ext.iter().all(|k| k.descriptor.len() == 128));
     }
 
+    /// A Gaussian blob at a sub-pixel position: the strongest keypoint of both detectors lies on
+    /// its centre, found in the second or third octave, so this checks those octaves'
+    /// coordinates (for Gaussian derivatives, the pyramid's); with Gaussian derivatives also at
+    /// its scale (the scale-normalised determinant of a Gaussian blob peaks at `s = sigma`).
+    #[test]
+    fn a_blob_is_found_at_its_centre_and_scale() {
+        // Large enough for the descriptor square (20 s, turned) of the larger blob.
+        let (w, h) = (480usize, 420usize);
+        for (bx, by, sigma) in [(150.3, 120.7, 6.0), (231.6, 211.2, 9.0)] {
+            let mut img = GrayImage::new(w, h, 0.2);
+            for y in 0..h {
+                for x in 0..w {
+                    let r2 = (x as f64 - bx).powi(2) + (y as f64 - by).powi(2);
+                    img.data[y * w + x] = (0.2 + 0.6 * (-r2 / (2.0 * sigma * sigma)).exp()) as f32;
+                }
+            }
+            for config in [SurfConfig::oriented(), SurfConfig::rotation_invariant()] {
+                let kps = detect_and_describe(&img, &PixelRect::full(w, h), &config);
+                assert!(
+                    !kps.is_empty(),
+                    "{:?}, blob {sigma}: no keypoint",
+                    config.derivatives
+                );
+                let best = &kps[0];
+                let off = ((best.x_px - bx).powi(2) + (best.y_px - by).powi(2)).sqrt();
+                let what = format!(
+                    "{:?}, blob {sigma} px: ({}, {}) s {}",
+                    config.derivatives, best.x_px, best.y_px, best.scale_px
+                );
+                assert!(off < 0.25, "{what}: {off:.3} px off the centre");
+                if config.derivatives == SecondDerivatives::Gaussian {
+                    // (The box filters' gain grows with their size: they put it near 0.7 sigma.)
+                    assert!((best.scale_px / sigma - 1.0).abs() < 0.15, "{what}: scale");
+                }
+                assert!(!best.laplacian_positive, "{what}: a bright blob");
+            }
+        }
+    }
+
     #[test]
     fn degenerate_rois_give_no_keypoints() {
         let img = texture(320, 240, 3);
@@ -1529,6 +1602,10 @@ mod tests {
         for roi in [
             PixelRect::new(10, 10, 0, 0),
             PixelRect::new(10, 10, 5, 5),
+            // Tiny, in the middle of the texture, where the filters and descriptors would fit.
+            PixelRect::new(150, 110, 5, 5),
+            PixelRect::new(150, 110, 8, 40),
+            PixelRect::new(150, 110, 40, 8),
             PixelRect::new(400, 400, 50, 50),
             PixelRect::new(-100, -100, 50, 50),
         ] {
