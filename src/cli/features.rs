@@ -34,7 +34,7 @@ pub enum PresetArg {
     /// Rotation-invariant SURF, 4 octaves, Bay et al.'s box filters.
     Oriented,
     /// Rotation-invariant SURF whose detector takes Gaussian second derivatives: keypoints that
-    /// repeat under rotation (91 % against 51 % at 30 degrees), detection about a third slower.
+    /// repeat under rotation (91 % against 51 % at 30 degrees), up to a third slower.
     RotationInvariant,
     /// U-SURF with a first-octave sample step of 2.
     Fast,

@@ -64,7 +64,7 @@ pub enum SecondDerivatives {
     /// so it samples every `2^o` pixels whatever `initial_step_px` says), on the same scales,
     /// with the same suppression and quadratic fit (on the octave's own samples, which need no
     /// refit on the pixel grid; [`super::gaussian`]): isotropic up to the sampling (91 % on the
-    /// same turn); detection and description about a third slower (`benches/features.rs`).
+    /// same turn); detection and description up to a third slower (`benches/features.rs`).
     Gaussian,
 }
 
