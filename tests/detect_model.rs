@@ -85,7 +85,7 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
         report.wrong_class
     );
     // Box edges of unoccluded objects: the median edge error is a stable statistic (hundreds of
-    // edges); allow half a pixel over the 300-scene median, and 1.5 px over its p95 (a tail
+    // edges); allow half a pixel over the 300-scene median, and a pixel over its p95 (a tail
     // quantile of a few hundred edges moves by about a pixel between samples).
     let e = &report.unoccluded_edge_errors;
     assert!(e.boxes >= 20, "{} unoccluded boxes", e.boxes);
@@ -102,12 +102,12 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.830;
-const PRECISION_300: f64 = 0.854;
-/// 199 wrong-class detections of 2546 at the operating threshold.
-const WRONG_CLASS_SHARE_300: f64 = 0.0782;
-const MEDIAN_EDGE_300_PX: f64 = 1.26;
-const P95_EDGE_300_PX: f64 = 5.56;
+const RECALL_300: f64 = 0.877;
+const PRECISION_300: f64 = 0.848;
+/// 183 wrong-class detections of 2708 at the operating threshold.
+const WRONG_CLASS_SHARE_300: f64 = 0.0676;
+const MEDIAN_EDGE_300_PX: f64 = 1.15;
+const P95_EDGE_300_PX: f64 = 4.82;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))

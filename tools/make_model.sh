@@ -2,10 +2,11 @@
 # `make model`: the shipped detector from nothing, offline after the pip install.
 #   1. a virtual environment with the pinned Ultralytics (tools/train-requirements.txt);
 #   2. the synthetic training set (`stereograsp dataset synth`), unless it is already there;
-#   3. training in three stages, as the shipped model was made (models/README.md):
+#   3. training in four stages, as the shipped model was made (models/README.md):
 #      stage 1 at 320 px from random weights (a 30-epoch schedule, stopped after epoch 16),
 #      stage 2 at 480 px from stage 1's best weights (16 epochs),
-#      stage 3 at 480 px from stage 2's best weights (a fresh 10-epoch schedule), exported at
+#      stage 3 at 480 px from stage 2's best weights (a fresh 10-epoch schedule),
+#      stage 4 at 480 px from stage 3's best weights (a fresh 16-epoch schedule), exported at
 #      288 x 480;
 #      each stage is resumable: rerun after an interruption;
 #   4. the held-out evaluation on 300 freshly rendered tabletop scenes.
@@ -22,6 +23,7 @@ DATA="out/dataset/synth_s${SEED}_n${SCENES}"
 RUN1="out/train/shapes_v8n_s${SEED}"
 RUN2="out/train/shapes_v8n_s${SEED}_480"
 RUN3="out/train/shapes_v8n_s${SEED}_480_s3"
+RUN4="out/train/shapes_v8n_s${SEED}_480_s4"
 
 if [ ! -x "$VENV/bin/python" ] || ! cmp -s tools/train-requirements.txt "$VENV/requirements.txt"; then
     echo "model: creating $VENV (pinned Ultralytics, CPU training)"
@@ -39,7 +41,10 @@ fi
     --export-hw 288x480 --init "$RUN1/weights/best.pt" --run "$RUN2" \
     --out "out/train/stage2_yolov8n_480.onnx"
 "$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs 10 --imgsz 480 \
-    --export-hw 288x480 --init "$RUN2/weights/best.pt" --run "$RUN3" --out "$MODEL_OUT"
+    --export-hw 288x480 --init "$RUN2/weights/best.pt" --run "$RUN3" \
+    --out "out/train/stage3_yolov8n_480.onnx"
+"$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs 16 --imgsz 480 \
+    --export-hw 288x480 --init "$RUN3/weights/best.pt" --run "$RUN4" --out "$MODEL_OUT"
 mkdir -p out/experiments
 "$BIN" experiment detect --scenes 100 --seed 6000000 --model "$MODEL_OUT" \
     --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md
