@@ -95,9 +95,10 @@ fn kernels(sigma: f64) -> [Vec<f32>; 3] {
     let sum: f64 = g.iter().sum();
     let g0: Vec<f64> = g.iter().map(|v| v / sum).collect();
     let u = |k: usize| (k as i64 - r) as f64;
-    let g1: Vec<f64> = g0.iter().enumerate().map(|(k, v)| -u(k) * v).collect();
-    let m1: f64 = g1.iter().enumerate().map(|(k, v)| u(k) * v).sum();
-    let g1: Vec<f64> = g1.iter().map(|v| v / m1).collect();
+    // Correlating with u g0(u) (the Gaussian derivative up to sign and scale), scaled to unit
+    // response on a line.
+    let m1: f64 = g0.iter().enumerate().map(|(k, v)| u(k) * u(k) * v).sum();
+    let g1: Vec<f64> = g0.iter().enumerate().map(|(k, v)| u(k) * v / m1).collect();
     let raw: Vec<f64> = g0
         .iter()
         .enumerate()
