@@ -4,7 +4,8 @@
 //! Rows:
 //! * `latency`: the shipped model (models/shapes_yolov8n.onnx) on a rendered 1280x720 tabletop
 //!   view at its input size, with 1 and 2 intra-op threads: letterbox + inference + decoding +
-//!   NMS, median of repeated runs, and the preprocessing alone;
+//!   NMS, median of repeated runs, and the preprocessing alone; with and without the mirror pass
+//!   (`flip_test`, merge-NMS on);
 //! * `whole_to_part`: a 4096x3072 frame (the USV camera's size) holding a rendered scene shrunk
 //!   to a corner, detected on the whole frame and then in 640-px tiles;
 //! * `pairing`: left-right pairing of the detections of a rendered pair.
@@ -31,11 +32,13 @@ fn main() {
     let scene = render_scene(&config, 424_242).unwrap();
 
     // --- latency at 1 and 2 threads -----------------------------------------------------
-    for threads in [1usize, 2] {
+    for (threads, flip_test) in [(1usize, false), (2, false), (1, true), (2, true)] {
         let mut detector = YoloDetector::load(
             &model,
             DetectorConfig {
                 intra_threads: threads,
+                flip_test,
+                merge_iou: 0.6,
                 ..DetectorConfig::default()
             },
             &OnnxConfig::default(),
@@ -59,6 +62,7 @@ fn main() {
                 "input_px": [iw, ih],
                 "image_px": [1280, 720],
                 "intra_threads": threads,
+                "flip_test": flip_test,
                 "median_ms": total,
                 "preprocess_ms": pre,
                 "detections": n,

@@ -12,7 +12,7 @@ use std::process::Command;
 
 use stereograsp::experiment::detection::{evaluate, DetectionEvalConfig};
 use stereograsp::perception::detect::onnx::{OnnxConfig, YoloDetector};
-use stereograsp::perception::detect::DetectorConfig;
+use stereograsp::perception::detect::{Detector, DetectorConfig};
 use stereograsp::sim::{Renderer, SceneConfig};
 
 fn root() -> PathBuf {
@@ -23,25 +23,25 @@ fn model() -> PathBuf {
     root().join("models/shapes_yolov8n.onnx")
 }
 
-/// The shipped operating threshold, read from config/detect.toml.
-fn shipped_threshold() -> f32 {
+/// The shipped `[detector]` settings of config/detect.toml (threshold, NMS, merging, mirror).
+fn shipped_detector_config() -> DetectorConfig {
     let text = std::fs::read_to_string(root().join("config/detect.toml")).unwrap();
     let value: toml::Value = toml::from_str(&text).unwrap();
-    value["detector"]["confidence_threshold"]
-        .as_float()
-        .unwrap() as f32
+    value["detector"].clone().try_into().unwrap()
 }
 
 #[test]
 fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
     let renderer = Renderer::new(&scene).unwrap();
+    let shipped = shipped_detector_config();
     let mut detector = YoloDetector::load(
         &model(),
         DetectorConfig {
+            // Everything down to 0.001 for the AP curve, as `experiment detect` runs it.
             confidence_threshold: 0.001,
             max_detections: 300,
-            ..DetectorConfig::default()
+            ..shipped.clone()
         },
         &OnnxConfig::default(),
     )
@@ -49,7 +49,7 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     let config = DetectionEvalConfig {
         scenes: 20,
         seed: 9_200_000,
-        operating_confidence: shipped_threshold(),
+        operating_confidence: shipped.confidence_threshold,
         ..DetectionEvalConfig::default()
     };
     let report = evaluate(&mut detector, &renderer, &config, |_, _| {}).unwrap();
@@ -99,6 +99,49 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
         "p95 edge error {:.2} px",
         e.p95_px
     );
+}
+
+/// With the mirror pass on, the detector is symmetric: the detections of the mirrored image are
+/// the mirrored detections of the image (both runs see the same two tensors, mirrored; only the
+/// order of float sums differs). A wrong mapping of the mirror's boxes (off by a pixel, or x
+/// not reflected) breaks this by pixels.
+#[test]
+fn the_mirror_pass_makes_detection_mirror_symmetric() {
+    let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
+    let renderer = Renderer::new(&scene).unwrap();
+    let image = renderer.render(9_250_000).unwrap().left.image;
+    let mirrored = image::imageops::flip_horizontal(&image);
+    let mut detector = YoloDetector::load(
+        &model(),
+        DetectorConfig {
+            flip_test: true,
+            merge_iou: 0.6,
+            ..DetectorConfig::default()
+        },
+        &OnnxConfig::default(),
+    )
+    .unwrap();
+    let direct = detector.detect(&image).unwrap();
+    let of_mirror = detector.detect(&mirrored).unwrap();
+    assert!(direct.len() >= 3, "{direct:?}");
+    assert_eq!(direct.len(), of_mirror.len(), "{direct:?} vs {of_mirror:?}");
+    // The image's x edges at -0.5 and W - 0.5: x mirrors to W - 1 - x.
+    let w = image.width() as f64;
+    for d in &direct {
+        let b = d.box_px;
+        let expected = [w - 1.0 - b[2], b[1], w - 1.0 - b[0], b[3]];
+        let m = of_mirror
+            .iter()
+            .find(|m| m.class_id == d.class_id && (m.confidence - d.confidence).abs() < 1e-4)
+            .unwrap_or_else(|| panic!("no mirrored twin of {d:?} in {of_mirror:?}"));
+        for (a, e) in m.box_px.iter().zip(expected) {
+            assert!(
+                (a - e).abs() < 1e-3,
+                "{:?} vs mirrored {expected:?}",
+                m.box_px
+            );
+        }
+    }
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
@@ -166,7 +209,10 @@ fn detect_command_writes_detections_and_pairs() {
     assert!(!detections.is_empty());
     for d in detections {
         assert!(["cylinder", "cone", "cube"].contains(&d["class"].as_str().unwrap()));
-        assert!(d["confidence"].as_f64().unwrap() >= shipped_threshold() as f64 - 1e-6);
+        assert!(
+            d["confidence"].as_f64().unwrap()
+                >= shipped_detector_config().confidence_threshold as f64 - 1e-6
+        );
         let b: Vec<f64> = d["box_px"]
             .as_array()
             .unwrap()

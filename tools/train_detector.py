@@ -48,6 +48,8 @@ def parse_args():
     p.add_argument("--out", required=True, help="where to write the ONNX model")
     p.add_argument("--export-only", action="store_true", help="export the run's best.pt, do not train")
     p.add_argument("--init", help="start from these weights (a .pt of an earlier run of ours; nothing is downloaded)")
+    p.add_argument("--warmup-epochs", type=float, default=3.0,
+                   help="learning-rate warm-up epochs (Ultralytics' default 3; less when fine-tuning from --init)")
     p.add_argument("--stop-after-epoch", type=int, default=0,
                    help="end training after this epoch although the schedule runs to --epochs (0: run it all)")
     return p.parse_args()
@@ -89,6 +91,7 @@ def train(args, run):
             seed=args.seed,
             deterministic=True,
             close_mosaic=max(1, args.epochs // 6),
+            warmup_epochs=args.warmup_epochs,
             patience=args.epochs,
             project=str(run.parent.resolve()),
             name=run.name,

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 pub use decode::OutputLayout;
 pub use letterbox::Letterbox;
-pub use nms::{iou, nms_per_class};
+pub use nms::{iou, merged_boxes, nms_per_class};
 pub use pairing::{
     pair_stereo_detections, PairingConfig, StereoPair, StereoPairing, UnpairedReason,
 };
@@ -72,6 +72,13 @@ pub struct DetectorConfig {
     pub confidence_threshold: f32,
     /// Boxes of one class overlapping a stronger one by more than this IoU are suppressed.
     pub iou_threshold: f32,
+    /// Merge-NMS: each kept box becomes the confidence-weighted mean of the candidates of its
+    /// class overlapping it by an IoU above this (0: off, the strongest box as it is).
+    pub merge_iou: f32,
+    /// Test-time augmentation: also run the network on the mirrored image and put both views'
+    /// candidates through NMS (and merging) together. Twice the inference time; tighter boxes
+    /// and fewer misses (models/README.md gives both settings' figures).
+    pub flip_test: bool,
     /// Keep only these classes (names); empty: all.
     pub class_filter: Vec<String>,
     /// Most detections kept per image, strongest first.
@@ -85,6 +92,8 @@ impl Default for DetectorConfig {
         Self {
             confidence_threshold: 0.25,
             iou_threshold: 0.6,
+            merge_iou: 0.0,
+            flip_test: false,
             class_filter: Vec::new(),
             max_detections: 100,
             intra_threads: 0,
@@ -111,6 +120,12 @@ impl DetectorConfig {
             return bad(
                 "iou_threshold",
                 format!("expected (0, 1], found {}", self.iou_threshold),
+            );
+        }
+        if !(0.0..1.0).contains(&self.merge_iou) {
+            return bad(
+                "merge_iou",
+                format!("expected 0 (off) up to below 1, found {}", self.merge_iou),
             );
         }
         if self.max_detections == 0 {
@@ -234,6 +249,22 @@ mod tests {
         assert_eq!(region.seen, vec![(120, 240)]);
         assert_eq!(found[0].box_px, [99.5, 99.5, 199.5, 299.5]);
         assert_eq!(found[0].grasp_region_px, [110.0, 99.5, 170.0, 299.5]);
+    }
+
+    #[test]
+    fn a_merge_iou_of_one_or_more_is_refused_by_name() {
+        let config = DetectorConfig {
+            merge_iou: 1.0,
+            ..DetectorConfig::default()
+        };
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("`merge_iou`"), "{err}");
+        assert!(DetectorConfig {
+            merge_iou: 0.6,
+            ..DetectorConfig::default()
+        }
+        .validate()
+        .is_ok());
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! Class-wise greedy non-maximum suppression.
+//! Class-wise greedy non-maximum suppression, and merge-NMS box averaging.
 
 /// Intersection over union of two `[x_min, y_min, x_max, y_max]` boxes (0 when either is
 /// empty).
@@ -49,6 +49,43 @@ pub fn nms_per_class<T>(
     kept
 }
 
+/// Merge-NMS (YOLOv5's `merge`): the box of each kept item `keep[i]` becomes the
+/// score-weighted mean of the boxes of every item of its class (itself included) overlapping it
+/// by an IoU above `merge_iou`. The network gives several neighbouring candidates per object;
+/// their mean scatters less than the strongest one alone. Returns one box per kept index.
+pub fn merged_boxes<T>(
+    items: &[T],
+    keep: &[usize],
+    score: impl Fn(&T) -> f32,
+    class: impl Fn(&T) -> usize,
+    bbox: impl Fn(&T) -> [f64; 4],
+    merge_iou: f64,
+) -> Vec<[f64; 4]> {
+    keep.iter()
+        .filter_map(|&k| items.get(k))
+        .map(|kept| {
+            let (c, b) = (class(kept), bbox(kept));
+            let mut sum = [0.0; 4];
+            let mut weight = 0.0;
+            for item in items.iter().filter(|i| class(i) == c) {
+                let ib = bbox(item);
+                if iou(&ib, &b) > merge_iou {
+                    let w = score(item) as f64;
+                    for (s, v) in sum.iter_mut().zip(ib) {
+                        *s += w * v;
+                    }
+                    weight += w;
+                }
+            }
+            if weight > 0.0 {
+                sum.map(|s| s / weight)
+            } else {
+                b
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -86,5 +123,27 @@ mod tests {
             (0, 0.5, [0.0, 0.0, 1.0, 1.0]),
         ];
         assert_eq!(run(&items, 0.5), vec![0]);
+    }
+
+    #[test]
+    fn merged_boxes_are_score_weighted_means_of_their_class_neighbours() {
+        let items = [
+            (0, 0.75, [0.0, 0.0, 10.0, 10.0]),
+            (0, 0.25, [1.0, 1.0, 11.0, 11.0]), // IoU 0.68 with the first: merged into it
+            (1, 0.9, [0.0, 0.0, 10.0, 10.0]),  // other class: not merged
+            (0, 0.5, [6.0, 0.0, 16.0, 10.0]),  // IoU 0.25: not merged
+        ];
+        let boxes = merged_boxes(&items, &[0, 2, 3], |i| i.1, |i| i.0, |i| i.2, 0.6);
+        assert_eq!(
+            boxes,
+            vec![
+                [0.25, 0.25, 10.25, 10.25],
+                [0.0, 0.0, 10.0, 10.0],
+                [6.0, 0.0, 16.0, 10.0]
+            ]
+        );
+        // A merge IoU above every overlap leaves each box as it was.
+        let alone = merged_boxes(&items, &[0], |i| i.1, |i| i.0, |i| i.2, 0.7);
+        assert_eq!(alone, vec![[0.0, 0.0, 10.0, 10.0]]);
     }
 }

@@ -15,9 +15,9 @@ use ort::session::Session;
 use ort::value::{TensorRef, ValueType};
 use serde::{Deserialize, Serialize};
 
-use super::decode::{decode, OutputLayout};
+use super::decode::{decode, Candidate, OutputLayout};
 use super::letterbox::Letterbox;
-use super::nms::nms_per_class;
+use super::nms::{merged_boxes, nms_per_class};
 use super::{DetectError, Detection, Detector, DetectorConfig};
 
 /// The ONNX Runtime version the project installs and tests with.
@@ -310,25 +310,17 @@ impl YoloDetector {
     }
 }
 
-impl Detector for YoloDetector {
-    fn class_names(&self) -> &[String] {
-        &self.class_names
-    }
-
-    fn detect(&mut self, image: &RgbImage) -> Result<Vec<Detection>, DetectError> {
-        let letterbox = Letterbox::new(image.width(), image.height(), self.input_w, self.input_h)
-            .ok_or(DetectError::EmptyImage {
-            width: image.width(),
-            height: image.height(),
-        })?;
-        let input = letterbox.tensor(image);
+impl YoloDetector {
+    /// The decoded candidates (above the confidence threshold, allowed classes) of one input
+    /// tensor, in network-input pixels.
+    fn candidates(&mut self, input: &[f32]) -> Result<Vec<Candidate>, DetectError> {
         let infer_err = |reason: String| DetectError::Inference {
             path: self.model_path.clone(),
             reason,
         };
         let shape = [1usize, 3, self.input_h as usize, self.input_w as usize];
-        let tensor = TensorRef::from_array_view((shape, input.as_slice()))
-            .map_err(|e| infer_err(e.to_string()))?;
+        let tensor =
+            TensorRef::from_array_view((shape, input)).map_err(|e| infer_err(e.to_string()))?;
         let outputs = self
             .session
             .run(ort::inputs![self.input_name.as_str() => tensor])
@@ -354,8 +346,40 @@ impl Detector for YoloDetector {
             self.config.confidence_threshold,
             |c| c < nc && (filter.is_empty() || filter.contains(&c)),
         );
-        let keep = if self.layout == OutputLayout::EndToEnd {
-            // NMS is in the graph; keep its order, strongest first.
+        Ok(candidates)
+    }
+}
+
+impl Detector for YoloDetector {
+    fn class_names(&self) -> &[String] {
+        &self.class_names
+    }
+
+    fn detect(&mut self, image: &RgbImage) -> Result<Vec<Detection>, DetectError> {
+        let letterbox = Letterbox::new(image.width(), image.height(), self.input_w, self.input_h)
+            .ok_or(DetectError::EmptyImage {
+            width: image.width(),
+            height: image.height(),
+        })?;
+        let input = letterbox.tensor(image);
+        let mut candidates = self.candidates(&input)?;
+        if self.config.flip_test {
+            // Mirror the input tensor's rows (the image and its padding): a box at input x in
+            // the mirror lies at width - x in the input, whatever the padding.
+            let mut mirrored = input;
+            for row in mirrored.chunks_exact_mut(self.input_w as usize) {
+                row.reverse();
+            }
+            let width = self.input_w as f64;
+            candidates.extend(self.candidates(&mirrored)?.into_iter().map(|mut c| {
+                let b = c.box_in_input;
+                c.box_in_input = [width - b[2], b[1], width - b[0], b[3]];
+                c
+            }));
+        }
+        let keep = if self.layout == OutputLayout::EndToEnd && !self.config.flip_test {
+            // NMS is in the graph; keep its order, strongest first. (With the mirror's
+            // candidates too, the two views' boxes still need suppressing.)
             let mut order: Vec<usize> = (0..candidates.len()).collect();
             order.sort_by(|&i, &j| {
                 candidates[j]
@@ -375,6 +399,21 @@ impl Detector for YoloDetector {
                 self.config.max_detections,
             )
         };
+        if self.config.merge_iou > 0.0 {
+            let merged = merged_boxes(
+                &candidates,
+                &keep,
+                |c| c.confidence,
+                |c| c.class_id,
+                |c| c.box_in_input,
+                self.config.merge_iou as f64,
+            );
+            for (&k, b) in keep.iter().zip(merged) {
+                if let Some(c) = candidates.get_mut(k) {
+                    c.box_in_input = b;
+                }
+            }
+        }
         let (w, h) = (image.width() as f64, image.height() as f64);
         Ok(keep
             .into_iter()
