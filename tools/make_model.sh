@@ -6,8 +6,10 @@
 #      stage 1 at 320 px from random weights (a 30-epoch schedule, stopped after epoch 16),
 #      stage 2 at 480 px from stage 1's best weights (16 epochs),
 #      stage 3 at 480 px from stage 2's best weights (a fresh 10-epoch schedule),
-#      stage 4 at 480 px from stage 3's best weights (a fresh 16-epoch schedule), exported at
-#      288 x 480;
+#      stage 4 at 480 px from stage 3's best weights (a fresh 16-epoch schedule),
+#      stage 5 at 480 px from stage 4's best weights on 1200 new scenes (800 synth scenes of
+#      data-set seed 2 and 400 tabletop scenes of seed 3; 8 epochs, 1 warm-up epoch), exported
+#      at 288 x 480;
 #      each stage is resumable: rerun after an interruption;
 #   4. the held-out evaluation on 300 freshly rendered tabletop scenes.
 # Settings (environment): SEED, SCENES, MODEL_OUT.
@@ -24,6 +26,10 @@ RUN1="out/train/shapes_v8n_s${SEED}"
 RUN2="out/train/shapes_v8n_s${SEED}_480"
 RUN3="out/train/shapes_v8n_s${SEED}_480_s3"
 RUN4="out/train/shapes_v8n_s${SEED}_480_s4"
+RUN5="out/train/shapes_v8n_480_s5mix"
+DATA5_SYNTH="out/dataset/synth_s2_n800"
+DATA5_TABLE="out/dataset/tabletop_s3_n400"
+DATA5="out/dataset/mix_s2_s3"
 
 if [ ! -x "$VENV/bin/python" ] || ! cmp -s tools/train-requirements.txt "$VENV/requirements.txt"; then
     echo "model: creating $VENV (pinned Ultralytics, CPU training)"
@@ -44,7 +50,32 @@ fi
     --export-hw 288x480 --init "$RUN2/weights/best.pt" --run "$RUN3" \
     --out "out/train/stage3_yolov8n_480.onnx"
 "$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs 16 --imgsz 480 \
-    --export-hw 288x480 --init "$RUN3/weights/best.pt" --run "$RUN4" --out "$MODEL_OUT"
+    --export-hw 288x480 --init "$RUN3/weights/best.pt" --run "$RUN4" \
+    --out "out/train/stage4_yolov8n_480.onnx"
+if [ ! -f "$DATA5_SYNTH/data.yaml" ]; then
+    "$BIN" dataset synth --out "$DATA5_SYNTH" --n 800 --seed 2 --val-every 13
+fi
+if [ ! -f "$DATA5_TABLE/data.yaml" ]; then
+    "$BIN" dataset synth --out "$DATA5_TABLE" --n 400 --seed 3 \
+        --scene config/scenes/tabletop.toml --val-every 13
+fi
+mkdir -p "$DATA5"
+cat > "$DATA5/data.yaml" <<EOF
+# Stage 5: data-set seed 2 (800 synth scenes) and seed 3 (400 tabletop scenes).
+train:
+  - $ROOT/$DATA5_SYNTH/images/train
+  - $ROOT/$DATA5_TABLE/images/train
+val:
+  - $ROOT/$DATA5_SYNTH/images/val
+  - $ROOT/$DATA5_TABLE/images/val
+names:
+  0: cylinder
+  1: cone
+  2: cube
+EOF
+"$VENV/bin/python" tools/train_detector.py --data "$DATA5/data.yaml" --epochs 8 \
+    --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RUN4/weights/best.pt" \
+    --run "$RUN5" --out "$MODEL_OUT"
 mkdir -p out/experiments
 "$BIN" experiment detect --scenes 100 --seed 6000000 --model "$MODEL_OUT" \
     --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md

@@ -81,6 +81,9 @@ pub struct EdgeErrors {
     pub max_px: f64,
     /// Share of boxes whose four edges are all within the tolerance.
     pub all_edges_within_tolerance: f64,
+    /// Mean signed error (detection minus truth) of the left, top, right and bottom edges: a
+    /// bias the network learnt, or a coordinate-convention error, shows here.
+    pub mean_signed_px: [f64; 4],
     pub tolerance_px: f64,
 }
 
@@ -172,6 +175,7 @@ pub fn evaluate(
     let mut edge_errors: Vec<f64> = Vec::new();
     let mut boxes_within = 0u64;
     let mut boxes_measured = 0u64;
+    let mut signed_sum = [0.0f64; 4];
     let mut misses = Vec::new();
     let mut inference_s = 0.0;
     let mut images = 0u64;
@@ -210,10 +214,13 @@ pub fn evaluate(
             ignored += outcome.ignored_at_operating;
             for errors in outcome.unoccluded_edges {
                 boxes_measured += 1;
-                if errors.iter().all(|e| *e <= config.edge_tolerance_px) {
+                if errors.iter().all(|e| e.abs() <= config.edge_tolerance_px) {
                     boxes_within += 1;
                 }
-                edge_errors.extend(errors);
+                for (sum, e) in signed_sum.iter_mut().zip(errors) {
+                    *sum += e;
+                }
+                edge_errors.extend(errors.map(f64::abs));
             }
             for (object, best) in outcome.missed {
                 misses.push(Miss {
@@ -299,6 +306,13 @@ pub fn evaluate(
             p95_px: quantile(&edge_errors, 0.95),
             max_px: edge_errors.last().copied().unwrap_or(0.0),
             all_edges_within_tolerance: ratio(boxes_within, boxes_measured),
+            mean_signed_px: signed_sum.map(|s| {
+                if boxes_measured > 0 {
+                    s / boxes_measured as f64
+                } else {
+                    0.0
+                }
+            }),
             tolerance_px: config.edge_tolerance_px,
         },
         mean_inference_ms: if images > 0 {
@@ -329,8 +343,8 @@ struct ImageOutcome<'a> {
     scored: Vec<(usize, Scored)>,
     wrong_class_at_operating: u64,
     ignored_at_operating: u64,
-    /// Edge errors `[left, top, right, bottom]` of unoccluded objects matched at the operating
-    /// threshold.
+    /// Signed edge errors `[left, top, right, bottom]` (detection minus truth) of unoccluded
+    /// objects matched at the operating threshold.
     unoccluded_edges: Vec<[f64; 4]>,
     missed: Vec<(&'a TruthObject, Option<f32>)>,
 }
@@ -413,10 +427,10 @@ fn match_image<'a>(
                         t.matched_at_operating = true;
                         if t.unoccluded {
                             edges.push([
-                                (d.box_px[0] - t.bbox[0]).abs(),
-                                (d.box_px[1] - t.bbox[1]).abs(),
-                                (d.box_px[2] - t.bbox[2]).abs(),
-                                (d.box_px[3] - t.bbox[3]).abs(),
+                                d.box_px[0] - t.bbox[0],
+                                d.box_px[1] - t.bbox[1],
+                                d.box_px[2] - t.bbox[2],
+                                d.box_px[3] - t.bbox[3],
                             ]);
                         }
                     }
@@ -545,6 +559,10 @@ pub fn markdown(report: &DetectionReport) -> String {
         e.max_px,
         e.tolerance_px,
         e.all_edges_within_tolerance * 100.0
+    ));
+    let [l, t, r, b] = e.mean_signed_px;
+    s.push_str(&format!(
+        "Mean signed edge errors (detection minus truth; x right, y down): left {l:+.2}, top {t:+.2}, right {r:+.2}, bottom {b:+.2} px\n"
     ));
     s
 }
