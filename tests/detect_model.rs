@@ -145,12 +145,12 @@ fn the_mirror_pass_makes_detection_mirror_symmetric() {
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.877;
-const PRECISION_300: f64 = 0.848;
-/// 183 wrong-class detections of 2708 at the operating threshold.
-const WRONG_CLASS_SHARE_300: f64 = 0.0676;
-const MEDIAN_EDGE_300_PX: f64 = 1.15;
-const P95_EDGE_300_PX: f64 = 4.82;
+const RECALL_300: f64 = 0.958;
+const PRECISION_300: f64 = 0.798;
+/// 345 wrong-class detections of 3142 at the operating threshold.
+const WRONG_CLASS_SHARE_300: f64 = 0.1098;
+const MEDIAN_EDGE_300_PX: f64 = 0.90;
+const P95_EDGE_300_PX: f64 = 3.82;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))

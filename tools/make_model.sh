@@ -2,7 +2,7 @@
 # `make model`: the shipped detector from nothing, offline after the pip install.
 #   1. a virtual environment with the pinned Ultralytics (tools/train-requirements.txt);
 #   2. the synthetic training set (`stereograsp dataset synth`), unless it is already there;
-#   3. training in four stages, as the shipped model was made (models/README.md):
+#   3. training in five stages, as the shipped model was made (models/README.md):
 #      stage 1 at 320 px from random weights (a 30-epoch schedule, stopped after epoch 16),
 #      stage 2 at 480 px from stage 1's best weights (16 epochs),
 #      stage 3 at 480 px from stage 2's best weights (a fresh 10-epoch schedule),
