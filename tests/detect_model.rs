@@ -1,6 +1,7 @@
 //! The shipped detector (models/shapes_yolov8n.onnx with config/detect.toml) on freshly rendered
-//! tabletop scenes whose seeds neither training (data-set seed 1: scene seeds 1 000 000 +) nor the
-//! published evaluation (7 000 000 +) used, and the `detect` command's JSON.
+//! tabletop scenes whose seeds neither training (data-set seeds 1, 2 and 3: scene seeds
+//! 1 000 000 + to 3 000 000 +) nor the published evaluation (7 000 000 +) used, and the `detect`
+//! command's JSON.
 //!
 //! The bounds come from the 300-scene evaluation in models/README.md, loosened by the sampling
 //! noise of a small test set (see each assertion), not tuned to pass.
@@ -12,7 +13,7 @@ use std::process::Command;
 
 use stereograsp::experiment::detection::{evaluate, DetectionEvalConfig};
 use stereograsp::perception::detect::onnx::{OnnxConfig, YoloDetector};
-use stereograsp::perception::detect::{Detector, DetectorConfig};
+use stereograsp::perception::detect::{iou, Detector, DetectorConfig};
 use stereograsp::sim::{Renderer, SceneConfig};
 
 fn root() -> PathBuf {
@@ -55,10 +56,12 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     let report = evaluate(&mut detector, &renderer, &config, |_, _| {}).unwrap();
     println!("{}", stereograsp::experiment::detection::markdown(&report));
     assert!(report.objects >= 120, "{} objects", report.objects);
-    // Recall: the evaluation measured RECALL_300 on 300 scenes; with about n = 170 objects here
-    // a recall that good falls below RECALL_300 - 3 sqrt(r (1 - r) / n) with probability < 0.2 %
-    // (the 1 / n covers the count's rounding).
-    let n = report.objects as f64;
+    // Recall: the evaluation measured RECALL_300 on 300 scenes. Here about 160 objects are
+    // counted, but each scene's two views see the same objects, so the misses come in
+    // correlated pairs: take half the count as the number of independent trials. A recall that
+    // good then falls below RECALL_300 - 3 sqrt(r (1 - r) / n) with probability < 0.2 % (the
+    // 1 / n covers the count's rounding).
+    let n = report.objects as f64 / 2.0;
     let r = RECALL_300;
     let min_recall = r - 3.0 * (r * (1.0 - r) / n).sqrt() - 1.0 / n;
     assert!(
@@ -67,8 +70,11 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
         report.recall,
         report.misses
     );
+    // Precision is a share of the detections (halved the same way).
+    let detections = (report.found + report.false_positives) as f64;
+    let nd = detections / 2.0;
     let p = PRECISION_300;
-    let min_precision = p - 3.0 * (p * (1.0 - p) / n).sqrt() - 1.0 / n;
+    let min_precision = p - 3.0 * (p * (1.0 - p) / nd).sqrt() - 1.0 / nd;
     assert!(
         report.precision >= min_precision,
         "precision {:.3} < {min_precision:.3}",
@@ -76,9 +82,8 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     );
     // Wrong-class detections (cones taken for cylinders and back: the model's weak point) as a
     // share of the detections, bounded the same way.
-    let detections = (report.found + report.false_positives) as f64;
     let w = WRONG_CLASS_SHARE_300;
-    let max_wrong = w + 3.0 * (w * (1.0 - w) / detections).sqrt() + 1.0 / detections;
+    let max_wrong = w + 3.0 * (w * (1.0 - w) / nd).sqrt() + 1.0 / nd;
     assert!(
         report.wrong_class as f64 / detections <= max_wrong,
         "{} wrong-class detections of {detections}",
@@ -132,8 +137,10 @@ fn the_mirror_pass_makes_detection_mirror_symmetric() {
         let expected = [w - 1.0 - b[2], b[1], w - 1.0 - b[0], b[3]];
         let m = of_mirror
             .iter()
-            .find(|m| m.class_id == d.class_id && (m.confidence - d.confidence).abs() < 1e-4)
+            .filter(|m| m.class_id == d.class_id)
+            .max_by(|a, b| iou(&a.box_px, &expected).total_cmp(&iou(&b.box_px, &expected)))
             .unwrap_or_else(|| panic!("no mirrored twin of {d:?} in {of_mirror:?}"));
+        assert!((m.confidence - d.confidence).abs() < 1e-4, "{m:?} vs {d:?}");
         for (a, e) in m.box_px.iter().zip(expected) {
             assert!(
                 (a - e).abs() < 1e-3,
@@ -141,6 +148,41 @@ fn the_mirror_pass_makes_detection_mirror_symmetric() {
                 m.box_px
             );
         }
+    }
+}
+
+/// With merging on, a detection's box does not depend on the threshold it passed: the shipped
+/// detector gives exactly the detections that the 0.001 run of `experiment detect` (whose
+/// threshold sweep and box errors models/README.md reports) has at or above that threshold.
+#[test]
+fn shipped_detections_are_the_low_threshold_run_cut_at_the_threshold() {
+    let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
+    let renderer = Renderer::new(&scene).unwrap();
+    let shipped = shipped_detector_config();
+    assert!(shipped.merge_iou > 0.0);
+    let mut at_threshold =
+        YoloDetector::load(&model(), shipped.clone(), &OnnxConfig::default()).unwrap();
+    let mut everything = YoloDetector::load(
+        &model(),
+        DetectorConfig {
+            confidence_threshold: 0.001,
+            max_detections: 300,
+            ..shipped.clone()
+        },
+        &OnnxConfig::default(),
+    )
+    .unwrap();
+    for seed in [9_260_000, 9_260_001] {
+        let image = renderer.render(seed).unwrap().left.image;
+        let direct = at_threshold.detect(&image).unwrap();
+        let cut: Vec<_> = everything
+            .detect(&image)
+            .unwrap()
+            .into_iter()
+            .filter(|d| d.confidence >= shipped.confidence_threshold)
+            .collect();
+        assert!(!direct.is_empty());
+        assert_eq!(direct, cut, "scene {seed}");
     }
 }
 

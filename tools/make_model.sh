@@ -26,10 +26,13 @@ RUN1="out/train/shapes_v8n_s${SEED}"
 RUN2="out/train/shapes_v8n_s${SEED}_480"
 RUN3="out/train/shapes_v8n_s${SEED}_480_s3"
 RUN4="out/train/shapes_v8n_s${SEED}_480_s4"
-RUN5="out/train/shapes_v8n_480_s5mix"
-DATA5_SYNTH="out/dataset/synth_s2_n800"
-DATA5_TABLE="out/dataset/tabletop_s3_n400"
-DATA5="out/dataset/mix_s2_s3"
+# Stage 5's new scenes: the two data-set seeds after SEED (2 and 3 for the shipped model).
+SEED5A=$((SEED + 1))
+SEED5B=$((SEED + 2))
+RUN5="out/train/shapes_v8n_s${SEED}_480_s5mix"
+DATA5_SYNTH="out/dataset/synth_s${SEED5A}_n800"
+DATA5_TABLE="out/dataset/tabletop_s${SEED5B}_n400"
+DATA5="out/dataset/mix_s${SEED5A}_s${SEED5B}"
 
 if [ ! -x "$VENV/bin/python" ] || ! cmp -s tools/train-requirements.txt "$VENV/requirements.txt"; then
     echo "model: creating $VENV (pinned Ultralytics, CPU training)"
@@ -53,21 +56,21 @@ fi
     --export-hw 288x480 --init "$RUN3/weights/best.pt" --run "$RUN4" \
     --out "out/train/stage4_yolov8n_480.onnx"
 if [ ! -f "$DATA5_SYNTH/data.yaml" ]; then
-    "$BIN" dataset synth --out "$DATA5_SYNTH" --n 800 --seed 2 --val-every 13
+    "$BIN" dataset synth --out "$DATA5_SYNTH" --n 800 --seed "$SEED5A" --val-every 13
 fi
 if [ ! -f "$DATA5_TABLE/data.yaml" ]; then
-    "$BIN" dataset synth --out "$DATA5_TABLE" --n 400 --seed 3 \
+    "$BIN" dataset synth --out "$DATA5_TABLE" --n 400 --seed "$SEED5B" \
         --scene config/scenes/tabletop.toml --val-every 13
 fi
 mkdir -p "$DATA5"
 cat > "$DATA5/data.yaml" <<EOF
-# Stage 5: data-set seed 2 (800 synth scenes) and seed 3 (400 tabletop scenes).
+# Stage 5: data-set seed $SEED5A (800 synth scenes) and seed $SEED5B (400 tabletop scenes).
 train:
-  - $ROOT/$DATA5_SYNTH/images/train
-  - $ROOT/$DATA5_TABLE/images/train
+  - '$ROOT/$DATA5_SYNTH/images/train'
+  - '$ROOT/$DATA5_TABLE/images/train'
 val:
-  - $ROOT/$DATA5_SYNTH/images/val
-  - $ROOT/$DATA5_TABLE/images/val
+  - '$ROOT/$DATA5_SYNTH/images/val'
+  - '$ROOT/$DATA5_TABLE/images/val'
 names:
   0: cylinder
   1: cone

@@ -224,9 +224,14 @@ fn load_models(config: DetectFileConfig, model_path: &Path) -> anyhow::Result<Lo
     use stereograsp::perception::detect::onnx::{OnnxConfig, YoloDetector};
     let object = YoloDetector::load(model_path, config.detector.clone(), &config.onnx)?;
     let region = match &config.region_model {
+        // The region model shares the thresholds but not the mirror pass: whether a region
+        // model's boxes survive mirroring is its own business.
         Some(path) => Some(Box::new(YoloDetector::load(
             path,
-            config.detector.clone(),
+            DetectorConfig {
+                flip_test: false,
+                ..config.detector.clone()
+            },
             &OnnxConfig {
                 class_names: Vec::new(),
                 ..config.onnx.clone()

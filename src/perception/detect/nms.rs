@@ -49,25 +49,25 @@ pub fn nms_per_class<T>(
     kept
 }
 
-/// Merge-NMS (YOLOv5's `merge`): the box of each kept item `keep[i]` becomes the
-/// score-weighted mean of the boxes of every item of its class (itself included) overlapping it
-/// by an IoU above `merge_iou`. The network gives several neighbouring candidates per object;
-/// their mean scatters less than the strongest one alone. Returns one box per kept index.
+/// Merge-NMS (YOLOv5's `merge`): for each of the `kept` items, the score-weighted mean of the
+/// boxes of every item of `pool` of its class overlapping it by an IoU above `merge_iou` (the
+/// kept item itself among them when it is in the pool). The network gives several neighbouring
+/// candidates per object; their mean scatters less than the strongest one alone. Returns one
+/// box per kept item, in order (the kept box itself when nothing in the pool overlaps it).
 pub fn merged_boxes<T>(
-    items: &[T],
-    keep: &[usize],
+    pool: &[T],
+    kept: &[T],
     score: impl Fn(&T) -> f32,
     class: impl Fn(&T) -> usize,
     bbox: impl Fn(&T) -> [f64; 4],
     merge_iou: f64,
 ) -> Vec<[f64; 4]> {
-    keep.iter()
-        .filter_map(|&k| items.get(k))
+    kept.iter()
         .map(|kept| {
             let (c, b) = (class(kept), bbox(kept));
             let mut sum = [0.0; 4];
             let mut weight = 0.0;
-            for item in items.iter().filter(|i| class(i) == c) {
+            for item in pool.iter().filter(|i| class(i) == c) {
                 let ib = bbox(item);
                 if iou(&ib, &b) > merge_iou {
                     let w = score(item) as f64;
@@ -133,7 +133,8 @@ mod tests {
             (1, 0.9, [0.0, 0.0, 10.0, 10.0]),  // other class: not merged
             (0, 0.5, [6.0, 0.0, 16.0, 10.0]),  // IoU 0.25: not merged
         ];
-        let boxes = merged_boxes(&items, &[0, 2, 3], |i| i.1, |i| i.0, |i| i.2, 0.6);
+        let kept = [items[0], items[2], items[3]];
+        let boxes = merged_boxes(&items, &kept, |i| i.1, |i| i.0, |i| i.2, 0.6);
         assert_eq!(
             boxes,
             vec![
@@ -143,7 +144,7 @@ mod tests {
             ]
         );
         // A merge IoU above every overlap leaves each box as it was.
-        let alone = merged_boxes(&items, &[0], |i| i.1, |i| i.0, |i| i.2, 0.7);
+        let alone = merged_boxes(&items, &items[..1], |i| i.1, |i| i.0, |i| i.2, 0.7);
         assert_eq!(alone, vec![[0.0, 0.0, 10.0, 10.0]]);
     }
 }

@@ -20,6 +20,10 @@ use super::letterbox::Letterbox;
 use super::nms::{merged_boxes, nms_per_class};
 use super::{DetectError, Detection, Detector, DetectorConfig};
 
+/// Merge-NMS averages the candidates down to this confidence, whatever the detection
+/// threshold (the floor `experiment detect` runs the network at for its precision-recall curve).
+pub const MERGE_POOL_CONFIDENCE: f32 = 0.001;
+
 /// The ONNX Runtime version the project installs and tests with.
 pub const ONNXRUNTIME_VERSION: &str = "1.31.1";
 
@@ -311,9 +315,13 @@ impl YoloDetector {
 }
 
 impl YoloDetector {
-    /// The decoded candidates (above the confidence threshold, allowed classes) of one input
-    /// tensor, in network-input pixels.
-    fn candidates(&mut self, input: &[f32]) -> Result<Vec<Candidate>, DetectError> {
+    /// The decoded candidates (confidence at least `min_confidence`, allowed classes) of one
+    /// input tensor, in network-input pixels.
+    fn candidates(
+        &mut self,
+        input: &[f32],
+        min_confidence: f32,
+    ) -> Result<Vec<Candidate>, DetectError> {
         let infer_err = |reason: String| DetectError::Inference {
             path: self.model_path.clone(),
             reason,
@@ -339,13 +347,9 @@ impl YoloDetector {
             .filter_map(|n| self.class_names.iter().position(|c| c == n))
             .collect();
         let nc = self.class_names.len();
-        let candidates = decode(
-            self.layout,
-            &out_shape,
-            data,
-            self.config.confidence_threshold,
-            |c| c < nc && (filter.is_empty() || filter.contains(&c)),
-        );
+        let candidates = decode(self.layout, &out_shape, data, min_confidence, |c| {
+            c < nc && (filter.is_empty() || filter.contains(&c))
+        });
         Ok(candidates)
     }
 }
@@ -362,7 +366,20 @@ impl Detector for YoloDetector {
             height: image.height(),
         })?;
         let input = letterbox.tensor(image);
-        let mut candidates = self.candidates(&input)?;
+        let threshold = self.config.confidence_threshold;
+        // End-to-end outputs come suppressed by the graph; with the mirror's candidates added
+        // they need our NMS all the same.
+        let graph_nms = self.layout == OutputLayout::EndToEnd && !self.config.flip_test;
+        let merging = self.config.merge_iou > 0.0 && !graph_nms;
+        // Merging averages over every candidate down to MERGE_POOL_CONFIDENCE whatever the
+        // threshold, so a detection's box does not depend on the threshold it passed (and the
+        // threshold sweep of `experiment detect`, which runs at 0.001, is exact).
+        let floor = if merging {
+            threshold.min(MERGE_POOL_CONFIDENCE)
+        } else {
+            threshold
+        };
+        let mut pool = self.candidates(&input, floor)?;
         if self.config.flip_test {
             // Mirror the input tensor's rows (the image and its padding): a box at input x in
             // the mirror lies at width - x in the input, whatever the padding.
@@ -371,53 +388,54 @@ impl Detector for YoloDetector {
                 row.reverse();
             }
             let width = self.input_w as f64;
-            candidates.extend(self.candidates(&mirrored)?.into_iter().map(|mut c| {
+            pool.extend(self.candidates(&mirrored, floor)?.into_iter().map(|mut c| {
                 let b = c.box_in_input;
                 c.box_in_input = [width - b[2], b[1], width - b[0], b[3]];
                 c
             }));
         }
-        let keep = if self.layout == OutputLayout::EndToEnd && !self.config.flip_test {
-            // NMS is in the graph; keep its order, strongest first. (With the mirror's
-            // candidates too, the two views' boxes still need suppressing.)
-            let mut order: Vec<usize> = (0..candidates.len()).collect();
-            order.sort_by(|&i, &j| {
-                candidates[j]
-                    .confidence
-                    .total_cmp(&candidates[i].confidence)
-                    .then(i.cmp(&j))
-            });
-            order.truncate(self.config.max_detections);
-            order
+        let strong: Vec<Candidate> = pool
+            .iter()
+            .filter(|c| c.confidence >= threshold)
+            .copied()
+            .collect();
+        let mut kept: Vec<Candidate> = if graph_nms {
+            // NMS is in the graph; keep its order, strongest first.
+            let mut kept = strong;
+            kept.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+            kept.truncate(self.config.max_detections);
+            kept
         } else {
+            // Greedy NMS keeps the same boxes above the threshold whether or not weaker
+            // candidates take part, so it runs on the strong ones alone.
             nms_per_class(
-                &candidates,
+                &strong,
                 |c| c.confidence,
                 |c| c.class_id,
                 |c| c.box_in_input,
                 self.config.iou_threshold as f64,
                 self.config.max_detections,
             )
+            .into_iter()
+            .filter_map(|i| strong.get(i).copied())
+            .collect()
         };
-        if self.config.merge_iou > 0.0 {
+        if merging {
             let merged = merged_boxes(
-                &candidates,
-                &keep,
+                &pool,
+                &kept,
                 |c| c.confidence,
                 |c| c.class_id,
                 |c| c.box_in_input,
                 self.config.merge_iou as f64,
             );
-            for (&k, b) in keep.iter().zip(merged) {
-                if let Some(c) = candidates.get_mut(k) {
-                    c.box_in_input = b;
-                }
+            for (c, b) in kept.iter_mut().zip(merged) {
+                c.box_in_input = b;
             }
         }
         let (w, h) = (image.width() as f64, image.height() as f64);
-        Ok(keep
+        Ok(kept
             .into_iter()
-            .filter_map(|i| candidates.get(i))
             .filter_map(|c| {
                 let b = letterbox.to_image_box(&c.box_in_input);
                 // Clip to the image's pixel edges.
