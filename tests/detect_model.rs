@@ -24,6 +24,17 @@ fn model() -> PathBuf {
     root().join("models/shapes_yolov8n.onnx")
 }
 
+/// A renderer of the wrist camera's tabletop scenes.
+fn tabletop_renderer() -> Renderer {
+    let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
+    Renderer::new(&scene).unwrap()
+}
+
+/// The shipped model with `config`.
+fn shipped_model(config: DetectorConfig) -> YoloDetector {
+    YoloDetector::load(&model(), config, &OnnxConfig::default()).unwrap()
+}
+
 /// The shipped `[detector]` settings of config/detect.toml (threshold, NMS, merging, mirror).
 fn shipped_detector_config() -> DetectorConfig {
     let text = std::fs::read_to_string(root().join("config/detect.toml")).unwrap();
@@ -33,20 +44,14 @@ fn shipped_detector_config() -> DetectorConfig {
 
 #[test]
 fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
-    let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
-    let renderer = Renderer::new(&scene).unwrap();
+    let renderer = tabletop_renderer();
     let shipped = shipped_detector_config();
-    let mut detector = YoloDetector::load(
-        &model(),
-        DetectorConfig {
-            // Everything down to 0.001 for the AP curve, as `experiment detect` runs it.
-            confidence_threshold: 0.001,
-            max_detections: 300,
-            ..shipped.clone()
-        },
-        &OnnxConfig::default(),
-    )
-    .unwrap();
+    let mut detector = shipped_model(DetectorConfig {
+        // Everything down to 0.001 for the AP curve, as `experiment detect` runs it.
+        confidence_threshold: 0.001,
+        max_detections: 300,
+        ..shipped.clone()
+    });
     let config = DetectionEvalConfig {
         scenes: 20,
         seed: 9_200_000,
@@ -112,20 +117,14 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
 /// not reflected) breaks this by pixels.
 #[test]
 fn the_mirror_pass_makes_detection_mirror_symmetric() {
-    let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
-    let renderer = Renderer::new(&scene).unwrap();
+    let renderer = tabletop_renderer();
     let image = renderer.render(9_250_000).unwrap().left.image;
     let mirrored = image::imageops::flip_horizontal(&image);
-    let mut detector = YoloDetector::load(
-        &model(),
-        DetectorConfig {
-            flip_test: true,
-            merge_iou: 0.6,
-            ..DetectorConfig::default()
-        },
-        &OnnxConfig::default(),
-    )
-    .unwrap();
+    let mut detector = shipped_model(DetectorConfig {
+        flip_test: true,
+        merge_iou: 0.6,
+        ..DetectorConfig::default()
+    });
     let direct = detector.detect(&image).unwrap();
     let of_mirror = detector.detect(&mirrored).unwrap();
     assert!(direct.len() >= 3, "{direct:?}");
@@ -156,22 +155,15 @@ fn the_mirror_pass_makes_detection_mirror_symmetric() {
 /// threshold sweep and box errors models/README.md reports) has at or above that threshold.
 #[test]
 fn shipped_detections_are_the_low_threshold_run_cut_at_the_threshold() {
-    let scene = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
-    let renderer = Renderer::new(&scene).unwrap();
+    let renderer = tabletop_renderer();
     let shipped = shipped_detector_config();
     assert!(shipped.merge_iou > 0.0);
-    let mut at_threshold =
-        YoloDetector::load(&model(), shipped.clone(), &OnnxConfig::default()).unwrap();
-    let mut everything = YoloDetector::load(
-        &model(),
-        DetectorConfig {
-            confidence_threshold: 0.001,
-            max_detections: 300,
-            ..shipped.clone()
-        },
-        &OnnxConfig::default(),
-    )
-    .unwrap();
+    let mut at_threshold = shipped_model(shipped.clone());
+    let mut everything = shipped_model(DetectorConfig {
+        confidence_threshold: 0.001,
+        max_detections: 300,
+        ..shipped.clone()
+    });
     for seed in [9_260_000, 9_260_001] {
         let image = renderer.render(seed).unwrap().left.image;
         let direct = at_threshold.detect(&image).unwrap();
