@@ -1,7 +1,7 @@
 //! The shipped detector (models/shapes_yolov8n.onnx with config/detect.toml) on freshly rendered
-//! tabletop scenes whose seeds neither training (data-set seeds 1, 2 and 3: scene seeds
-//! 1 000 000 + to 3 000 000 +) nor the published evaluation (7 000 000 +) used, and the `detect`
-//! command's JSON.
+//! tabletop scenes whose seeds neither training (data-set seeds 1 to 5: scene seeds
+//! 1 000 000 + to 5 000 000 +) nor the published evaluations (6 000 000 + and 7 000 000 +) used,
+//! and the `detect` command's JSON.
 //!
 //! The bounds come from the 300-scene evaluation in models/README.md, loosened by the sampling
 //! noise of a small test set (see each assertion), not tuned to pass.
@@ -179,12 +179,12 @@ fn shipped_detections_are_the_low_threshold_run_cut_at_the_threshold() {
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.958;
-const PRECISION_300: f64 = 0.798;
-/// 345 wrong-class detections of 3142 at the operating threshold.
-const WRONG_CLASS_SHARE_300: f64 = 0.1098;
-const MEDIAN_EDGE_300_PX: f64 = 0.90;
-const P95_EDGE_300_PX: f64 = 3.82;
+const RECALL_300: f64 = 0.961;
+const PRECISION_300: f64 = 0.827;
+/// 272 wrong-class detections of 3042 at the operating threshold.
+const WRONG_CLASS_SHARE_300: f64 = 0.0894;
+const MEDIAN_EDGE_300_PX: f64 = 0.81;
+const P95_EDGE_300_PX: f64 = 3.38;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))

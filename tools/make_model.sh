@@ -2,7 +2,7 @@
 # `make model`: the shipped detector from nothing, offline after the pip install.
 #   1. a virtual environment with the pinned Ultralytics (tools/train-requirements.txt);
 #   2. the synthetic training set (`stereograsp dataset synth`), unless it is already there;
-#   3. training in five stages, as the shipped model was made (models/README.md):
+#   3. training in six stages, as the shipped model was made (models/README.md):
 #      stage 1 at 320 px from random weights (a 30-epoch schedule, stopped after epoch 16),
 #      stage 2 at 480 px from stage 1's best weights (16 epochs),
 #      stage 3 at 480 px from stage 2's best weights (a fresh 10-epoch schedule),
@@ -10,6 +10,10 @@
 #      stage 5 at 480 px from stage 4's best weights on 1200 new scenes (800 synth scenes of
 #      data-set seed 2 and 400 tabletop scenes of seed 3; 8 epochs, 1 warm-up epoch), exported
 #      at 288 x 480;
+#      stage 6 at 480 px from stage 5's weights, recovered from its ONNX export
+#      (tools/onnx_to_pt.py: batch-norm statistics from 40 tabletop scenes of data-set seed
+#      SEED+3), on 600 new scenes (200 synth scenes of seed SEED+3 and 400 tabletop scenes of
+#      seed SEED+4; 8 epochs, 1 warm-up epoch);
 #      each stage is resumable: rerun after an interruption;
 #   4. the held-out evaluation on 300 freshly rendered tabletop scenes.
 # Settings (environment): SEED, SCENES, MODEL_OUT.
@@ -78,7 +82,51 @@ names:
 EOF
 "$VENV/bin/python" tools/train_detector.py --data "$DATA5/data.yaml" --epochs 8 \
     --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RUN4/weights/best.pt" \
-    --run "$RUN5" --out "$MODEL_OUT"
+    --run "$RUN5" --out "out/train/stage5_yolov8n_480.onnx"
+# Stage 6: data-set seeds SEED+3 (synth, and the batch-norm statistics) and SEED+4 (tabletop):
+# 4 and 5 for the shipped model. It starts from stage 5's ONNX export, as the shipped model did
+# (the session that trained it no longer had stage 5's checkpoint; the recovered network
+# computes the same function, checked by onnx_to_pt.py against ONNX Runtime).
+SEED6A=$((SEED + 3))
+SEED6B=$((SEED + 4))
+BN_STATS="out/dataset/bn_stats_s${SEED6A}"
+RECOVERED="out/train/recovered/stage5_s${SEED}.pt"
+DATA6_SYNTH="out/dataset/synth_s${SEED6A}_n200"
+DATA6_TABLE="out/dataset/tabletop_s${SEED6B}_n400"
+DATA6="out/dataset/mix_s${SEED6A}_s${SEED6B}"
+RUN6="out/train/shapes_v8n_s${SEED}_480_s6mix"
+if [ ! -f "$BN_STATS/data.yaml" ]; then
+    "$BIN" dataset synth --out "$BN_STATS" --n 40 --seed "$SEED6A" \
+        --scene config/scenes/tabletop.toml --val-every 13
+fi
+if [ ! -f "$RECOVERED" ]; then
+    "$VENV/bin/python" tools/onnx_to_pt.py --onnx "out/train/stage5_yolov8n_480.onnx" \
+        --images "$BN_STATS/images/train" --out "$RECOVERED"
+fi
+if [ ! -f "$DATA6_SYNTH/data.yaml" ]; then
+    "$BIN" dataset synth --out "$DATA6_SYNTH" --n 200 --seed "$SEED6A" --val-every 13
+fi
+if [ ! -f "$DATA6_TABLE/data.yaml" ]; then
+    "$BIN" dataset synth --out "$DATA6_TABLE" --n 400 --seed "$SEED6B" \
+        --scene config/scenes/tabletop.toml --val-every 13
+fi
+mkdir -p "$DATA6"
+cat > "$DATA6/data.yaml" <<EOF
+# Stage 6: data-set seed $SEED6A (200 synth scenes) and seed $SEED6B (400 tabletop scenes).
+train:
+  - '$ROOT/$DATA6_SYNTH/images/train'
+  - '$ROOT/$DATA6_TABLE/images/train'
+val:
+  - '$ROOT/$DATA6_SYNTH/images/val'
+  - '$ROOT/$DATA6_TABLE/images/val'
+names:
+  0: cylinder
+  1: cone
+  2: cube
+EOF
+"$VENV/bin/python" tools/train_detector.py --data "$DATA6/data.yaml" --epochs 8 \
+    --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RECOVERED" \
+    --run "$RUN6" --out "$MODEL_OUT"
 mkdir -p out/experiments
 "$BIN" experiment detect --scenes 100 --seed 6000000 --model "$MODEL_OUT" \
     --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md
