@@ -15,7 +15,8 @@
 #      SEED+3), on 600 new scenes (200 synth scenes of seed SEED+3 and 400 tabletop scenes of
 #      seed SEED+4; 8 epochs, 1 warm-up epoch);
 #      each stage is resumable: rerun after an interruption;
-#   4. the held-out evaluation on 300 freshly rendered tabletop scenes.
+#   4. the validation (300 scenes, seeds 6 000 000 +: they chose the threshold) and held-out
+#      (300 scenes, seeds 7 000 000 +) evaluations on freshly rendered tabletop scenes.
 # Settings (environment): SEED, SCENES, MODEL_OUT.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -128,7 +129,7 @@ EOF
     --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RECOVERED" \
     --run "$RUN6" --out "$MODEL_OUT"
 mkdir -p out/experiments
-"$BIN" experiment detect --scenes 100 --seed 6000000 --model "$MODEL_OUT" \
+"$BIN" experiment detect --scenes 300 --seed 6000000 --model "$MODEL_OUT" \
     --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md
 "$BIN" experiment detect --scenes 300 --seed 7000000 --model "$MODEL_OUT" \
     --json out/experiments/detect.json --markdown out/experiments/detect.md
