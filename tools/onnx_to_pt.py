@@ -17,8 +17,8 @@ network computes exactly the exported function *and* trains like a normal one:
 Checks: the rebuilt network's raw output equals ONNX Runtime's on the same tensor to 1e-3
 relative, or the script fails. The result loads with `tools/train_detector.py --init`.
 
-  .deps/train-venv/bin/python tools/onnx_to_pt.py --onnx models/shapes_yolov8n.onnx \
-      --images out/dataset/bn_stats/images/train --out out/train/recovered/stage5.pt
+  .deps/train-venv/bin/python tools/onnx_to_pt.py --onnx out/train/stage5_yolov8n_480.onnx \
+      --images out/dataset/bn_stats_s4/images/train --out out/train/recovered/stage5_s1.pt
 """
 
 import argparse
