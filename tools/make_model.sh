@@ -39,6 +39,33 @@ DATA5_SYNTH="out/dataset/synth_s${SEED5A}_n800"
 DATA5_TABLE="out/dataset/tabletop_s${SEED5B}_n400"
 DATA5="out/dataset/mix_s${SEED5A}_s${SEED5B}"
 
+# A two-set data list: renders N_SYNTH synth scenes (seed A) and N_TABLE tabletop scenes
+# (seed B) unless they are there, and writes OUT/data.yaml listing both sets' folders.
+mix_data() {
+    local stage=$1 synth=$2 n_synth=$3 seed_a=$4 table=$5 n_table=$6 seed_b=$7 out=$8
+    if [ ! -f "$synth/data.yaml" ]; then
+        "$BIN" dataset synth --out "$synth" --n "$n_synth" --seed "$seed_a" --val-every 13
+    fi
+    if [ ! -f "$table/data.yaml" ]; then
+        "$BIN" dataset synth --out "$table" --n "$n_table" --seed "$seed_b" \
+            --scene config/scenes/tabletop.toml --val-every 13
+    fi
+    mkdir -p "$out"
+    cat > "$out/data.yaml" <<EOF
+# Stage $stage: data-set seed $seed_a ($n_synth synth scenes) and seed $seed_b ($n_table tabletop scenes).
+train:
+  - '$ROOT/$synth/images/train'
+  - '$ROOT/$table/images/train'
+val:
+  - '$ROOT/$synth/images/val'
+  - '$ROOT/$table/images/val'
+names:
+  0: cylinder
+  1: cone
+  2: cube
+EOF
+}
+
 if [ ! -x "$VENV/bin/python" ] || ! cmp -s tools/train-requirements.txt "$VENV/requirements.txt"; then
     echo "model: creating $VENV (pinned Ultralytics, CPU training)"
     python3 -m venv "$VENV"
@@ -60,15 +87,7 @@ fi
 "$VENV/bin/python" tools/train_detector.py --data "$DATA/data.yaml" --epochs 16 --imgsz 480 \
     --export-hw 288x480 --init "$RUN3/weights/best.pt" --run "$RUN4" \
     --out "out/train/stage4_yolov8n_480.onnx"
-if [ ! -f "$DATA5_SYNTH/data.yaml" ]; then
-    "$BIN" dataset synth --out "$DATA5_SYNTH" --n 800 --seed "$SEED5A" --val-every 13
-fi
-if [ ! -f "$DATA5_TABLE/data.yaml" ]; then
-    "$BIN" dataset synth --out "$DATA5_TABLE" --n 400 --seed "$SEED5B" \
-        --scene config/scenes/tabletop.toml --val-every 13
-fi
-mkdir -p "$DATA5"
-cat > "$DATA5/data.yaml" <<EOF
+mix_data 5 "$DATA5_SYNTH" 800 "$SEED5A" "$DATA5_TABLE" 400 "$SEED5B" "$DATA5"
 # Stage 5: data-set seed $SEED5A (800 synth scenes) and seed $SEED5B (400 tabletop scenes).
 train:
   - '$ROOT/$DATA5_SYNTH/images/train'
@@ -104,15 +123,7 @@ if [ ! -f "$RECOVERED" ]; then
     "$VENV/bin/python" tools/onnx_to_pt.py --onnx "out/train/stage5_yolov8n_480.onnx" \
         --images "$BN_STATS/images/train" --out "$RECOVERED"
 fi
-if [ ! -f "$DATA6_SYNTH/data.yaml" ]; then
-    "$BIN" dataset synth --out "$DATA6_SYNTH" --n 200 --seed "$SEED6A" --val-every 13
-fi
-if [ ! -f "$DATA6_TABLE/data.yaml" ]; then
-    "$BIN" dataset synth --out "$DATA6_TABLE" --n 400 --seed "$SEED6B" \
-        --scene config/scenes/tabletop.toml --val-every 13
-fi
-mkdir -p "$DATA6"
-cat > "$DATA6/data.yaml" <<EOF
+mix_data 6 "$DATA6_SYNTH" 200 "$SEED6A" "$DATA6_TABLE" 400 "$SEED6B" "$DATA6"
 # Stage 6: data-set seed $SEED6A (200 synth scenes) and seed $SEED6B (400 tabletop scenes).
 train:
   - '$ROOT/$DATA6_SYNTH/images/train'
