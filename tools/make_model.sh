@@ -25,7 +25,7 @@ BIN="${BIN:-target/release/stereograsp}"
 SEED="${SEED:-1}"
 SCENES="${SCENES:-650}"
 MODEL_OUT="${MODEL_OUT:-models/shapes_yolov8n.onnx}"
-VENV=.deps/train-venv
+VENV="${VENV:-.deps/train-venv}"
 DATA="out/dataset/synth_s${SEED}_n${SCENES}"
 RUN1="out/train/shapes_v8n_s${SEED}"
 RUN2="out/train/shapes_v8n_s${SEED}_480"
@@ -88,18 +88,6 @@ fi
     --export-hw 288x480 --init "$RUN3/weights/best.pt" --run "$RUN4" \
     --out "out/train/stage4_yolov8n_480.onnx"
 mix_data 5 "$DATA5_SYNTH" 800 "$SEED5A" "$DATA5_TABLE" 400 "$SEED5B" "$DATA5"
-# Stage 5: data-set seed $SEED5A (800 synth scenes) and seed $SEED5B (400 tabletop scenes).
-train:
-  - '$ROOT/$DATA5_SYNTH/images/train'
-  - '$ROOT/$DATA5_TABLE/images/train'
-val:
-  - '$ROOT/$DATA5_SYNTH/images/val'
-  - '$ROOT/$DATA5_TABLE/images/val'
-names:
-  0: cylinder
-  1: cone
-  2: cube
-EOF
 "$VENV/bin/python" tools/train_detector.py --data "$DATA5/data.yaml" --epochs 8 \
     --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RUN4/weights/best.pt" \
     --run "$RUN5" --out "out/train/stage5_yolov8n_480.onnx"
@@ -124,18 +112,6 @@ if [ ! -f "$RECOVERED" ]; then
         --images "$BN_STATS/images/train" --out "$RECOVERED"
 fi
 mix_data 6 "$DATA6_SYNTH" 200 "$SEED6A" "$DATA6_TABLE" 400 "$SEED6B" "$DATA6"
-# Stage 6: data-set seed $SEED6A (200 synth scenes) and seed $SEED6B (400 tabletop scenes).
-train:
-  - '$ROOT/$DATA6_SYNTH/images/train'
-  - '$ROOT/$DATA6_TABLE/images/train'
-val:
-  - '$ROOT/$DATA6_SYNTH/images/val'
-  - '$ROOT/$DATA6_TABLE/images/val'
-names:
-  0: cylinder
-  1: cone
-  2: cube
-EOF
 "$VENV/bin/python" tools/train_detector.py --data "$DATA6/data.yaml" --epochs 8 \
     --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RECOVERED" \
     --run "$RUN6" --out "$MODEL_OUT"
