@@ -5,7 +5,8 @@
 //! * `latency`: the shipped model (models/shapes_yolov8n.onnx) on a rendered 1280x720 tabletop
 //!   view at its input size, with 1 and 2 intra-op threads: letterbox + inference + decoding +
 //!   NMS, median of repeated runs, and the preprocessing alone; with and without the mirror pass
-//!   (`flip_test`, merge-NMS on);
+//!   (`flip_test`, merge-NMS on). `DETECT_BENCH_MODELS` (paths separated as in `PATH`) adds the
+//!   same rows for other models, in the same process, to compare a candidate with the shipped one;
 //! * `whole_to_part`: a 4096x3072 frame (the USV camera's size) holding a rendered scene shrunk
 //!   to a corner, detected on the whole frame and then in 640-px tiles;
 //! * `pairing`: left-right pairing of the detections of a rendered pair.
@@ -28,13 +29,22 @@ fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let reps = if full { 31 } else { 1 };
     let model = root().join("models/shapes_yolov8n.onnx");
+    let mut models = vec![model.clone()];
+    if let Some(extra) = std::env::var_os("DETECT_BENCH_MODELS") {
+        models.extend(std::env::split_paths(&extra).filter(|p| !p.as_os_str().is_empty()));
+    }
     let config = SceneConfig::read(&root().join("config/scenes/tabletop.toml")).unwrap();
     let scene = render_scene(&config, 424_242).unwrap();
 
     // --- latency at 1 and 2 threads -----------------------------------------------------
-    for (threads, flip_test) in [(1usize, false), (2, false), (1, true), (2, true)] {
+    // Each setting runs every model before the next setting, so that a candidate and the
+    // shipped model are timed close together (this machine's speed drifts between minutes).
+    for ((threads, flip_test), latency_model) in [(1usize, false), (2, false), (1, true), (2, true)]
+        .into_iter()
+        .flat_map(|t| models.iter().map(move |m| (t, m)))
+    {
         let mut detector = YoloDetector::load(
-            &model,
+            latency_model,
             DetectorConfig {
                 intra_threads: threads,
                 flip_test,
@@ -58,7 +68,7 @@ fn main() {
             "{}",
             json!({
                 "row": "latency",
-                "model": "shapes_yolov8n.onnx",
+                "model": latency_model.file_name().map(|n| n.to_string_lossy()),
                 "input_px": [iw, ih],
                 "image_px": [1280, 720],
                 "intra_threads": threads,

@@ -179,12 +179,12 @@ fn shipped_detections_are_the_low_threshold_run_cut_at_the_threshold() {
 }
 
 // Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.961;
-const PRECISION_300: f64 = 0.827;
-/// 272 wrong-class detections of 3042 at the operating threshold.
-const WRONG_CLASS_SHARE_300: f64 = 0.0894;
-const MEDIAN_EDGE_300_PX: f64 = 0.81;
-const P95_EDGE_300_PX: f64 = 3.38;
+const RECALL_300: f64 = 0.976;
+const PRECISION_300: f64 = 0.830;
+/// 289 wrong-class detections of 3077 at the operating threshold.
+const WRONG_CLASS_SHARE_300: f64 = 0.0939;
+const MEDIAN_EDGE_300_PX: f64 = 0.63;
+const P95_EDGE_300_PX: f64 = 2.87;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))
@@ -302,4 +302,47 @@ fn a_missing_onnx_runtime_library_is_a_clear_error() {
         err.contains("/nonexistent/libonnxruntime.so.1.31.1") && err.contains("ORT_DYLIB_PATH"),
         "{err}"
     );
+}
+
+/// `experiment detect` names the model and detector settings it ran in its JSON, and
+/// `--no-mirror` turns the shipped config's mirror pass off.
+#[test]
+fn experiment_detect_reports_its_settings_and_no_mirror_turns_the_mirror_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = shipped_detector_config();
+    assert!(
+        shipped.flip_test,
+        "the shipped config has the mirror pass on"
+    );
+    for no_mirror in [false, true] {
+        let json = dir.path().join(format!("report {no_mirror}.json"));
+        let mut command = bin();
+        command.current_dir(root()).args([
+            "experiment",
+            "detect",
+            "--scenes",
+            "1",
+            "--seed",
+            "9310000",
+            "--left-only",
+        ]);
+        if no_mirror {
+            command.arg("--no-mirror");
+        }
+        let out = command.arg("--json").arg(&json).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        assert_eq!(v["images"], 1);
+        assert_eq!(v["detector"]["flip_test"], !no_mirror);
+        assert!(v["model"]
+            .as_str()
+            .unwrap()
+            .ends_with("shapes_yolov8n.onnx"));
+        let operating = v["config"]["operating_confidence"].as_f64().unwrap();
+        assert!((operating - shipped.confidence_threshold as f64).abs() < 1e-6);
+    }
 }

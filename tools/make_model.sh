@@ -2,7 +2,7 @@
 # `make model`: the shipped detector from nothing, offline after the pip install.
 #   1. a virtual environment with the pinned Ultralytics (tools/train-requirements.txt);
 #   2. the synthetic training set (`stereograsp dataset synth`), unless it is already there;
-#   3. training in six stages, as the shipped model was made (models/README.md):
+#   3. training in seven stages, as the shipped model was made (models/README.md):
 #      stage 1 at 320 px from random weights (a 30-epoch schedule, stopped after epoch 16),
 #      stage 2 at 480 px from stage 1's best weights (16 epochs),
 #      stage 3 at 480 px from stage 2's best weights (a fresh 10-epoch schedule),
@@ -14,10 +14,12 @@
 #      (tools/onnx_to_pt.py: batch-norm statistics from 40 tabletop scenes of data-set seed
 #      SEED+3), on 600 new scenes (200 synth scenes of seed SEED+3 and 400 tabletop scenes of
 #      seed SEED+4; 8 epochs, 1 warm-up epoch);
+#      stage 7 at 640 px from stage 6's best weights on stage 6's scenes (5 epochs, 1 warm-up
+#      epoch), exported at 384 x 640: the shipped model;
 #      each stage is resumable: rerun after an interruption;
 #   4. the validation (300 scenes, seeds 6 000 000 +: they chose the threshold) and held-out
 #      (300 scenes, seeds 7 000 000 +) evaluations on freshly rendered tabletop scenes.
-# Settings (environment): SEED, SCENES, MODEL_OUT.
+# Settings (environment): SEED, SCENES, MODEL_OUT, BIN, VENV.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -114,7 +116,12 @@ fi
 mix_data 6 "$DATA6_SYNTH" 200 "$SEED6A" "$DATA6_TABLE" 400 "$SEED6B" "$DATA6"
 "$VENV/bin/python" tools/train_detector.py --data "$DATA6/data.yaml" --epochs 8 \
     --warmup-epochs 1 --imgsz 480 --export-hw 288x480 --init "$RECOVERED" \
-    --run "$RUN6" --out "$MODEL_OUT"
+    --run "$RUN6" --out "out/train/stage6_yolov8n_480.onnx"
+# Stage 7: the same scenes at 640 px (input 384 x 640: the 1280x720 image at half size).
+RUN7="out/train/shapes_v8n_s${SEED}_640_s7"
+"$VENV/bin/python" tools/train_detector.py --data "$DATA6/data.yaml" --epochs 5 \
+    --warmup-epochs 1 --imgsz 640 --export-hw 384x640 --init "$RUN6/weights/best.pt" \
+    --run "$RUN7" --out "$MODEL_OUT"
 mkdir -p out/experiments
 "$BIN" experiment detect --scenes 300 --seed 6000000 --model "$MODEL_OUT" \
     --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md

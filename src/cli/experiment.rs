@@ -44,6 +44,9 @@ pub struct DetectEvalArgs {
     /// ONNX Runtime intra-op threads (0: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Turn the config's mirror pass (`flip_test`) off: half the inference time.
+    #[arg(long)]
+    pub no_mirror: bool,
     /// Where to write the report (JSON).
     #[arg(long)]
     pub json: PathBuf,
@@ -135,11 +138,20 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
     // precision at the config's.
     file_config.detector.confidence_threshold = 0.001;
     file_config.detector.max_detections = 300;
+    if args.no_mirror {
+        file_config.detector.flip_test = false;
+    }
     let model = args
         .model
         .clone()
         .or(file_config.model.clone())
         .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", args.config.display()))?;
+    // The report names what ran: the model and the detector settings (at the evaluation's
+    // threshold; the operating one is `config.operating_confidence`).
+    let mut detector_settings = file_config.detector.clone();
+    if let Some(t) = args.threads {
+        detector_settings.intra_threads = t;
+    }
     let mut loaded = super::detect::load_with(file_config, &model, args.threads)?;
     let config = DetectionEvalConfig {
         scenes: args.scenes,
@@ -154,7 +166,19 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let table = markdown(&report);
-    write_report(&report, &table, &args.json, args.markdown.as_deref())
+    #[derive(serde::Serialize)]
+    struct Named<'a, R> {
+        model: &'a std::path::Path,
+        detector: &'a stereograsp::perception::detect::DetectorConfig,
+        #[serde(flatten)]
+        report: &'a R,
+    }
+    let named = Named {
+        model: &model,
+        detector: &detector_settings,
+        report: &report,
+    };
+    write_report(&named, &table, &args.json, args.markdown.as_deref())
 }
 
 /// Prints the table, writes the report as JSON and, when asked, the table as Markdown.
