@@ -40,7 +40,7 @@ demo: build
 experiment: build
 	$(BIN) experiment rig-model --json out/experiments/rig_model.json --markdown out/experiments/rig_model.md
 
-# The shipped detector from nothing: training environment, synthetic data, training (about 7.3
+# The shipped detector from nothing: training environment, synthetic data, training (about 7.2
 # hours on 2 cores, seven stages; resumable), export to ONNX and the held-out evaluation
 # (tools/make_model.sh).
 model: build

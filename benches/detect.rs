@@ -61,6 +61,8 @@ fn main() {
             n = detector.detect(&scene.left.image).unwrap().len();
         });
         let letterbox = Letterbox::new(1280, 720, iw, ih).unwrap();
+        let model_name = latency_model.strip_prefix(root()).unwrap_or(latency_model);
+        let model_name = model_name.display().to_string();
         let pre = median_ms(reps, || {
             std::hint::black_box(letterbox.tensor(&scene.left.image));
         });
@@ -68,7 +70,7 @@ fn main() {
             "{}",
             json!({
                 "row": "latency",
-                "model": latency_model.file_name().map(|n| n.to_string_lossy()),
+                "model": model_name,
                 "input_px": [iw, ih],
                 "image_px": [1280, 720],
                 "intra_threads": threads,

@@ -305,15 +305,20 @@ fn a_missing_onnx_runtime_library_is_a_clear_error() {
 }
 
 /// `experiment detect` names the model and detector settings it ran in its JSON, and
-/// `--no-mirror` turns the shipped config's mirror pass off.
+/// `--no-mirror` turns the shipped config's mirror pass off: each command's report is the one
+/// the library's evaluation gives on the same scene with that setting, and the two settings
+/// give different reports on it (so a flag that changed nothing would fail here).
 #[test]
 fn experiment_detect_reports_its_settings_and_no_mirror_turns_the_mirror_off() {
     let dir = tempfile::tempdir().unwrap();
+    let renderer = tabletop_renderer();
     let shipped = shipped_detector_config();
     assert!(
         shipped.flip_test,
         "the shipped config has the mirror pass on"
     );
+    let seed = 9_310_000;
+    let mut edge_medians = Vec::new();
     for no_mirror in [false, true] {
         let json = dir.path().join(format!("report {no_mirror}.json"));
         let mut command = bin();
@@ -323,7 +328,7 @@ fn experiment_detect_reports_its_settings_and_no_mirror_turns_the_mirror_off() {
             "--scenes",
             "1",
             "--seed",
-            "9310000",
+            &seed.to_string(),
             "--left-only",
         ]);
         if no_mirror {
@@ -344,5 +349,34 @@ fn experiment_detect_reports_its_settings_and_no_mirror_turns_the_mirror_off() {
             .ends_with("shapes_yolov8n.onnx"));
         let operating = v["config"]["operating_confidence"].as_f64().unwrap();
         assert!((operating - shipped.confidence_threshold as f64).abs() < 1e-6);
+
+        // The same evaluation in this process, with the mirror pass as the flag asks.
+        let mut detector = shipped_model(DetectorConfig {
+            confidence_threshold: 0.001,
+            max_detections: 300,
+            flip_test: !no_mirror,
+            ..shipped.clone()
+        });
+        let config = DetectionEvalConfig {
+            scenes: 1,
+            seed,
+            both_views: false,
+            operating_confidence: shipped.confidence_threshold,
+            ..DetectionEvalConfig::default()
+        };
+        let report = evaluate(&mut detector, &renderer, &config, |_, _| {}).unwrap();
+        // Through text, as the command writes it (f32 confidences print as written).
+        let expected: serde_json::Value =
+            serde_json::from_str(&serde_json::to_string(&report).unwrap()).unwrap();
+        for key in ["found", "false_positives", "wrong_class", "thresholds"] {
+            assert_eq!(v[key], expected[key], "{key}, no_mirror {no_mirror}");
+        }
+        let median = v["unoccluded_edge_errors"]["median_px"].as_f64().unwrap();
+        assert!((median - report.unoccluded_edge_errors.median_px).abs() < 1e-9);
+        edge_medians.push(median);
     }
+    assert!(
+        (edge_medians[0] - edge_medians[1]).abs() > 1e-6,
+        "the mirror pass changed nothing on scene {seed}: {edge_medians:?}"
+    );
 }

@@ -146,12 +146,6 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
         .clone()
         .or(file_config.model.clone())
         .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", args.config.display()))?;
-    // The report names what ran: the model and the detector settings (at the evaluation's
-    // threshold; the operating one is `config.operating_confidence`).
-    let mut detector_settings = file_config.detector.clone();
-    if let Some(t) = args.threads {
-        detector_settings.intra_threads = t;
-    }
     let mut loaded = super::detect::load_with(file_config, &model, args.threads)?;
     let config = DetectionEvalConfig {
         scenes: args.scenes,
@@ -166,16 +160,18 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let table = markdown(&report);
+    // The report names what ran: the model and the detector settings (at the evaluation's
+    // threshold; the operating one is `config.operating_confidence`).
     #[derive(serde::Serialize)]
-    struct Named<'a, R> {
+    struct Named<'a> {
         model: &'a std::path::Path,
         detector: &'a stereograsp::perception::detect::DetectorConfig,
         #[serde(flatten)]
-        report: &'a R,
+        report: &'a stereograsp::experiment::detection::DetectionReport,
     }
     let named = Named {
         model: &model,
-        detector: &detector_settings,
+        detector: &loaded.config.detector,
         report: &report,
     };
     write_report(&named, &table, &args.json, args.markdown.as_deref())
