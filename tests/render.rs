@@ -637,7 +637,13 @@ fn every_shipped_scene_config_parses_and_matches_its_preset() {
     seen.sort();
     assert_eq!(
         seen,
-        ["converging_rig", "parallel_rig", "synth", "tabletop"]
+        [
+            "converging_rig",
+            "parallel_rig",
+            "synth",
+            "tabletop",
+            "tabletop_visible"
+        ]
     );
     let rig = SceneConfig::converging_rig().build_rig().unwrap();
     assert!((rig.convergence_deg() - 11.0).abs() < 1.0);

@@ -15,6 +15,44 @@ pub enum ExperimentCommand {
     /// The detector on freshly rendered scenes with ground truth: mAP50, recall and precision
     /// at the shipped threshold, box-edge errors, latency.
     Detect(DetectEvalArgs),
+    /// The whole chain (shipped detector, pairing, matching, triangulation, shape fits) on
+    /// freshly rendered scenes against ground truth, with ablations on the same scenes.
+    Locate(LocateEvalArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct LocateEvalArgs {
+    /// Number of scenes.
+    #[arg(long, default_value_t = 300)]
+    pub scenes: u32,
+    /// Scene i is rendered with seed `seed + i` (keep it away from the training seeds).
+    #[arg(long, default_value_t = 8_000_000)]
+    pub seed: u64,
+    /// Scene config to render: the wrist-camera tabletop with every object fully visible.
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "config/scenes/tabletop_visible.toml"
+    )]
+    pub scene_config: PathBuf,
+    /// Localisation config (it names the detector config).
+    #[arg(long, value_name = "FILE", default_value = super::locate::DEFAULT_CONFIG)]
+    pub config: PathBuf,
+    /// Use the truth boxes instead of the detector (localisation alone).
+    #[arg(long)]
+    pub truth_boxes: bool,
+    /// Run the shipped chain only, without the ablations.
+    #[arg(long)]
+    pub no_ablations: bool,
+    /// ONNX Runtime intra-op threads (0: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Where to write the report (JSON).
+    #[arg(long)]
+    pub json: PathBuf,
+    /// Folder for the Markdown table and the per-object outcomes (CSV).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -89,6 +127,7 @@ pub fn run(command: ExperimentCommand) -> anyhow::Result<()> {
     match command {
         ExperimentCommand::RigModel(args) => run_rig_model(args),
         ExperimentCommand::Detect(args) => run_detect(args),
+        ExperimentCommand::Locate(args) => run_locate(args),
     }
 }
 
@@ -175,6 +214,84 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
         report: &report,
     };
     write_report(&named, &table, &args.json, args.markdown.as_deref())
+}
+
+fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
+    use stereograsp::experiment::locate::{
+        evaluate, markdown, standard_variants, BoxSource, LocateEvalConfig,
+    };
+    use stereograsp::sim::{Renderer, SceneConfig};
+
+    let file = super::locate::LocateFileConfig::read(&args.config)?;
+    let scene = SceneConfig::read(&args.scene_config)?;
+    let renderer = Renderer::new(&scene)?;
+    let mut variants = standard_variants(&file.locate);
+    if args.no_ablations {
+        variants.truncate(1);
+    }
+    let config = LocateEvalConfig {
+        scenes: args.scenes,
+        seed: args.seed,
+        ..LocateEvalConfig::default()
+    };
+    let bar = indicatif::ProgressBar::new(args.scenes as u64);
+    let report = if args.truth_boxes {
+        evaluate(
+            &renderer,
+            &mut BoxSource::Truth,
+            &variants,
+            &config,
+            |done, _| bar.set_position(done as u64),
+        )?
+    } else {
+        let mut detect = super::detect::DetectFileConfig::read(&file.detect_config)?;
+        if !file.mirror_pass {
+            detect.detector.flip_test = false;
+        }
+        let model = detect
+            .model
+            .clone()
+            .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", file.detect_config.display()))?;
+        let pairing = detect.pairing.clone();
+        let mut loaded = super::detect::load_with(detect, &model, args.threads)?;
+        evaluate(
+            &renderer,
+            &mut BoxSource::Detector(loaded.object.as_mut(), pairing),
+            &variants,
+            &config,
+            |done, _| bar.set_position(done as u64),
+        )?
+    };
+    bar.finish_and_clear();
+    let table = markdown(&report);
+    let md = args.report.as_ref().map(|d| d.join("locate.md"));
+    write_report(&report, &table, &args.json, md.as_deref())?;
+    if let Some(dir) = &args.report {
+        let mut csv = String::from("variant,scene_seed,class,depth_m,outcome,shape,error_mm,planar_error_mm,height_error_mm,nees,reason\n");
+        for v in &report.variants {
+            for o in &v.outcomes {
+                let f = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:.4}"));
+                csv.push_str(&format!(
+                    "{},{},{},{:.4},{},{},{},{},{},{},{}\n",
+                    v.name,
+                    o.scene_seed,
+                    o.class,
+                    o.depth_m,
+                    o.outcome,
+                    o.shape.unwrap_or(""),
+                    f(o.error_mm),
+                    f(o.planar_error_mm),
+                    f(o.height_error_mm),
+                    f(o.nees),
+                    o.reason.as_deref().unwrap_or("")
+                ));
+            }
+        }
+        let path = dir.join("objects.csv");
+        super::write_file(&path, &csv)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
 }
 
 /// Prints the table, writes the report as JSON and, when asked, the table as Markdown.

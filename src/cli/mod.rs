@@ -7,6 +7,7 @@ pub mod dataset;
 pub mod detect;
 pub mod experiment;
 pub mod features;
+pub mod locate;
 pub mod render;
 pub mod robot;
 
@@ -45,6 +46,9 @@ pub enum Command {
     /// Repeatable experiments that write tables of figures.
     #[command(subcommand)]
     Experiment(experiment::ExperimentCommand),
+    /// Locate objects in a stereo pair: detection, pairing, SURF matching, triangulation and
+    /// RANSAC shape fits; grasp points with covariances as JSON.
+    Locate(locate::LocateArgs),
     /// Forward kinematics of a URDF: every link's pose as JSON.
     Fk(robot::FkArgs),
     /// Inverse kinematics of a URDF chain: joint values that put a link at a pose, as JSON.
@@ -65,6 +69,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Ik(a) => robot::run_ik(a),
         Command::Plan(a) => robot::run_plan(a),
         Command::Features(a) => features::run(a),
+        Command::Locate(a) => locate::run(a),
     }
 }
 

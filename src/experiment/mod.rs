@@ -2,5 +2,6 @@
 
 pub mod detection;
 pub mod features;
+pub mod locate;
 pub mod repeatability;
 pub mod rig_model;

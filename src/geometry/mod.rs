@@ -5,6 +5,8 @@ pub mod calibration;
 pub mod camera;
 pub mod distortion;
 pub mod epipolar;
+pub mod fit;
+pub mod ransac;
 pub mod rectify;
 pub mod rig;
 #[cfg(test)]

@@ -65,15 +65,23 @@ impl GrayImage {
         {
             return None;
         }
-        let x0 = (x.floor() as usize).min(self.width.saturating_sub(2));
-        let y0 = (y.floor() as usize).min(self.height.saturating_sub(2));
+        // x, y >= 0 here, so truncation is the floor (and needs no libm call).
+        let x0 = (x as usize).min(self.width.saturating_sub(2));
+        let y0 = (y as usize).min(self.height.saturating_sub(2));
         let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
         let fx = (x - x0 as f64) as f32;
         let fy = (y - y0 as f64) as f32;
-        let at = |xx: usize, yy: usize| self.data[yy * self.width + xx];
-        let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
-        let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
-        Some(top * (1.0 - fy) + bottom * fy)
+        let row0 = self
+            .data
+            .get(y0 * self.width..y0 * self.width + self.width)?;
+        let row1 = self
+            .data
+            .get(y1 * self.width..y1 * self.width + self.width)?;
+        let (a, b) = (*row0.get(x0)?, *row0.get(x1)?);
+        let (c, d) = (*row1.get(x0)?, *row1.get(x1)?);
+        let top = a + (b - a) * fx;
+        let bottom = c + (d - c) * fx;
+        Some(top + (bottom - top) * fy)
     }
 
     /// Converts a decoded image of any layout and depth to grey, with the ITU-R BT.601 luma

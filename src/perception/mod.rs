@@ -8,3 +8,6 @@ pub mod color;
 pub mod detect;
 pub mod features;
 pub mod image;
+pub mod locate;
+pub mod rim;
+pub mod segment;

@@ -42,6 +42,9 @@ pub struct StereoFeatureConfig {
     /// the right-image search regions.
     pub min_depth_m: f64,
     pub max_depth_m: f64,
+    /// Keep at most this many left keypoints per left region, the strongest (largest Hessian
+    /// response); `None` keeps all. Bounds the refinement's cost on large, textured regions.
+    pub max_left_keypoints_per_roi: Option<usize>,
 }
 
 impl Default for StereoFeatureConfig {
@@ -57,6 +60,7 @@ impl Default for StereoFeatureConfig {
             max_cross_check_px: 0.3,
             min_depth_m: 0.15,
             max_depth_m: 10.0,
+            max_left_keypoints_per_roi: None,
         }
     }
 }
@@ -107,9 +111,24 @@ pub struct StereoFeatures {
 
 /// Detects keypoints in several regions, without duplicates where regions overlap.
 pub fn detect_in_rois(image: &GrayImage, rois: &[PixelRect], config: &SurfConfig) -> Vec<Keypoint> {
+    detect_in_rois_capped(image, rois, config, None)
+}
+
+/// As [`detect_in_rois`], keeping at most `cap` keypoints of each region, the strongest.
+pub fn detect_in_rois_capped(
+    image: &GrayImage,
+    rois: &[PixelRect],
+    config: &SurfConfig,
+    cap: Option<usize>,
+) -> Vec<Keypoint> {
     let mut all: Vec<Keypoint> = Vec::new();
     for roi in rois {
-        for kp in detect_and_describe(image, roi, config) {
+        let mut found = detect_and_describe(image, roi, config);
+        if let Some(cap) = cap {
+            found.sort_by(|a, b| b.response.total_cmp(&a.response));
+            found.truncate(cap);
+        }
+        for kp in found {
             if !all
                 .iter()
                 .any(|k| k.x_px == kp.x_px && k.y_px == kp.y_px && k.scale_px == kp.scale_px)
@@ -219,7 +238,12 @@ pub fn stereo_features(
             .collect()
     };
     let t0 = Instant::now();
-    let keypoints_left = detect_in_rois(left, &rois_left, &config.surf);
+    let keypoints_left = detect_in_rois_capped(
+        left,
+        &rois_left,
+        &config.surf,
+        config.max_left_keypoints_per_roi,
+    );
     let keypoints_right = detect_in_rois(right, &rois_right, &config.surf);
     let detect_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();

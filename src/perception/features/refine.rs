@@ -97,12 +97,83 @@ pub enum RefineFailure {
     WindowsDisagree,
 }
 
+/// The map from rectified to source pixels of one side, as its second-order Taylor expansion
+/// about a point: `f(c + d) = f(c) + J d + d^T H d / 2` per coordinate, from central
+/// differences over a 3x3 stencil of `STENCIL_PX` spacing (exact for a quadratic map). Over a
+/// patch the map (a rotation and the lens distortion) is smooth: the next term, the third
+/// derivative of the distortion times `|d|^3 / 6`, stays below 1e-3 px for `|d| <= 10` px even
+/// at the corners of a 1280x720 image with `k1 = -0.12` (a test checks it), against refined
+/// disparity errors of about 0.1 px; and each sample costs a few multiplications instead of a
+/// distortion.
+#[derive(Debug, Clone, Copy)]
+struct LocalMap {
+    centre: Point2<f64>,
+    /// Per source coordinate: value, d/dx, d/dy, d2/dx2, d2/dxdy, d2/dy2.
+    coefficients: [[f64; 6]; 2],
+}
+
+const STENCIL_PX: f64 = 4.0;
+
+impl LocalMap {
+    fn new(rect: &Rectification, side: Side, centre: Point2<f64>) -> Option<Self> {
+        let mut f = [[Point2::origin(); 3]; 3];
+        for (a, row) in f.iter_mut().enumerate() {
+            for (b, value) in row.iter_mut().enumerate() {
+                let p = Point2::new(
+                    centre.x + (a as f64 - 1.0) * STENCIL_PX,
+                    centre.y + (b as f64 - 1.0) * STENCIL_PX,
+                );
+                *value = rect.source_pixel(side, &p)?;
+            }
+        }
+        let h = STENCIL_PX;
+        let mut coefficients = [[0.0; 6]; 2];
+        for (k, c) in coefficients.iter_mut().enumerate() {
+            let v = |a: usize, b: usize| f[a][b][k];
+            *c = [
+                v(1, 1),
+                (v(2, 1) - v(0, 1)) / (2.0 * h),
+                (v(1, 2) - v(1, 0)) / (2.0 * h),
+                (v(2, 1) - 2.0 * v(1, 1) + v(0, 1)) / (h * h),
+                (v(2, 2) - v(2, 0) - v(0, 2) + v(0, 0)) / (4.0 * h * h),
+                (v(1, 2) - 2.0 * v(1, 1) + v(1, 0)) / (h * h),
+            ];
+        }
+        Some(Self {
+            centre,
+            coefficients,
+        })
+    }
+
+    fn eval(&self, p: &Point2<f64>) -> Point2<f64> {
+        let (dx, dy) = (p.x - self.centre.x, p.y - self.centre.y);
+        let at = |c: &[f64; 6]| {
+            c[0] + c[1] * dx
+                + c[2] * dy
+                + 0.5 * c[3] * dx * dx
+                + c[4] * dx * dy
+                + 0.5 * c[5] * dy * dy
+        };
+        Point2::new(at(&self.coefficients[0]), at(&self.coefficients[1]))
+    }
+}
+
 struct Sampler<'a> {
     rect: &'a Rectification,
     vertical: bool,
+    /// Local expansions of the left and right maps about the match, where they could be built.
+    local: [Option<LocalMap>; 2],
 }
 
 impl Sampler<'_> {
+    fn source(&self, side: Side, p: &Point2<f64>) -> Option<Point2<f64>> {
+        let k = usize::from(matches!(side, Side::Right));
+        match &self.local[k] {
+            Some(map) => Some(map.eval(p)),
+            None => self.rect.source_pixel(side, p),
+        }
+    }
+
     fn rect_point(&self, along: f64, across: f64) -> Point2<f64> {
         if self.vertical {
             Point2::new(across, along)
@@ -142,7 +213,7 @@ impl Sampler<'_> {
         for j in -h..=h {
             for i in -h..=h {
                 let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
-                let src = self.rect.source_pixel(
+                let src = self.source(
                     side,
                     &self.rect_point(along + i as f64 + shift, across + j as f64),
                 )?;
@@ -286,9 +357,10 @@ pub fn refine_match(
     right_px: &Point2<f64>,
     config: &RefineConfig,
 ) -> Result<Refined, RefineFailure> {
-    let sampler = Sampler {
+    let mut sampler = Sampler {
         rect,
         vertical: rect.vertical,
+        local: [None, None],
     };
     let split = |p: Point2<f64>| {
         if rect.vertical {
@@ -305,6 +377,10 @@ pub fn refine_match(
         rect.rectify_pixel(Side::Right, right_px)
             .ok_or(RefineFailure::OutsideImage)?,
     );
+    sampler.local = [
+        LocalMap::new(rect, Side::Left, sampler.rect_point(al, cl)),
+        LocalMap::new(rect, Side::Right, sampler.rect_point(ar, cl)),
+    ];
     let h = config.half_window_px as i64;
     let mut left_patch = Vec::new();
     sampler
@@ -430,4 +506,32 @@ pub fn refine_match(
         residual_grey: (residual * 255.0) as f32,
         disparity_sigma_px,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_local_map_matches_the_exact_map_over_a_patch() {
+        let rig = crate::geometry::test_rigs::imperfect_converging_rig(0.002);
+        let rect = Rectification::new(&rig).unwrap();
+        for side in [Side::Left, Side::Right] {
+            for centre in [
+                Point2::new(100.0, 80.0),
+                Point2::new(640.0, 360.0),
+                Point2::new(1180.0, 650.0),
+            ] {
+                let map = LocalMap::new(&rect, side, centre).unwrap();
+                for dx in -10..=10 {
+                    for dy in -10..=10 {
+                        let p = Point2::new(centre.x + dx as f64, centre.y + dy as f64);
+                        let exact = rect.source_pixel(side, &p).unwrap();
+                        let d = (map.eval(&p) - exact).norm();
+                        assert!(d < 1e-3, "{side:?} {centre} + ({dx}, {dy}): {d} px");
+                    }
+                }
+            }
+        }
+    }
 }

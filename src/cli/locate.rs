@@ -1,0 +1,324 @@
+//! `stereograsp locate`: detection, pairing and localisation of one stereo pair.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use image::{Rgb, RgbImage};
+use imageproc::drawing::{
+    draw_cross_mut, draw_hollow_circle_mut, draw_hollow_rect_mut, draw_line_segment_mut,
+};
+use imageproc::rect::Rect;
+use nalgebra::{Isometry3, Point2, Unit, Vector3};
+use serde::{Deserialize, Serialize};
+
+use stereograsp::io::calib::{read_rig, ReadOptions};
+use stereograsp::perception::detect::pair_stereo_detections;
+use stereograsp::perception::image::{load_dynamic, GrayImage};
+use stereograsp::perception::locate::{
+    locate_objects, Localisation, LocateConfig, Status, StereoImages, SupportPrior,
+};
+
+/// The shipped localisation config.
+pub const DEFAULT_CONFIG: &str = "config/locate.toml";
+
+/// `config/locate.toml`: which detector config to use and the localisation settings. Relative
+/// paths resolve against the file's folder.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocateFileConfig {
+    /// The detector config (model, thresholds, pairing).
+    pub detect_config: PathBuf,
+    /// Run the detector's mirror pass (twice the detection time); `false` overrides the
+    /// detector config's `flip_test` for the localisation chain.
+    pub mirror_pass: bool,
+    pub locate: LocateConfig,
+}
+
+impl Default for LocateFileConfig {
+    fn default() -> Self {
+        Self {
+            detect_config: PathBuf::from("detect.toml"),
+            mirror_pass: false,
+            locate: LocateConfig::default(),
+        }
+    }
+}
+
+impl LocateFileConfig {
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read localisation config", path.display()))?;
+        let mut config: Self = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("{}: not a valid localisation config: {e}", path.display())
+        })?;
+        if config.detect_config.is_relative() {
+            config.detect_config = path
+                .parent()
+                .unwrap_or(Path::new("."))
+                .join(&config.detect_config);
+        }
+        config
+            .validate()
+            .with_context(|| format!("{}: [locate]", path.display()))?;
+        Ok(config)
+    }
+
+    fn validate(&self) -> anyhow::Result<()> {
+        let l = &self.locate;
+        let positive = [
+            ("pixel_sigma_px", l.pixel_sigma_px),
+            ("inlier_sigmas", l.inlier_sigmas),
+            ("min_inlier_threshold_m", l.min_inlier_threshold_m),
+            ("max_reprojection_px", l.max_reprojection_px),
+        ];
+        for (name, v) in positive {
+            if !(v > 0.0) {
+                anyhow::bail!("{name} must be > 0, found {v}");
+            }
+        }
+        if !(l.depth_range_m[0] > 0.0 && l.depth_range_m[1] > l.depth_range_m[0]) {
+            anyhow::bail!(
+                "depth_range_m must be [near, far] with 0 < near < far, found {:?}",
+                l.depth_range_m
+            );
+        }
+        if !(0.0..=1.0).contains(&l.grasp_height_fraction) {
+            anyhow::bail!(
+                "grasp_height_fraction must be in [0, 1], found {}",
+                l.grasp_height_fraction
+            );
+        }
+        if !(l.ransac.confidence > 0.0 && l.ransac.confidence < 1.0) {
+            anyhow::bail!(
+                "ransac.confidence must be in (0, 1), found {}",
+                l.ransac.confidence
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Locate cylinders, cones and cubes in a stereo pair: grasp point, covariance, axis, yaw,
+/// size, as JSON with a top-level `objects` list (each `status` `located` or `failed` with
+/// its `reason`).
+#[derive(Debug, Args)]
+pub struct LocateArgs {
+    /// Left image (PNG or JPEG, grey or colour, 8 or 16 bit; cubes need colour).
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Right image.
+    #[arg(long)]
+    pub right: PathBuf,
+    /// The rig calibration, any format the project reads (two files for a ROS pair).
+    #[arg(long, num_args = 1..=2, value_name = "FILE", required = true)]
+    pub calib: Vec<PathBuf>,
+    /// Localisation config (TOML).
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_CONFIG)]
+    pub config: PathBuf,
+    /// The left camera's pose in a frame whose z axis is up (`world_from_left`), as
+    /// `x,y,z,qx,qy,qz,qw` (metres, unit quaternion): gives the support plane's normal; its
+    /// offset is still fitted to the table.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "X,Y,Z,QX,QY,QZ,QW",
+        allow_hyphen_values = true
+    )]
+    pub camera_pose: Option<Vec<f64>>,
+    /// ONNX Runtime intra-op threads (0: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Where to write the result (JSON).
+    #[arg(long)]
+    pub json: PathBuf,
+    /// Where to write an overlay (PNG): boxes, matches, the fitted outline reprojected and the
+    /// grasp point on the left image.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct Output<'a> {
+    left: String,
+    right: String,
+    detection_ms: f64,
+    #[serde(flatten)]
+    localisation: &'a Localisation,
+}
+
+/// The up direction in the left frame from `world_from_left` given as `x,y,z,qx,qy,qz,qw`.
+pub fn up_from_pose(values: &[f64]) -> anyhow::Result<Unit<Vector3<f64>>> {
+    let [x, y, z, qx, qy, qz, qw] = <[f64; 7]>::try_from(values).map_err(|_| {
+        anyhow::anyhow!(
+            "--camera-pose needs 7 numbers x,y,z,qx,qy,qz,qw, found {}",
+            values.len()
+        )
+    })?;
+    let world_from_left: Isometry3<f64> =
+        stereograsp::geometry::transform::isometry_from_translation_quaternion(
+            [x, y, z],
+            [qx, qy, qz, qw],
+        )
+        .map_err(|e| anyhow::anyhow!("--camera-pose: {e}"))?;
+    Ok(Unit::new_normalize(
+        world_from_left.rotation.inverse() * Vector3::z(),
+    ))
+}
+
+pub fn run(args: LocateArgs) -> anyhow::Result<()> {
+    let file = LocateFileConfig::read(&args.config)?;
+    let rig = read_rig(&args.calib, &ReadOptions::default())?;
+    let prior = match &args.camera_pose {
+        Some(v) => SupportPrior::Up(up_from_pose(v)?),
+        None => SupportPrior::None,
+    };
+    let left_dyn = load_dynamic(&args.left)?;
+    let right_dyn = load_dynamic(&args.right)?;
+    let size = rig.image_size();
+    for (path, img) in [(&args.left, &left_dyn), (&args.right, &right_dyn)] {
+        if (img.width(), img.height()) != (size.width_px, size.height_px) {
+            anyhow::bail!(
+                "{}: image is {}x{}, but the calibration is for {size} images",
+                path.display(),
+                img.width(),
+                img.height()
+            );
+        }
+    }
+    let (left_rgb, right_rgb) = (left_dyn.to_rgb8(), right_dyn.to_rgb8());
+    let (left, right) = (
+        GrayImage::from_dynamic(&left_dyn),
+        GrayImage::from_dynamic(&right_dyn),
+    );
+
+    let mut detect = super::detect::DetectFileConfig::read(&file.detect_config)?;
+    if !file.mirror_pass {
+        detect.detector.flip_test = false;
+    }
+    let model = detect
+        .model
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", file.detect_config.display()))?;
+    let mut loaded = super::detect::load_with(detect, &model, args.threads)?;
+    let t0 = Instant::now();
+    let found_left = loaded.detect(&left_rgb)?;
+    let found_right = loaded.detect(&right_rgb)?;
+    let detection_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let pairing = pair_stereo_detections(&rig, &found_left, &found_right, &loaded.config.pairing);
+    let images = StereoImages {
+        left: &left,
+        right: &right,
+        left_rgb: Some(&left_rgb),
+        right_rgb: Some(&right_rgb),
+    };
+    let localisation = locate_objects(
+        &images,
+        &rig,
+        &pairing.pairs,
+        &pairing.unpaired,
+        &prior,
+        &file.locate,
+    )?;
+    let out = Output {
+        left: args.left.display().to_string(),
+        right: args.right.display().to_string(),
+        detection_ms,
+        localisation: &localisation,
+    };
+    super::write_file(&args.json, &serde_json::to_string_pretty(&out)?)?;
+    let t = &localisation.times;
+    println!(
+        "detection {detection_ms:.1} ms, features {:.1} ms, triangulation {:.1} ms, support {:.1} ms, fits {:.1} ms",
+        t.features_ms, t.triangulation_ms, t.support_ms, t.fit_ms
+    );
+    for o in &localisation.objects {
+        match (o.status, o.grasp_point_in_left_m) {
+            (Status::Located, Some(g)) => println!(
+                "  {} as {}: grasp [{:.4}, {:.4}, {:.4}] m, {} of {} points",
+                o.class,
+                o.shape.unwrap_or("?"),
+                g[0],
+                g[1],
+                g[2],
+                o.inliers,
+                o.points
+            ),
+            _ => println!(
+                "  {}: failed: {}",
+                o.class,
+                o.reason.as_deref().unwrap_or("")
+            ),
+        }
+    }
+    println!("wrote {}", args.json.display());
+    if let Some(path) = &args.overlay {
+        let canvas = overlay(&left_rgb, &rig, &localisation);
+        super::create_parent(path)?;
+        canvas
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// The left image with each object's box (green located, red failed), its matches (yellow), the
+/// fitted outline reprojected (cyan) and the grasp point (white cross).
+pub fn overlay(
+    left: &RgbImage,
+    rig: &stereograsp::geometry::StereoRig,
+    localisation: &Localisation,
+) -> RgbImage {
+    let mut canvas = left.clone();
+    for o in &localisation.objects {
+        let colour = if o.status == Status::Located {
+            Rgb([60, 220, 60])
+        } else {
+            Rgb([255, 50, 50])
+        };
+        let b = o.box_left_px;
+        if b.iter().all(|v| v.is_finite()) {
+            let x = (b[0] + 0.5).round() as i32;
+            let y = (b[1] + 0.5).round() as i32;
+            let w = ((b[2] - b[0]).round() as u32).max(1);
+            let h = ((b[3] - b[1]).round() as u32).max(1);
+            draw_hollow_rect_mut(&mut canvas, Rect::at(x, y).of_size(w, h), colour);
+        }
+        for (l, _) in &o.matches_px {
+            draw_hollow_circle_mut(
+                &mut canvas,
+                (l[0].round() as i32, l[1].round() as i32),
+                2,
+                Rgb([255, 220, 0]),
+            );
+        }
+        let projected: Vec<Point2<f64>> = o
+            .outline_in_left
+            .iter()
+            .filter_map(|p| rig.left.project(p))
+            .collect();
+        for w in projected.windows(2) {
+            draw_line_segment_mut(
+                &mut canvas,
+                (w[0].x as f32, w[0].y as f32),
+                (w[1].x as f32, w[1].y as f32),
+                Rgb([0, 230, 230]),
+            );
+        }
+        if let Some(g) = o.grasp_point_in_left_m {
+            if let Some(uv) = rig.left.project(&nalgebra::Point3::from(g)) {
+                for d in -1..=1 {
+                    draw_cross_mut(
+                        &mut canvas,
+                        Rgb([255, 255, 255]),
+                        uv.x.round() as i32 + d,
+                        uv.y.round() as i32,
+                    );
+                }
+            }
+        }
+    }
+    canvas
+}

@@ -1,0 +1,548 @@
+//! The location accuracy experiment: rendered scenes through the whole chain (detection, box
+//! pairing, localisation) against the renderer's ground truth, with ablations run on the same
+//! scenes and the same detections.
+//!
+//! Which truth counts: every cylinder, cone and cube with a box in both views. A truth object
+//! is "located" when a located output's left box overlaps its truth box by IoU >= `match_iou`
+//! and the output's grasp point lies within `wrong_distance_m` of the truth grasp point; an
+//! output whose box matches no graspable truth object (a distractor, the table) or whose grasp
+//! point is farther than `wrong_distance_m` from its object's is "wrong" (the arm would go to
+//! the wrong place). Every other truth object is "missed", with the reason the chain gave
+//! (not detected, box unpaired, or the localisation's failure).
+//!
+//! Errors: the 3-D distance between the grasp points, and its component in the truth support
+//! plane ("planar"). The normalised error `e^T C^-1 e` checks the covariance: for an honest
+//! covariance its mean is 3.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use serde::Serialize;
+
+use crate::geometry::rectify::RectifyError;
+use crate::io::truth::{ObjectClass, TruthObject};
+use crate::perception::detect::pairing::{pair_stereo_detections, PairingConfig, StereoPair};
+use crate::perception::detect::{iou, DetectError, Detection, Detector};
+use crate::perception::features::pipeline::MatcherKind;
+use crate::perception::image::GrayImage;
+use crate::perception::locate::{
+    locate_objects, FitMethod, LocateConfig, LocatedObject, RigModel, Status, StereoImages,
+    SupportPrior,
+};
+use crate::sim::{Renderer, SimError};
+
+/// Where the boxes come from.
+pub enum BoxSource<'a> {
+    /// The detector (both images), then [`pair_stereo_detections`].
+    Detector(&'a mut dyn Detector, PairingConfig),
+    /// The truth boxes of the graspable objects, paired by identity: isolates localisation.
+    Truth,
+}
+
+/// One configuration of the chain run on every scene.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Variant {
+    pub name: String,
+    #[serde(skip)]
+    pub config: LocateConfig,
+}
+
+/// The shipped chain and the ablations, each differing from it in one thing.
+pub fn standard_variants(shipped: &LocateConfig) -> Vec<Variant> {
+    let with = |name: &str, f: &dyn Fn(&mut LocateConfig)| {
+        let mut config = shipped.clone();
+        f(&mut config);
+        Variant {
+            name: name.to_string(),
+            config,
+        }
+    };
+    vec![
+        with("shipped", &|_| {}),
+        with("brute_force_matching", &|c| {
+            c.matcher = Some(MatcherKind::BruteForce)
+        }),
+        with("parallel_rig_model", &|c| c.rig_model = RigModel::Parallel),
+        with("plain_least_squares", &|c| {
+            c.fit_method = FitMethod::LeastSquares
+        }),
+        with("circle_model_on_cones", &|c| c.cone_model = false),
+    ]
+}
+
+/// Settings of [`evaluate`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LocateEvalConfig {
+    pub scenes: u32,
+    /// Scene `i` is rendered with seed `seed + i`.
+    pub seed: u64,
+    pub match_iou: f64,
+    pub wrong_distance_m: f64,
+    /// Distance bins (grasp-point depth along the left optical axis), metres.
+    pub distance_bins_m: Vec<f64>,
+}
+
+impl Default for LocateEvalConfig {
+    fn default() -> Self {
+        Self {
+            scenes: 300,
+            seed: 8_000_000,
+            match_iou: 0.5,
+            wrong_distance_m: 0.02,
+            distance_bins_m: vec![0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9],
+        }
+    }
+}
+
+/// Why the experiment stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum LocateEvalError {
+    #[error(transparent)]
+    Render(#[from] SimError),
+    #[error(transparent)]
+    Detect(#[from] DetectError),
+    #[error("the rig cannot be rectified: {0}")]
+    Rectify(#[from] RectifyError),
+}
+
+/// Distribution of errors, millimetres.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ErrorStats {
+    pub count: usize,
+    pub median_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+    pub mean_mm: f64,
+}
+
+impl ErrorStats {
+    pub fn of(values_mm: &[f64]) -> Self {
+        let mut v: Vec<f64> = values_mm
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .collect();
+        if v.is_empty() {
+            return Self::default();
+        }
+        v.sort_by(|a, b| a.total_cmp(b));
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        Self {
+            count: v.len(),
+            median_mm: q(0.5),
+            p95_mm: q(0.95),
+            max_mm: v[v.len() - 1],
+            mean_mm: v.iter().sum::<f64>() / v.len() as f64,
+        }
+    }
+}
+
+/// One truth object's outcome in one variant.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObjectOutcome {
+    pub scene_seed: u64,
+    pub class: String,
+    pub depth_m: f64,
+    /// `located`, `missed` or `wrong`.
+    pub outcome: &'static str,
+    pub shape: Option<&'static str>,
+    pub error_mm: Option<f64>,
+    pub planar_error_mm: Option<f64>,
+    /// Signed error along the up direction (located minus truth), millimetres.
+    pub height_error_mm: Option<f64>,
+    pub nees: Option<f64>,
+    pub reason: Option<String>,
+}
+
+/// Figures of one variant.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct VariantReport {
+    pub name: String,
+    pub objects: usize,
+    pub located: usize,
+    pub missed: usize,
+    /// Outputs that would send the arm to the wrong place.
+    pub wrong: usize,
+    pub located_share: f64,
+    pub error_3d: ErrorStats,
+    pub error_planar: ErrorStats,
+    pub error_3d_by_class: BTreeMap<String, ErrorStats>,
+    /// Keyed by the lower edge of the distance bin, metres.
+    pub error_3d_by_distance: BTreeMap<String, ErrorStats>,
+    /// Mean of `e^T C^-1 e` over located objects (3 for an honest covariance) and its median.
+    pub nees_mean: f64,
+    pub nees_median: f64,
+    /// Missed objects by reason kind.
+    pub missed_by_reason: BTreeMap<String, usize>,
+    /// Mean time per stereo pair, milliseconds.
+    pub features_ms: f64,
+    pub surf_ms: f64,
+    pub matching_ms: f64,
+    pub refinement_ms: f64,
+    pub triangulation_ms: f64,
+    pub support_ms: f64,
+    pub fit_ms: f64,
+    pub localisation_ms: f64,
+    #[serde(skip)]
+    pub outcomes: Vec<ObjectOutcome>,
+}
+
+/// Everything [`evaluate`] measured.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LocateReport {
+    pub config: Option<LocateEvalConfig>,
+    pub boxes: String,
+    pub scenes: u32,
+    /// Mean detection time per stereo pair (both images), milliseconds; 0 with truth boxes.
+    pub detection_ms: f64,
+    pub pairing_ms: f64,
+    pub variants: Vec<VariantReport>,
+    /// Per-object outcomes of the first variant.
+    pub objects: Vec<ObjectOutcome>,
+}
+
+fn graspable(o: &TruthObject) -> bool {
+    matches!(
+        o.class,
+        ObjectClass::Cylinder | ObjectClass::Cone | ObjectClass::Cube
+    ) && o.box_left_px.is_some()
+        && o.box_right_px.is_some()
+}
+
+fn reason_kind(o: &LocatedObject) -> String {
+    o.failure
+        .as_ref()
+        .and_then(|f| serde_json::to_value(f).ok())
+        .and_then(|v| v.get("kind").and_then(|k| k.as_str().map(str::to_string)))
+        .unwrap_or_else(|| "unknown".to_string())
+}
+
+/// The truth boxes of graspable objects as stereo pairs (class, both boxes, the grasp point's
+/// depth as the pair's range): the chain without the detector.
+pub fn truth_pairs(truth: &[&TruthObject]) -> Vec<StereoPair> {
+    truth
+        .iter()
+        .enumerate()
+        .filter_map(|(k, o)| {
+            Some(StereoPair {
+                class_name: o.class.name().to_string(),
+                class_id: k,
+                left_index: k,
+                right_index: k,
+                box_left_px: o.box_left_px?,
+                box_right_px: o.box_right_px?,
+                confidence_left: 1.0,
+                confidence_right: 1.0,
+                epipolar_px: 0.0,
+                centre_depth_m: o.grasp_point_in_left_m[2],
+            })
+        })
+        .collect()
+}
+
+/// The graspable truth objects of a scene: cylinders, cones and cubes seen in both views.
+pub fn graspable_objects(truth: &crate::io::truth::Truth) -> Vec<&TruthObject> {
+    truth.objects.iter().filter(|o| graspable(o)).collect()
+}
+
+/// Runs every variant on `config.scenes` rendered scenes.
+pub fn evaluate(
+    renderer: &Renderer,
+    boxes: &mut BoxSource,
+    variants: &[Variant],
+    config: &LocateEvalConfig,
+    mut progress: impl FnMut(u32, u32),
+) -> Result<LocateReport, LocateEvalError> {
+    let mut reports: Vec<VariantReport> = variants
+        .iter()
+        .map(|v| VariantReport {
+            name: v.name.clone(),
+            ..VariantReport::default()
+        })
+        .collect();
+    let mut nees: Vec<Vec<f64>> = vec![Vec::new(); variants.len()];
+    let mut detection_s = 0.0;
+    let mut pairing_s = 0.0;
+    for i in 0..config.scenes {
+        let seed = config.seed.wrapping_add(i as u64);
+        let scene = renderer.render(seed)?;
+        let left =
+            GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
+        let right =
+            GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
+        let truth: Vec<&TruthObject> = scene
+            .truth
+            .objects
+            .iter()
+            .filter(|o| graspable(o))
+            .collect();
+        let (pairs, unpaired) = match boxes {
+            BoxSource::Truth => (truth_pairs(&truth), Vec::new()),
+            BoxSource::Detector(detector, pairing) => {
+                let t0 = Instant::now();
+                let dl: Vec<Detection> = detector.detect(&scene.left.image)?;
+                let dr: Vec<Detection> = detector.detect(&scene.right.image)?;
+                detection_s += t0.elapsed().as_secs_f64();
+                let t1 = Instant::now();
+                let p = pair_stereo_detections(&scene.rig, &dl, &dr, pairing);
+                pairing_s += t1.elapsed().as_secs_f64();
+                (p.pairs, p.unpaired)
+            }
+        };
+        let images = StereoImages {
+            left: &left,
+            right: &right,
+            left_rgb: Some(&scene.left.image),
+            right_rgb: Some(&scene.right.image),
+        };
+        let up = {
+            let n = Vector3::from(scene.truth.table_plane_in_left.normal);
+            // Oriented to the camera (the origin): the plane's offset is negative along it.
+            if scene.truth.table_plane_in_left.offset_m <= 0.0 {
+                n
+            } else {
+                -n
+            }
+        };
+        for (v, variant) in variants.iter().enumerate() {
+            let t = Instant::now();
+            let loc = locate_objects(
+                &images,
+                &scene.rig,
+                &pairs,
+                &unpaired,
+                &SupportPrior::None,
+                &variant.config,
+            )?;
+            let total_ms = t.elapsed().as_secs_f64() * 1e3;
+            let report = &mut reports[v];
+            report.features_ms += loc.times.features_ms;
+            report.surf_ms += loc.times.surf_ms;
+            report.matching_ms += loc.times.matching_ms;
+            report.refinement_ms += loc.times.refinement_ms;
+            report.triangulation_ms += loc.times.triangulation_ms;
+            report.support_ms += loc.times.support_ms;
+            report.fit_ms += loc.times.fit_ms;
+            report.localisation_ms += total_ms;
+            // Each output to its truth object by box IoU (largest first, each used once).
+            let mut claimed = vec![false; truth.len()];
+            let mut truth_of: Vec<Option<usize>> = vec![None; loc.objects.len()];
+            let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+            for (k, o) in loc.objects.iter().enumerate() {
+                for (j, t) in truth.iter().enumerate() {
+                    if let Some(tb) = t.box_left_px {
+                        let u = iou(&o.box_left_px, &tb);
+                        if u >= config.match_iou {
+                            candidates.push((u, k, j));
+                        }
+                    }
+                }
+            }
+            candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for (_, k, j) in candidates {
+                if truth_of[k].is_none() && !claimed[j] {
+                    truth_of[k] = Some(j);
+                    claimed[j] = true;
+                }
+            }
+            let mut outcome_of: Vec<Option<ObjectOutcome>> = vec![None; truth.len()];
+            for (k, o) in loc.objects.iter().enumerate() {
+                let located = o.status == Status::Located;
+                match (truth_of[k], located, o.grasp_point_in_left_m) {
+                    (None, true, _) => {
+                        report.wrong += 1;
+                    }
+                    (None, false, _) => {}
+                    (Some(j), true, Some(g)) => {
+                        let t = truth[j];
+                        let tg = Point3::from(t.grasp_point_in_left_m);
+                        let e = Point3::from(g) - tg;
+                        let planar = e - up * up.dot(&e);
+                        let q = o.covariance_m2.and_then(|c| {
+                            let c = Matrix3::from_fn(|a, b| c[a][b]);
+                            c.try_inverse().map(|ci| (e.transpose() * ci * e)[(0, 0)])
+                        });
+                        let wrong = e.norm() > config.wrong_distance_m;
+                        if wrong {
+                            report.wrong += 1;
+                        } else if let Some(q) = q {
+                            nees[v].push(q);
+                        }
+                        outcome_of[j] = Some(ObjectOutcome {
+                            scene_seed: seed,
+                            class: t.class.name().to_string(),
+                            depth_m: tg.z,
+                            outcome: if wrong { "wrong" } else { "located" },
+                            shape: o.shape,
+                            error_mm: Some(e.norm() * 1e3),
+                            planar_error_mm: Some(planar.norm() * 1e3),
+                            height_error_mm: Some(up.dot(&e) * 1e3),
+                            nees: q,
+                            reason: None,
+                        });
+                    }
+                    (Some(j), _, _) => {
+                        let t = truth[j];
+                        outcome_of[j] = Some(ObjectOutcome {
+                            scene_seed: seed,
+                            class: t.class.name().to_string(),
+                            depth_m: t.grasp_point_in_left_m[2],
+                            outcome: "missed",
+                            shape: None,
+                            error_mm: None,
+                            planar_error_mm: None,
+                            height_error_mm: None,
+                            nees: None,
+                            reason: Some(reason_kind(o)),
+                        });
+                    }
+                }
+            }
+            for (j, t) in truth.iter().enumerate() {
+                let outcome = outcome_of[j].take().unwrap_or_else(|| ObjectOutcome {
+                    scene_seed: seed,
+                    class: t.class.name().to_string(),
+                    depth_m: t.grasp_point_in_left_m[2],
+                    outcome: "missed",
+                    shape: None,
+                    error_mm: None,
+                    planar_error_mm: None,
+                    height_error_mm: None,
+                    nees: None,
+                    reason: Some("not_detected".to_string()),
+                });
+                report.objects += 1;
+                match outcome.outcome {
+                    "located" => report.located += 1,
+                    "missed" => {
+                        report.missed += 1;
+                        *report
+                            .missed_by_reason
+                            .entry(outcome.reason.clone().unwrap_or_default())
+                            .or_insert(0) += 1;
+                    }
+                    _ => {}
+                }
+                report.outcomes.push(outcome);
+            }
+        }
+        progress(i + 1, config.scenes);
+    }
+    let n = config.scenes.max(1) as f64;
+    for (report, q) in reports.iter_mut().zip(&nees) {
+        let located: Vec<&ObjectOutcome> = report
+            .outcomes
+            .iter()
+            .filter(|o| o.outcome == "located")
+            .collect();
+        let e3: Vec<f64> = located.iter().filter_map(|o| o.error_mm).collect();
+        let ep: Vec<f64> = located.iter().filter_map(|o| o.planar_error_mm).collect();
+        report.error_3d = ErrorStats::of(&e3);
+        report.error_planar = ErrorStats::of(&ep);
+        for class in ["cylinder", "cone", "cube"] {
+            let v: Vec<f64> = located
+                .iter()
+                .filter(|o| o.class == class)
+                .filter_map(|o| o.error_mm)
+                .collect();
+            report
+                .error_3d_by_class
+                .insert(class.to_string(), ErrorStats::of(&v));
+        }
+        for w in config.distance_bins_m.windows(2) {
+            let v: Vec<f64> = located
+                .iter()
+                .filter(|o| o.depth_m >= w[0] && o.depth_m < w[1])
+                .filter_map(|o| o.error_mm)
+                .collect();
+            report
+                .error_3d_by_distance
+                .insert(format!("{:.1}-{:.1} m", w[0], w[1]), ErrorStats::of(&v));
+        }
+        report.located_share = report.located as f64 / report.objects.max(1) as f64;
+        let mut q = q.clone();
+        q.sort_by(|a, b| a.total_cmp(b));
+        report.nees_mean = q.iter().sum::<f64>() / q.len().max(1) as f64;
+        report.nees_median = q.get(q.len() / 2).copied().unwrap_or(f64::NAN);
+        report.features_ms /= n;
+        report.surf_ms /= n;
+        report.matching_ms /= n;
+        report.refinement_ms /= n;
+        report.triangulation_ms /= n;
+        report.support_ms /= n;
+        report.fit_ms /= n;
+        report.localisation_ms /= n;
+    }
+    Ok(LocateReport {
+        config: Some(config.clone()),
+        boxes: match boxes {
+            BoxSource::Truth => "truth".to_string(),
+            BoxSource::Detector(..) => "detector".to_string(),
+        },
+        scenes: config.scenes,
+        detection_ms: detection_s * 1e3 / n,
+        pairing_ms: pairing_s * 1e3 / n,
+        objects: reports
+            .first()
+            .map(|r| r.outcomes.clone())
+            .unwrap_or_default(),
+        variants: reports,
+    })
+}
+
+/// The report as a short Markdown table.
+pub fn markdown(report: &LocateReport) -> String {
+    let mut s = format!(
+        "Location accuracy: {} scenes, boxes from the {}; detection {:.1} ms and pairing {:.2} ms per pair.\n\n",
+        report.scenes, report.boxes, report.detection_ms, report.pairing_ms
+    );
+    s.push_str("| variant | objects | located | missed | wrong | 3-D median / p95 mm | planar median / p95 mm | cylinder / cone / cube median mm | NEES mean | localisation ms |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    for v in &report.variants {
+        let by = |c: &str| v.error_3d_by_class.get(c).map_or(f64::NAN, |e| e.median_mm);
+        s.push_str(&format!(
+            "| {} | {} | {} ({:.1} %) | {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} / {:.2} | {:.2} | {:.1} |\n",
+            v.name,
+            v.objects,
+            v.located,
+            100.0 * v.located_share,
+            v.missed,
+            v.wrong,
+            v.error_3d.median_mm,
+            v.error_3d.p95_mm,
+            v.error_planar.median_mm,
+            v.error_planar.p95_mm,
+            by("cylinder"),
+            by("cone"),
+            by("cube"),
+            v.nees_mean,
+            v.localisation_ms,
+        ));
+    }
+    if let Some(first) = report.variants.first() {
+        s.push_str(&format!("\n{} by distance (3-D error):\n\n| distance | located | median mm | p95 mm |\n|---|---|---|---|\n", first.name));
+        for (bin, e) in &first.error_3d_by_distance {
+            s.push_str(&format!(
+                "| {bin} | {} | {:.2} | {:.2} |\n",
+                e.count, e.median_mm, e.p95_mm
+            ));
+        }
+        s.push_str(&format!("\n{} misses by reason: ", first.name));
+        let list: Vec<String> = first
+            .missed_by_reason
+            .iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        s.push_str(&if list.is_empty() {
+            "none".to_string()
+        } else {
+            list.join(", ")
+        });
+        s.push_str(&format!(
+            "\n\nStage times of {} per pair: features {:.1} ms (SURF {:.1}, matching {:.1}, refinement {:.1}), triangulation {:.1} ms, support plane {:.1} ms, fits {:.1} ms.\n",
+            first.name, first.features_ms, first.surf_ms, first.matching_ms, first.refinement_ms, first.triangulation_ms, first.support_ms, first.fit_ms
+        ));
+    }
+    s
+}

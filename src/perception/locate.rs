@@ -1,0 +1,1580 @@
+//! Object localisation: from paired detection boxes to grasp points with covariances.
+//!
+//! Per stereo pair:
+//! 1. SURF features inside every box (grown by `box_margin_px`) and in a ring of `table_ring_px`
+//!    around it, epipolar matching and sub-pixel refinement ([`stereo_features`]), then
+//!    triangulation with the full rig model; points are rejected by reprojection error, parallax
+//!    and depth range.
+//! 2. The support plane: fitted (RANSAC, [`PlaneFit`]) to the ring points, or its normal from the
+//!    camera pose and only its offset fitted ([`LevelFit`]), or given. Its normal points to the
+//!    camera ("up"). Nothing assumes the camera's x-z plane is horizontal.
+//! 3. Per box, the points above the plane are moved into the support frame (z up, x the left
+//!    camera's x axis projected onto the plane) with their covariances, and the shape is fitted
+//!    through the one sample-consensus driver ([`ransac`]), each fit refined by weighted geometric
+//!    least squares:
+//!    - round objects (detector class cylinder or cone): an upright cone ([`ConeFit`]) on all
+//!      points; when its slope is not significantly negative the object is a cylinder: its top
+//!      face's height ([`LevelFit`]) and a circle ([`CircleFit`]) through the side points and the
+//!      hull of the top-face points, projected onto the plane. The shape is chosen by the
+//!      geometry, not by the detector's class (cones and cylinders are confused by the detector);
+//!      both are reported.
+//!    - cubes: the top face's height, an HSV segmentation of the box in both images
+//!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
+//!      triangulated, classified as top or bottom corners and moved onto their plane (the left
+//!      ray intersected with it), together with the side-face feature points projected onto the
+//!      support plane; two orthogonal lines ([`LinePairFit`]); the centre is where the two faces'
+//!      mid-perpendiculars cross, the yaw that of the faces.
+//! 4. The grasp point is on the axis at `grasp_height_fraction` of the height. Its covariance is
+//!    propagated from the pixel noise through triangulation (each point's covariance) and the
+//!    fit (the weighted least squares normal matrix), scaled by the fit's a-posteriori variance
+//!    factor `chi2 / dof` when that exceeds 1.
+//! 5. An object that cannot be located gets a [`FailureReason`]; there is no fallback to the
+//!    depth at the box centre.
+
+use std::time::Instant;
+
+use image::RgbImage;
+use nalgebra::{
+    Isometry3, Matrix2, Matrix3, Point2, Point3, Rotation3, Translation3, Unit, UnitQuaternion,
+    Vector3,
+};
+use serde::{Deserialize, Serialize};
+
+use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
+use super::features::pipeline::{stereo_features, MatcherKind, StereoFeatureConfig};
+use super::features::PixelRect;
+use super::image::GrayImage;
+use super::rim::{sweep_rim, RimConfig};
+use super::segment::{segment_in_box, HsvSegmentConfig};
+use crate::geometry::epipolar::sampson_distance_px;
+use crate::geometry::fit::{
+    CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
+    PlanePoint, SupportPoint,
+};
+use crate::geometry::ransac::{least_squares, ransac, Consensus, Estimator, RansacConfig};
+use crate::geometry::rectify::RectifyError;
+use crate::geometry::triangulate::triangulate_parallel_closed_form;
+use crate::geometry::{triangulate_in_left, Method, StereoRig, TriangulationConfig};
+
+/// How points are triangulated (the experiment's rig-model ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RigModel {
+    /// The full calibrated rig: distortion, both intrinsics, the whole `right_from_left`.
+    Full,
+    /// The ideal parallel closed form `z = f b / d` on raw pixels (the seeds' assumption).
+    Parallel,
+}
+
+/// How shapes are fitted (the experiment's estimator ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitMethod {
+    Ransac,
+    /// One least-squares fit on all points, nothing rejected.
+    LeastSquares,
+}
+
+/// Settings of [`locate_objects`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocateConfig {
+    /// Features are detected in each box grown by this, pixels.
+    pub box_margin_px: f64,
+    /// Table points for the support plane come from this ring around each box, pixels.
+    pub table_ring_px: f64,
+    /// A box touching the image border within this is "cut by the border", pixels.
+    pub border_margin_px: f64,
+    /// Fewer left keypoints than this in a box: textureless.
+    pub min_keypoints: usize,
+    /// At most this many left keypoints (the strongest) in each box and in each of the four
+    /// strips of its table ring: bounds the refinement time of large, textured objects.
+    pub max_keypoints_per_region: usize,
+    /// Fewer triangulated object points than this: too few matches.
+    pub min_points: usize,
+    /// A fit with fewer inliers is rejected.
+    pub min_inliers: usize,
+    pub max_reprojection_px: f64,
+    pub min_parallax_deg: f64,
+    /// Points and objects outside this depth range (left optical axis) are refused, metres.
+    pub depth_range_m: [f64; 2],
+    /// Standard deviation of each refined pixel coordinate, pixels: the noise model of the
+    /// point covariances.
+    pub pixel_sigma_px: f64,
+    /// Points lower than this above the support plane belong to the table, metres.
+    pub min_object_height_m: f64,
+    /// RANSAC inlier threshold in standard deviations of the points' residuals.
+    pub inlier_sigmas: f64,
+    /// The inlier threshold is at least this, metres.
+    pub min_inlier_threshold_m: f64,
+    /// A round object is a cone when its fitted slope (radius change per height) is below
+    /// `-min_cone_slope` and more than `cone_slope_sigmas` standard deviations from 0.
+    pub min_cone_slope: f64,
+    pub cone_slope_sigmas: f64,
+    /// The grasp point is on the axis at this fraction of the object's height.
+    pub grasp_height_fraction: f64,
+    /// Hull corners of a cube pair left-right when their Sampson distance is below this, pixels.
+    pub max_corner_epipolar_px: f64,
+    /// The two faces of a cube may differ in length by this share of the longer one.
+    pub max_face_mismatch: f64,
+    pub ransac: RansacConfig,
+    pub segment: HsvSegmentConfig,
+    /// The plane sweep that finds a cylinder's top rim ([`sweep_rim`]).
+    pub rim: RimConfig,
+    /// Fewer rim points than this: the circle comes from the side and top-face points alone.
+    pub min_rim_points: usize,
+    /// Standard deviation of a rim point across the rim, pixels.
+    pub rim_sigma_px: f64,
+    /// Model error of each shape's grasp point, metres: an isotropic standard deviation added
+    /// to the propagated covariance for what the noise model does not hold (texture-dependent
+    /// biases of matches and rim points, the cone's extrapolated apex). Calibrated on the
+    /// validation scenes (tabletop_visible, seeds 9 000 000-9 000 059, truth boxes) so that the
+    /// median of `e^T C^-1 e` is that of a chi-square with 3 degrees of freedom (2.37).
+    pub model_sigma_m: ModelSigma,
+    pub rig_model: RigModel,
+    pub fit_method: FitMethod,
+    /// Fit cones with the cone model; `false` fits every round object as a cylinder (circle),
+    /// the biased baseline the experiment shows.
+    pub cone_model: bool,
+    /// Epipolar (default) or brute-force matching.
+    #[serde(skip)]
+    pub matcher: Option<MatcherKind>,
+}
+
+impl Default for LocateConfig {
+    fn default() -> Self {
+        Self {
+            box_margin_px: 3.0,
+            table_ring_px: 20.0,
+            border_margin_px: 1.0,
+            min_keypoints: 6,
+            max_keypoints_per_region: 300,
+            min_points: 8,
+            min_inliers: 6,
+            max_reprojection_px: 1.0,
+            min_parallax_deg: 0.5,
+            depth_range_m: [0.1, 2.0],
+            pixel_sigma_px: 0.1,
+            min_object_height_m: 0.004,
+            inlier_sigmas: 3.0,
+            min_inlier_threshold_m: 5e-4,
+            min_cone_slope: 0.15,
+            cone_slope_sigmas: 5.0,
+            grasp_height_fraction: 0.5,
+            max_corner_epipolar_px: 3.0,
+            max_face_mismatch: 0.25,
+            ransac: RansacConfig {
+                inlier_threshold: 1e-3,
+                confidence: 0.999,
+                max_iterations: 1000,
+                min_iterations: 30,
+                refine_rounds: 5,
+                seed: 0,
+            },
+            segment: HsvSegmentConfig::default(),
+            rim: RimConfig::default(),
+            min_rim_points: 12,
+            rim_sigma_px: 0.5,
+            model_sigma_m: ModelSigma::default(),
+            rig_model: RigModel::Full,
+            fit_method: FitMethod::Ransac,
+            cone_model: true,
+            matcher: None,
+        }
+    }
+}
+
+/// Per-shape model error, metres (see [`LocateConfig::model_sigma_m`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSigma {
+    pub cylinder: f64,
+    pub cone: f64,
+    pub cube: f64,
+}
+
+impl Default for ModelSigma {
+    fn default() -> Self {
+        Self {
+            cylinder: 6.1e-4,
+            cone: 2.7e-4,
+            cube: 1.3e-4,
+        }
+    }
+}
+
+impl ModelSigma {
+    fn of(&self, shape: &str) -> f64 {
+        match shape {
+            "cylinder" => self.cylinder,
+            "cone" => self.cone,
+            "cube" => self.cube,
+            _ => 0.0,
+        }
+    }
+}
+
+/// The two images of a pair. Colour images are needed for cubes (HSV segmentation).
+#[derive(Debug, Clone, Copy)]
+pub struct StereoImages<'a> {
+    pub left: &'a GrayImage,
+    pub right: &'a GrayImage,
+    pub left_rgb: Option<&'a RgbImage>,
+    pub right_rgb: Option<&'a RgbImage>,
+}
+
+/// What is known of the support plane before the images are looked at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SupportPrior {
+    /// Nothing: fitted to the table points around the boxes.
+    None,
+    /// The up direction in the left frame (from the camera pose); the offset is fitted.
+    Up(Unit<Vector3<f64>>),
+    /// The whole plane, in the left frame.
+    Plane(Plane3),
+}
+
+/// The support plane used, in the left camera frame.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SupportPlane {
+    /// Unit normal pointing up (to the camera's side).
+    pub normal_in_left: [f64; 3],
+    /// `normal . p = offset_m` on the plane.
+    pub offset_m: f64,
+    /// `fitted`, `camera_pose` or `given`.
+    pub source: &'static str,
+    pub points: usize,
+    pub inliers: usize,
+    pub rms_m: f64,
+    #[serde(skip)]
+    pub left_from_support: Isometry3<f64>,
+}
+
+/// Why an object was not located.
+#[derive(Debug, Clone, PartialEq, Serialize, thiserror::Error)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum FailureReason {
+    #[error("box unpaired: {detail}")]
+    BoxUnpaired { detail: String },
+    #[error("the object is cut by the image border ({side} box {box_px:?})")]
+    CutByBorder {
+        side: &'static str,
+        box_px: [f64; 4],
+    },
+    #[error("out of range: box centres triangulate to {depth_m:.3} m, outside {range_m:?} m")]
+    OutOfRange { depth_m: f64, range_m: [f64; 2] },
+    #[error("textureless: {keypoints} keypoints in the box, at least {needed} needed")]
+    Textureless { keypoints: usize, needed: usize },
+    #[error("too few matches: {points} points above the support plane, at least {needed} needed")]
+    TooFewMatches { points: usize, needed: usize },
+    #[error("no support plane: {detail}")]
+    NoSupportPlane { detail: String },
+    #[error("fit rejected ({model}): {detail}")]
+    FitRejected { model: &'static str, detail: String },
+    #[error("degenerate ({model}): {detail}")]
+    Degenerate { model: &'static str, detail: String },
+    #[error("not a graspable class: {class}")]
+    UnsupportedClass { class: String },
+}
+
+/// `located` or `failed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    Located,
+    Failed,
+}
+
+/// One object's result (the `objects` entries of `stereograsp locate --json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LocatedObject {
+    /// The detector's class.
+    pub class: String,
+    /// The fitted shape (`cylinder`, `cone`, `cube`), chosen by the geometry.
+    pub shape: Option<&'static str>,
+    pub box_left_px: [f64; 4],
+    pub box_right_px: Option<[f64; 4]>,
+    pub status: Status,
+    /// Why it failed, as text; `None` when located.
+    pub reason: Option<String>,
+    pub failure: Option<FailureReason>,
+    pub grasp_point_in_left_m: Option<[f64; 3]>,
+    /// Covariance of the grasp point, left frame, m^2 (rows).
+    pub covariance_m2: Option<[[f64; 3]; 3]>,
+    /// The object's axis (up), left frame.
+    pub axis_in_left: Option<[f64; 3]>,
+    /// Yaw of a cube's faces about the axis, from the support frame's x axis (the left camera's
+    /// x projected onto the plane), in [-pi/4, pi/4). `None` for round objects: they have none.
+    pub yaw_rad: Option<f64>,
+    pub radius_m: Option<f64>,
+    /// `[x, y, height]` extents: diameter for round objects, the two face lengths for cubes.
+    pub size_m: Option<[f64; 3]>,
+    pub height_m: Option<f64>,
+    /// Object points triangulated in the box (above the plane) and the fit's inliers.
+    pub points: usize,
+    pub inliers: usize,
+    /// RMS geometric residual of the inliers, metres.
+    pub rms_m: Option<f64>,
+    /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
+    /// the left frame (the circle at the top height, or the two face lines on the table).
+    #[serde(skip)]
+    pub matches_px: Vec<([f64; 2], [f64; 2])>,
+    #[serde(skip)]
+    pub outline_in_left: Vec<Point3<f64>>,
+}
+
+/// Time spent per stage, milliseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    /// SURF detection, descriptor matching and sub-pixel refinement together, and each alone.
+    pub features_ms: f64,
+    pub surf_ms: f64,
+    pub matching_ms: f64,
+    pub refinement_ms: f64,
+    pub triangulation_ms: f64,
+    pub support_ms: f64,
+    pub fit_ms: f64,
+}
+
+/// Everything [`locate_objects`] found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Localisation {
+    pub support: Option<SupportPlane>,
+    pub objects: Vec<LocatedObject>,
+    pub times: StageTimes,
+}
+
+/// A triangulated correspondence.
+#[derive(Debug, Clone, Copy)]
+struct ScenePoint {
+    left_px: [f64; 2],
+    right_px: [f64; 2],
+    p_in_left: Point3<f64>,
+    cov_m2: Matrix3<f64>,
+}
+
+fn inside(b: &[f64; 4], grow: f64, p: &[f64; 2]) -> bool {
+    p[0] >= b[0] - grow && p[0] <= b[2] + grow && p[1] >= b[1] - grow && p[1] <= b[3] + grow
+}
+
+fn rect_of(b: &[f64; 4], grow: f64) -> PixelRect {
+    let x0 = (b[0] - grow).floor() as i64;
+    let y0 = (b[1] - grow).floor() as i64;
+    PixelRect::new(
+        x0,
+        y0,
+        (b[2] + grow).ceil() as i64 - x0,
+        (b[3] + grow).ceil() as i64 - y0,
+    )
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// The support frame of a plane (normal up): z the normal, x the left camera's x axis projected
+/// onto the plane, origin the projection of the left camera centre.
+fn support_frame(plane: &Plane3) -> Isometry3<f64> {
+    let z = plane.normal.into_inner();
+    let x = (Vector3::x() - z * z.x)
+        .try_normalize(1e-9)
+        .unwrap_or_else(|| (Vector3::y() - z * z.y).normalize());
+    let y = z.cross(&x);
+    let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Isometry3::from_parts(
+        Translation3::from(z * plane.offset_m),
+        UnitQuaternion::from_rotation_matrix(&rotation),
+    )
+}
+
+/// Locates the paired objects. Unpaired boxes are reported as failures ("box unpaired").
+pub fn locate_objects(
+    images: &StereoImages,
+    rig: &StereoRig,
+    pairs: &[StereoPair],
+    unpaired: &[Unpaired],
+    prior: &SupportPrior,
+    config: &LocateConfig,
+) -> Result<Localisation, RectifyError> {
+    let mut times = StageTimes::default();
+    let mut objects: Vec<Option<LocatedObject>> = vec![None; pairs.len()];
+    let failed = |pair: &StereoPair, reason: FailureReason| {
+        let mut o = LocatedObject::failed(
+            pair.class_name.clone(),
+            pair.box_left_px,
+            Some(pair.box_right_px),
+            reason,
+        );
+        o.points = 0;
+        o
+    };
+    let (w, h) = (images.left.width as f64, images.left.height as f64);
+    let mut active = Vec::new();
+    for (k, pair) in pairs.iter().enumerate() {
+        let m = config.border_margin_px;
+        let cut = |b: &[f64; 4]| b[0] <= m || b[1] <= m || b[2] >= w - m || b[3] >= h - m;
+        let reason = if cut(&pair.box_left_px) {
+            Some(FailureReason::CutByBorder {
+                side: "left",
+                box_px: pair.box_left_px,
+            })
+        } else if cut(&pair.box_right_px) {
+            Some(FailureReason::CutByBorder {
+                side: "right",
+                box_px: pair.box_right_px,
+            })
+        } else if !(pair.centre_depth_m >= config.depth_range_m[0]
+            && pair.centre_depth_m <= config.depth_range_m[1])
+        {
+            Some(FailureReason::OutOfRange {
+                depth_m: pair.centre_depth_m,
+                range_m: config.depth_range_m,
+            })
+        } else {
+            None
+        };
+        match reason {
+            Some(r) => objects[k] = Some(failed(pair, r)),
+            None => active.push(k),
+        }
+    }
+
+    // 1. Features in the boxes and the rings around them, triangulated.
+    let t0 = Instant::now();
+    let ring = config.table_ring_px + config.box_margin_px;
+    // Left: each box (grown by the margin) and the four strips of the ring around it, each its
+    // own region so that the keypoint cap applies to the object and to the table separately.
+    let (lw, lh) = (images.left.width, images.left.height);
+    let mut rois_left: Vec<PixelRect> = Vec::new();
+    for &k in &active {
+        let b = pairs[k].box_left_px;
+        let m = config.box_margin_px;
+        let inner = [b[0] - m, b[1] - m, b[2] + m, b[3] + m];
+        let outer = [b[0] - ring, b[1] - ring, b[2] + ring, b[3] + ring];
+        for r in [
+            inner,
+            [outer[0], outer[1], outer[2], inner[1]],
+            [outer[0], inner[3], outer[2], outer[3]],
+            [outer[0], inner[1], inner[0], inner[3]],
+            [inner[2], inner[1], outer[2], inner[3]],
+        ] {
+            if let Some(rect) = rect_of(&r, 0.0).clip(lw, lh) {
+                rois_left.push(rect);
+            }
+        }
+    }
+    let rois_right: Vec<PixelRect> = active
+        .iter()
+        .filter_map(|&k| {
+            rect_of(&pairs[k].box_right_px, ring).clip(images.right.width, images.right.height)
+        })
+        .collect();
+    let mut points = Vec::new();
+    let mut keypoints_left = Vec::new();
+    if !rois_left.is_empty() {
+        let mut feature_config = StereoFeatureConfig {
+            min_depth_m: config.depth_range_m[0],
+            max_depth_m: config.depth_range_m[1],
+            max_left_keypoints_per_roi: Some(config.max_keypoints_per_region),
+            ..StereoFeatureConfig::default()
+        };
+        if let Some(m) = config.matcher {
+            feature_config.matcher = m;
+        }
+        let features = stereo_features(
+            images.left,
+            images.right,
+            rig,
+            &rois_left,
+            &rois_right,
+            &feature_config,
+        )?;
+        times.features_ms = t0.elapsed().as_secs_f64() * 1e3;
+        times.surf_ms = features.detect_ms;
+        times.matching_ms = features.match_ms;
+        times.refinement_ms = features.refine_ms;
+        keypoints_left = features
+            .keypoints_left
+            .iter()
+            .map(|k| [k.x_px, k.y_px])
+            .collect();
+        let t1 = Instant::now();
+        let tri = TriangulationConfig {
+            pixel_sigma_px: config.pixel_sigma_px,
+            min_parallax_deg: config.min_parallax_deg,
+            min_depth_m: config.depth_range_m[0],
+        };
+        for m in &features.matches {
+            let (l, r) = (Point2::from(m.left_px), Point2::from(m.right_px));
+            let Ok(t) = triangulate_in_left(rig, &l, &r, Method::Optimal, &tri) else {
+                continue;
+            };
+            if t.reprojection_px[0].max(t.reprojection_px[1]) > config.max_reprojection_px
+                || t.depth_m[0] > config.depth_range_m[1]
+            {
+                continue;
+            }
+            let p_in_left = match config.rig_model {
+                RigModel::Full => t.p_in_left,
+                RigModel::Parallel => {
+                    match triangulate_parallel_closed_form(
+                        rig.left.fx_px,
+                        rig.baseline_m(),
+                        &Point2::new(rig.left.cx_px, rig.left.cy_px),
+                        &l,
+                        &r,
+                    ) {
+                        Some(p) => p,
+                        None => continue,
+                    }
+                }
+            };
+            points.push(ScenePoint {
+                left_px: m.left_px,
+                right_px: m.right_px,
+                p_in_left,
+                cov_m2: t.covariance_m2,
+            });
+        }
+        times.triangulation_ms = t1.elapsed().as_secs_f64() * 1e3;
+    }
+
+    // 2. The support plane.
+    let t2 = Instant::now();
+    let in_some_box = |p: &ScenePoint| {
+        active
+            .iter()
+            .any(|&k| inside(&pairs[k].box_left_px, config.box_margin_px, &p.left_px))
+    };
+    let table: Vec<&ScenePoint> = points.iter().filter(|p| !in_some_box(p)).collect();
+    let support = if active.is_empty() {
+        None
+    } else {
+        Some(fit_support(&table, prior, config))
+    };
+    times.support_ms = t2.elapsed().as_secs_f64() * 1e3;
+
+    // 3. Per object.
+    let t3 = Instant::now();
+    let mut support_plane = None;
+    match support {
+        None => {}
+        Some(Err(detail)) => {
+            for &k in &active {
+                let pair = &pairs[k];
+                let keypoints = keypoints_left
+                    .iter()
+                    .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
+                    .count();
+                // A box without texture says so first: that is why there is no plane either.
+                let reason = if keypoints < config.min_keypoints {
+                    FailureReason::Textureless {
+                        keypoints,
+                        needed: config.min_keypoints,
+                    }
+                } else {
+                    FailureReason::NoSupportPlane {
+                        detail: detail.clone(),
+                    }
+                };
+                objects[k] = Some(failed(pair, reason));
+            }
+        }
+        Some(Ok(plane)) => {
+            for &k in &active {
+                let pair = &pairs[k];
+                let mine: Vec<&ScenePoint> = points
+                    .iter()
+                    .filter(|p| {
+                        inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
+                            && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
+                    })
+                    .collect();
+                let keypoints = keypoints_left
+                    .iter()
+                    .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
+                    .count();
+                objects[k] = Some(locate_one(
+                    images, rig, pair, &mine, keypoints, &plane, config,
+                ));
+            }
+            support_plane = Some(plane);
+        }
+    }
+    times.fit_ms = t3.elapsed().as_secs_f64() * 1e3;
+
+    let mut objects: Vec<LocatedObject> = objects.into_iter().flatten().collect();
+    for u in unpaired {
+        let detail = match &u.reason {
+            UnpairedReason::NoCandidateOfClass => {
+                format!("no {} box in the other image", u.class_name)
+            }
+            UnpairedReason::GatesFailed { detail, .. } => detail.clone(),
+            UnpairedReason::LostAssignment => {
+                "its candidates paired better with other boxes".to_string()
+            }
+        };
+        let (left, right) = if u.side == "left" {
+            (u.box_px, None)
+        } else {
+            ([f64::NAN; 4], Some(u.box_px))
+        };
+        objects.push(LocatedObject::failed(
+            u.class_name.clone(),
+            left,
+            right,
+            FailureReason::BoxUnpaired {
+                detail: format!("{} box: {detail}", u.side),
+            },
+        ));
+    }
+    Ok(Localisation {
+        support: support_plane,
+        objects,
+        times,
+    })
+}
+
+impl LocatedObject {
+    fn failed(
+        class: String,
+        box_left_px: [f64; 4],
+        box_right_px: Option<[f64; 4]>,
+        reason: FailureReason,
+    ) -> Self {
+        Self {
+            class,
+            shape: None,
+            box_left_px,
+            box_right_px,
+            status: Status::Failed,
+            reason: Some(reason.to_string()),
+            failure: Some(reason),
+            grasp_point_in_left_m: None,
+            covariance_m2: None,
+            axis_in_left: None,
+            yaw_rad: None,
+            radius_m: None,
+            size_m: None,
+            height_m: None,
+            points: 0,
+            inliers: 0,
+            rms_m: None,
+            matches_px: Vec::new(),
+            outline_in_left: Vec::new(),
+        }
+    }
+}
+
+fn threshold(config: &LocateConfig, sigmas: impl Iterator<Item = f64>) -> f64 {
+    let m = median(sigmas.collect());
+    (config.inlier_sigmas * m).max(config.min_inlier_threshold_m)
+}
+
+fn fit_support(
+    table: &[&ScenePoint],
+    prior: &SupportPrior,
+    config: &LocateConfig,
+) -> Result<SupportPlane, String> {
+    let ransac_config = |t: f64| RansacConfig {
+        inlier_threshold: t,
+        ..config.ransac
+    };
+    let (plane, inliers, rms, source) = match prior {
+        SupportPrior::Plane(plane) => (plane.facing(&Point3::origin()), 0, 0.0, "given"),
+        SupportPrior::Up(up) => {
+            let data: Vec<Height> = table
+                .iter()
+                .map(|p| Height {
+                    z_m: up.dot(&p.p_in_left.coords),
+                    sigma_m: (up.transpose() * p.cov_m2 * up.into_inner())[(0, 0)]
+                        .max(0.0)
+                        .sqrt(),
+                })
+                .collect();
+            let t = threshold(config, data.iter().map(|h| h.sigma_m));
+            let c = ransac(&LevelFit, &data, &ransac_config(t)).ok_or_else(|| {
+                format!("{} table points around the boxes gave no level", data.len())
+            })?;
+            let plane = Plane3 {
+                normal: *up,
+                offset_m: c.model,
+            };
+            (
+                plane.facing(&Point3::origin()),
+                c.inliers.len(),
+                c.rms,
+                "camera_pose",
+            )
+        }
+        SupportPrior::None => {
+            let data: Vec<Point3<f64>> = table.iter().map(|p| p.p_in_left).collect();
+            let t = threshold(
+                config,
+                table.iter().map(|p| p.cov_m2[(2, 2)].max(0.0).sqrt()),
+            );
+            let c = ransac(&PlaneFit, &data, &ransac_config(t)).ok_or_else(|| {
+                format!("{} table points around the boxes gave no plane", data.len())
+            })?;
+            (
+                c.model.facing(&Point3::origin()),
+                c.inliers.len(),
+                c.rms,
+                "fitted",
+            )
+        }
+    };
+    if inliers < 3 && !matches!(prior, SupportPrior::Plane(_)) {
+        return Err(format!("only {inliers} table points agree on a plane"));
+    }
+    Ok(SupportPlane {
+        normal_in_left: [plane.normal.x, plane.normal.y, plane.normal.z],
+        offset_m: plane.offset_m,
+        source,
+        points: table.len(),
+        inliers,
+        rms_m: rms,
+        left_from_support: support_frame(&plane),
+    })
+}
+
+fn robust<E: Estimator>(
+    estimator: &E,
+    data: &[E::Datum],
+    config: &LocateConfig,
+    threshold_m: f64,
+) -> Option<Consensus<E::Model>> {
+    match config.fit_method {
+        FitMethod::Ransac => ransac(
+            estimator,
+            data,
+            &RansacConfig {
+                inlier_threshold: threshold_m,
+                ..config.ransac
+            },
+        ),
+        FitMethod::LeastSquares => least_squares(estimator, data),
+    }
+}
+
+/// A fitted shape in the support frame, before it is moved to the left frame.
+struct ShapeResult {
+    shape: &'static str,
+    grasp_in_support: Point3<f64>,
+    cov_in_support: Matrix3<f64>,
+    yaw_rad: Option<f64>,
+    radius_m: Option<f64>,
+    size_m: [f64; 3],
+    height_m: f64,
+    inliers: usize,
+    rms_m: f64,
+    outline_in_support: Vec<Point3<f64>>,
+}
+
+fn locate_one(
+    images: &StereoImages,
+    rig: &StereoRig,
+    pair: &StereoPair,
+    mine: &[&ScenePoint],
+    keypoints: usize,
+    plane: &SupportPlane,
+    config: &LocateConfig,
+) -> LocatedObject {
+    let support_from_left = plane.left_from_support.inverse();
+    let r = support_from_left.rotation.to_rotation_matrix();
+    let above: Vec<(SupportPoint, &ScenePoint)> = mine
+        .iter()
+        .map(|p| {
+            (
+                SupportPoint {
+                    p: support_from_left * p.p_in_left,
+                    cov_m2: r.matrix() * p.cov_m2 * r.matrix().transpose(),
+                },
+                *p,
+            )
+        })
+        .filter(|(s, _)| s.p.z >= config.min_object_height_m)
+        .collect();
+    let mut base = LocatedObject::failed(
+        pair.class_name.clone(),
+        pair.box_left_px,
+        Some(pair.box_right_px),
+        FailureReason::Textureless {
+            keypoints,
+            needed: config.min_keypoints,
+        },
+    );
+    base.points = above.len();
+    base.matches_px = above.iter().map(|(_, p)| (p.left_px, p.right_px)).collect();
+    let fail = |mut o: LocatedObject, reason: FailureReason| {
+        o.reason = Some(reason.to_string());
+        o.failure = Some(reason);
+        o
+    };
+    if keypoints < config.min_keypoints {
+        return base;
+    }
+    if above.len() < config.min_points {
+        let reason = FailureReason::TooFewMatches {
+            points: above.len(),
+            needed: config.min_points,
+        };
+        return fail(base, reason);
+    }
+    let data: Vec<SupportPoint> = above.iter().map(|(s, _)| *s).collect();
+    let result = match pair.class_name.as_str() {
+        "cylinder" | "cone" => fit_round(images, rig, plane, &data, config),
+        "cube" => fit_cube(images, rig, pair, &data, plane, config),
+        other => Err(FailureReason::UnsupportedClass {
+            class: other.to_string(),
+        }),
+    };
+    match result {
+        Err(reason) => fail(base, reason),
+        Ok(s) => {
+            let left_from_support = plane.left_from_support;
+            let g = left_from_support * s.grasp_in_support;
+            let rl = left_from_support.rotation.to_rotation_matrix();
+            let model = config.model_sigma_m.of(s.shape);
+            let c = rl.matrix() * s.cov_in_support * rl.matrix().transpose()
+                + Matrix3::identity() * (model * model);
+            let axis = left_from_support.rotation * Vector3::z();
+            LocatedObject {
+                shape: Some(s.shape),
+                status: Status::Located,
+                reason: None,
+                failure: None,
+                grasp_point_in_left_m: Some([g.x, g.y, g.z]),
+                covariance_m2: Some([
+                    [c[(0, 0)], c[(0, 1)], c[(0, 2)]],
+                    [c[(1, 0)], c[(1, 1)], c[(1, 2)]],
+                    [c[(2, 0)], c[(2, 1)], c[(2, 2)]],
+                ]),
+                axis_in_left: Some([axis.x, axis.y, axis.z]),
+                yaw_rad: s.yaw_rad,
+                radius_m: s.radius_m,
+                size_m: Some(s.size_m),
+                height_m: Some(s.height_m),
+                inliers: s.inliers,
+                rms_m: Some(s.rms_m),
+                outline_in_left: s
+                    .outline_in_support
+                    .iter()
+                    .map(|p| left_from_support * p)
+                    .collect(),
+                ..base
+            }
+        }
+    }
+}
+
+/// `max(1, chi2 / dof)`: the a-posteriori variance factor, never below the noise model.
+fn variance_factor(chi2: f64, dof: usize) -> f64 {
+    if dof == 0 {
+        1.0
+    } else {
+        (chi2 / dof as f64).max(1.0)
+    }
+}
+
+/// Residual standard deviation of a point in the horizontal plane (the larger in-plane sigma).
+fn planar_sigma(p: &SupportPoint) -> f64 {
+    let c = p.cov_m2.fixed_view::<2, 2>(0, 0);
+    (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt()
+}
+
+fn top_level(
+    data: &[SupportPoint],
+    config: &LocateConfig,
+) -> Result<(f64, f64, Vec<usize>, f64), String> {
+    let heights: Vec<Height> = data
+        .iter()
+        .map(|p| Height {
+            z_m: p.p.z,
+            sigma_m: p.cov_m2[(2, 2)].max(0.0).sqrt(),
+        })
+        .collect();
+    let t = threshold(config, heights.iter().map(|h| h.sigma_m));
+    let mut c = robust(&LevelFit, &heights, config, t)
+        .ok_or_else(|| format!("no level among {} points", heights.len()))?;
+    // The top face is the highest level: a textured side can hold a denser level lower down.
+    // While enough points lie above the level found (a quarter of its support, and at least
+    // `min_inliers`), the level is sought among them.
+    for _ in 0..3 {
+        let above: Vec<usize> = (0..heights.len())
+            .filter(|&i| heights[i].z_m > c.model + t)
+            .collect();
+        if above.len() < config.min_inliers.max(c.inliers.len() / 4) {
+            break;
+        }
+        let subset: Vec<Height> = above.iter().map(|&i| heights[i]).collect();
+        let Some(higher) = robust(&LevelFit, &subset, config, t) else {
+            break;
+        };
+        if higher.inliers.len() < config.min_inliers {
+            break;
+        }
+        let level = higher.model;
+        let inliers: Vec<usize> = (0..heights.len())
+            .filter(|&i| (heights[i].z_m - level).abs() < t)
+            .collect();
+        c = Consensus {
+            model: level,
+            inliers,
+            rms: higher.rms,
+            iterations: c.iterations + higher.iterations,
+        };
+    }
+    // What is left above the level cannot be a top face's outliers when it is many: the top
+    // face was not seen (a tall object seen from the side, a top without texture).
+    let above = heights.iter().filter(|h| h.z_m > c.model + t).count();
+    if above > 2usize.max(c.inliers.len() / 10) {
+        return Err(format!(
+            "no top face: {above} points lie above the best level ({:.1} mm, {} points)",
+            c.model * 1e3,
+            c.inliers.len()
+        ));
+    }
+    let chosen: Vec<Height> = c.inliers.iter().map(|&i| heights[i]).collect();
+    let var = LevelFit::variance_m2(&chosen);
+    let chi2: f64 = chosen
+        .iter()
+        .map(|h| ((h.z_m - c.model) / h.sigma_m.max(1e-9)).powi(2))
+        .sum();
+    let var = var * variance_factor(chi2, chosen.len().saturating_sub(1));
+    Ok((c.model, var, c.inliers, t))
+}
+
+fn fit_round(
+    images: &StereoImages,
+    rig: &StereoRig,
+    plane: &SupportPlane,
+    data: &[SupportPoint],
+    config: &LocateConfig,
+) -> Result<ShapeResult, FailureReason> {
+    let planar_t = threshold(config, data.iter().map(planar_sigma));
+    let mut cone_detail = String::from("cone model off");
+    if config.cone_model {
+        let fit = ConeFit::default();
+        match robust(&fit, data, config, planar_t) {
+            None => cone_detail = "no cone consensus".to_string(),
+            Some(c) => {
+                let inliers: Vec<SupportPoint> = c.inliers.iter().map(|&i| data[i]).collect();
+                if let Some((cone, sol)) = fit.refine_with_covariance(&c.model, &inliers) {
+                    let factor = variance_factor(sol.chi2, sol.dof);
+                    let cov = &sol.covariance * factor;
+                    let slope_sigma = cov[(3, 3)].max(0.0).sqrt();
+                    let is_cone = cone.slope < -config.min_cone_slope
+                        && -cone.slope > config.cone_slope_sigmas * slope_sigma
+                        && inliers.len() >= config.min_inliers
+                        && 2 * inliers.len() >= data.len();
+                    cone_detail = format!(
+                        "slope {:.3} +- {:.3}, {} of {} points",
+                        cone.slope,
+                        slope_sigma,
+                        inliers.len(),
+                        data.len()
+                    );
+                    if let (true, Some(apex)) = (is_cone, cone.apex_height_m()) {
+                        let f = config.grasp_height_fraction;
+                        // grasp = (cx, cy, f * apex), apex = -r0 / k.
+                        let (r0, k) = (cone.base_radius_m, cone.slope);
+                        let j = nalgebra::Matrix3x4::new(
+                            1.0,
+                            0.0,
+                            0.0,
+                            0.0, //
+                            0.0,
+                            1.0,
+                            0.0,
+                            0.0, //
+                            0.0,
+                            0.0,
+                            -f / k,
+                            f * r0 / (k * k),
+                        );
+                        let cov4 = nalgebra::Matrix4::from_fn(|a, b| cov[(a, b)]);
+                        let rms_m = (inliers
+                            .iter()
+                            .map(|p| fit.residual(&cone, p).powi(2))
+                            .sum::<f64>()
+                            / inliers.len() as f64)
+                            .sqrt();
+                        let outline =
+                            circle_points(&cone.centre, cone.radius_at_m(f * apex), f * apex);
+                        return Ok(ShapeResult {
+                            shape: "cone",
+                            grasp_in_support: Point3::new(cone.centre.x, cone.centre.y, f * apex),
+                            cov_in_support: j * cov4 * j.transpose(),
+                            yaw_rad: None,
+                            radius_m: Some(cone.base_radius_m),
+                            size_m: [2.0 * cone.base_radius_m, 2.0 * cone.base_radius_m, apex],
+                            height_m: apex,
+                            inliers: inliers.len(),
+                            rms_m,
+                            outline_in_support: outline,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    fit_cylinder(images, rig, plane, data, config, planar_t).map_err(|e| match e {
+        FailureReason::FitRejected { model, detail } => FailureReason::FitRejected {
+            model,
+            detail: format!("{detail}; as a cone: {cone_detail}"),
+        },
+        other => other,
+    })
+}
+
+fn fit_cylinder(
+    images: &StereoImages,
+    rig: &StereoRig,
+    plane: &SupportPlane,
+    data: &[SupportPoint],
+    config: &LocateConfig,
+    planar_t: f64,
+) -> Result<ShapeResult, FailureReason> {
+    let (top_m, top_var, top, level_t) =
+        top_level(data, config).map_err(|detail| FailureReason::Degenerate {
+            model: "cylinder",
+            detail,
+        })?;
+    let top_pts: Vec<PlanePoint> = top.iter().map(|&i| data[i].projected()).collect();
+    let hull = convex_hull(&top_pts);
+    let mut circle_data: Vec<PlanePoint> = data
+        .iter()
+        .filter(|p| p.p.z < top_m - level_t)
+        .map(|p| p.projected())
+        .collect();
+    let side = circle_data.len();
+    circle_data.extend(hull.iter().copied());
+    let fit = CircleFit {
+        radius_range_m: [2e-3, 0.3],
+    };
+    let c =
+        robust(&fit, &circle_data, config, planar_t).ok_or_else(|| FailureReason::Degenerate {
+            model: "cylinder",
+            detail: format!(
+                "{side} side points and {} top-hull points give no circle (collinear or too few)",
+                hull.len()
+            ),
+        })?;
+    let inliers: Vec<PlanePoint> = c.inliers.iter().map(|&i| circle_data[i]).collect();
+    if inliers.len() < config.min_inliers {
+        return Err(FailureReason::FitRejected {
+            model: "cylinder",
+            detail: format!(
+                "{} circle inliers, at least {} needed",
+                inliers.len(),
+                config.min_inliers
+            ),
+        });
+    }
+    let (circle, sol) = fit
+        .refine_with_covariance(&c.model, &inliers)
+        .ok_or_else(|| FailureReason::Degenerate {
+            model: "cylinder",
+            detail: "the circle's inliers do not determine it".to_string(),
+        })?;
+    // The rim by a plane sweep at the top face's height: points on the true radius, all round.
+    let (circle, sol, inliers) = {
+        let centre_in_left =
+            plane.left_from_support * Point3::new(circle.centre.x, circle.centre.y, top_m);
+        let sigma = config.rim_sigma_px * centre_in_left.z.abs() / rig.left.fx_px;
+        let range = [0.5 * circle.radius_m, 1.3 * circle.radius_m + 0.005];
+        let rim: Vec<PlanePoint> = sweep_rim(
+            images.left,
+            images.right,
+            rig,
+            &plane.left_from_support,
+            top_m,
+            &circle.centre,
+            range,
+            &config.rim,
+        )
+        .into_iter()
+        .map(|p| PlanePoint {
+            p,
+            cov_m2: Matrix2::identity() * sigma * sigma,
+        })
+        .collect();
+        let mut rim_data = rim.clone();
+        rim_data.extend(
+            data.iter()
+                .filter(|p| p.p.z < top_m - level_t)
+                .map(|p| p.projected()),
+        );
+        let t = (config.inlier_sigmas * sigma).max(planar_t);
+        let rim_fit = (rim.len() >= config.min_rim_points)
+            .then(|| robust(&fit, &rim_data, config, t))
+            .flatten()
+            .and_then(|c| {
+                let inl: Vec<PlanePoint> = c.inliers.iter().map(|&i| rim_data[i]).collect();
+                let rim_inliers = c.inliers.iter().filter(|&&i| i < rim.len()).count();
+                (rim_inliers >= config.min_rim_points)
+                    .then(|| {
+                        fit.refine_with_covariance(&c.model, &inl)
+                            .map(|(cc, ss)| (cc, ss, inl))
+                    })
+                    .flatten()
+            });
+        match rim_fit {
+            Some(f) => f,
+            None => (circle, sol, inliers),
+        }
+    };
+    // The top face must lie inside the circle.
+    let outside = top_pts
+        .iter()
+        .filter(|p| (p.p - circle.centre).norm() > circle.radius_m + planar_t)
+        .count();
+    if 10 * outside > top_pts.len() {
+        return Err(FailureReason::FitRejected {
+            model: "cylinder",
+            detail: format!(
+                "{outside} of {} top-face points lie outside the fitted circle (r {:.1} mm)",
+                top_pts.len(),
+                circle.radius_m * 1e3
+            ),
+        });
+    }
+    let f = config.grasp_height_fraction;
+    let cov = &sol.covariance * variance_factor(sol.chi2, sol.dof);
+    let mut c3 = Matrix3::zeros();
+    c3.fixed_view_mut::<2, 2>(0, 0)
+        .copy_from(&cov.fixed_view::<2, 2>(0, 0));
+    c3[(2, 2)] = f * f * top_var;
+    let rms_m = (inliers
+        .iter()
+        .map(|p| fit.residual(&circle, p).powi(2))
+        .sum::<f64>()
+        / inliers.len() as f64)
+        .sqrt();
+    Ok(ShapeResult {
+        shape: "cylinder",
+        grasp_in_support: Point3::new(circle.centre.x, circle.centre.y, f * top_m),
+        cov_in_support: c3,
+        yaw_rad: None,
+        radius_m: Some(circle.radius_m),
+        size_m: [2.0 * circle.radius_m, 2.0 * circle.radius_m, top_m],
+        height_m: top_m,
+        inliers: inliers.len(),
+        rms_m,
+        outline_in_support: circle_points(&circle.centre, circle.radius_m, top_m),
+    })
+}
+
+fn circle_points(centre: &Point2<f64>, radius_m: f64, z_m: f64) -> Vec<Point3<f64>> {
+    (0..=48)
+        .map(|i| {
+            let a = i as f64 / 48.0 * std::f64::consts::TAU;
+            Point3::new(
+                centre.x + radius_m * a.cos(),
+                centre.y + radius_m * a.sin(),
+                z_m,
+            )
+        })
+        .collect()
+}
+
+/// Convex hull of planar points (Andrew's monotone chain), counter-clockwise.
+fn convex_hull(points: &[PlanePoint]) -> Vec<PlanePoint> {
+    let mut p: Vec<PlanePoint> = points.to_vec();
+    p.sort_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: &PlanePoint, a: &PlanePoint, b: &PlanePoint| {
+        (a.p.x - o.p.x) * (b.p.y - o.p.y) - (a.p.y - o.p.y) * (b.p.x - o.p.x)
+    };
+    let mut hull: Vec<PlanePoint> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &PlanePoint>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for q in iter {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*q);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+fn fit_cube(
+    images: &StereoImages,
+    rig: &StereoRig,
+    pair: &StereoPair,
+    data: &[SupportPoint],
+    plane: &SupportPlane,
+    config: &LocateConfig,
+) -> Result<ShapeResult, FailureReason> {
+    let degenerate = |detail: String| FailureReason::Degenerate {
+        model: "cube",
+        detail,
+    };
+    let (top_m, top_var, top, level_t) = top_level(data, config).map_err(degenerate)?;
+    let (Some(left_rgb), Some(right_rgb)) = (images.left_rgb, images.right_rgb) else {
+        return Err(degenerate(
+            "no colour images for the HSV segmentation".to_string(),
+        ));
+    };
+    let seg = |img: &RgbImage, b: &[f64; 4], side: &str| {
+        segment_in_box(img, b, &config.segment).map_err(|e| FailureReason::FitRejected {
+            model: "cube",
+            detail: format!("{side} segmentation: {e}"),
+        })
+    };
+    let sl = seg(left_rgb, &pair.box_left_px, "left")?;
+    let sr = seg(right_rgb, &pair.box_right_px, "right")?;
+    // Corners paired left-right by the smallest Sampson distance, mutually.
+    let f = rig.fundamental();
+    let undistorted =
+        |cam: &crate::geometry::PinholeCamera, p: &[f64; 2]| cam.undistort_pixel(&Point2::from(*p));
+    let cost = |a: &[f64; 2], b: &[f64; 2]| match (
+        undistorted(&rig.left, a),
+        undistorted(&rig.right, b),
+    ) {
+        (Some(ua), Some(ub)) => sampson_distance_px(&f, &ua, &ub),
+        _ => f64::INFINITY,
+    };
+    let support_from_left = plane.left_from_support.inverse();
+    let tri = TriangulationConfig {
+        pixel_sigma_px: config.pixel_sigma_px,
+        min_parallax_deg: config.min_parallax_deg,
+        min_depth_m: config.depth_range_m[0],
+    };
+    // Every left-right corner pair near each other's epipolar line is a candidate; it is a top
+    // corner (z = top) or a bottom corner (z = 0) if its triangulated height is within the band
+    // of one of the two. Candidates are taken best first (smallest height residual), each corner
+    // used once: corners on one image row (the epipolar lines are nearly horizontal) are told
+    // apart by the heights they would have.
+    let mut candidates: Vec<(f64, usize, usize, f64)> = Vec::new();
+    for (i, a) in sl.corners_px.iter().enumerate() {
+        for (j, b) in sr.corners_px.iter().enumerate() {
+            if !(cost(a, b) <= config.max_corner_epipolar_px) {
+                continue;
+            }
+            let Ok(t) = triangulate_in_left(
+                rig,
+                &Point2::from(*a),
+                &Point2::from(*b),
+                Method::Optimal,
+                &tri,
+            ) else {
+                continue;
+            };
+            let z = (support_from_left * t.p_in_left).z;
+            let sigma_z = (t.covariance_m2.trace() / 3.0).sqrt();
+            let band = (config.inlier_sigmas * sigma_z).max(level_t);
+            for level in [top_m, 0.0] {
+                let r = (z - level).abs();
+                if r <= band {
+                    candidates.push((r / band, i, j, level));
+                }
+            }
+        }
+    }
+    candidates.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let (mut used_l, mut used_r) = (
+        vec![false; sl.corners_px.len()],
+        vec![false; sr.corners_px.len()],
+    );
+    let mut corners: Vec<PlanePoint> = Vec::new();
+    for (_, i, j, level) in candidates {
+        if used_l[i] || used_r[j] {
+            continue;
+        }
+        used_l[i] = true;
+        used_r[j] = true;
+        let a = &sl.corners_px[i];
+        // Onto its plane: the left ray through the corner meets z = level.
+        let Some(ray) = rig.left.pixel_ray(&Point2::from(*a)) else {
+            continue;
+        };
+        let o = support_from_left * Point3::origin();
+        let dir = support_from_left.rotation * ray.into_inner();
+        if dir.z.abs() < 1e-6 {
+            continue;
+        }
+        let lambda = (level - o.z) / dir.z;
+        let q = o + dir * lambda;
+        // Lateral uncertainty of the ray at that distance.
+        let sigma = config.pixel_sigma_px * lambda.abs() / rig.left.fx_px;
+        corners.push(PlanePoint {
+            p: Point2::new(q.x, q.y),
+            cov_m2: Matrix2::identity() * sigma * sigma,
+        });
+    }
+    let corner_count = corners.len();
+    let mut line_data = corners;
+    line_data.extend(
+        data.iter()
+            .filter(|p| p.p.z < top_m - level_t)
+            .map(|p| p.projected()),
+    );
+    let planar_t = threshold(
+        config,
+        line_data.iter().map(|p| (0.5 * p.cov_m2.trace()).sqrt()),
+    );
+    let fit = LinePairFit {
+        corner_radius_m: planar_t,
+        ..LinePairFit::default()
+    };
+    let c = match config.fit_method {
+        FitMethod::Ransac => ransac(
+            &fit,
+            &line_data,
+            &RansacConfig {
+                inlier_threshold: planar_t,
+                ..config.ransac
+            },
+        ),
+        // No start without sample consensus (see LinePairFit); plain least squares has none.
+        FitMethod::LeastSquares => None,
+    }
+    .ok_or_else(|| {
+        degenerate(format!(
+            "{corner_count} corners and {} side points give no pair of faces",
+            line_data.len() - corner_count
+        ))
+    })?;
+    let inliers: Vec<PlanePoint> = c.inliers.iter().map(|&i| line_data[i]).collect();
+    let refined = fit.refine_with_covariance(&c.model, &inliers);
+    let (lines, factor) = match &refined {
+        Some((l, sol)) => (*l, variance_factor(sol.chi2, sol.dof)),
+        None => (c.model, 1.0),
+    };
+    let sides = fit.assign(&lines, &inliers);
+    let both = face_centre(&lines, &sides, &inliers);
+    let [len0, len1] = both.lengths_m;
+    let faces_agree = (len0 - len1).abs() <= config.max_face_mismatch * len0.max(len1);
+    let (centre, lines) = if refined.is_some() && faces_agree {
+        (both, lines)
+    } else {
+        // One face seen whole (a corner at each end) and the top face: the footprint is a square
+        // (cube or square column), so the centre is half the face length inside the face, on
+        // the top face's side. The longer face is used when the two disagree.
+        let top_centroid = top.iter().fold(nalgebra::Vector2::zeros(), |acc, &i| {
+            acc + nalgebra::Vector2::new(data[i].p.x, data[i].p.y)
+        }) / top.len().max(1) as f64;
+        // The faces from the corners alone (the most exact points), each corner on its lines.
+        let corner_pts: Vec<PlanePoint> = line_data[..corner_count].to_vec();
+        let corner_lines = ransac(
+            &fit,
+            &corner_pts,
+            &RansacConfig {
+                inlier_threshold: planar_t,
+                ..config.ransac
+            },
+        )
+        .map(|c| c.model)
+        .unwrap_or(lines);
+        let corner_sides = fit.assign(&corner_lines, &corner_pts);
+        let corner_sides: Vec<(usize, usize)> = corner_sides
+            .into_iter()
+            .filter(|&(k, side)| corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t)
+            .collect();
+        let all_corners = vec![true; corner_pts.len()];
+        let top_pts: Vec<Point2<f64>> = top
+            .iter()
+            .map(|&i| Point2::new(data[i].p.x, data[i].p.y))
+            .collect();
+        let complete: Vec<FaceCentre> = (0..2)
+            .filter_map(|line| {
+                square_from_face(
+                    &corner_lines,
+                    line,
+                    &corner_sides,
+                    &corner_pts,
+                    &all_corners,
+                    &top_centroid,
+                )
+            })
+            .filter(|f| {
+                // The top face must lie in the completed square.
+                let [n0, n1] = corner_lines.normals();
+                let half = 0.5 * f.lengths_m[0] + planar_t;
+                let outside = top_pts
+                    .iter()
+                    .filter(|p| {
+                        let d = p.coords - f.centre.coords;
+                        n0.dot(&d).abs() > half || n1.dot(&d).abs() > half
+                    })
+                    .count();
+                10 * outside <= top_pts.len() && !top_pts.is_empty()
+            })
+            .collect();
+        let best = complete
+            .into_iter()
+            .max_by(|x, y| x.lengths_m[0].total_cmp(&y.lengths_m[0]))
+            .filter(|f| f.lengths_m[0] >= 2.0 * planar_t.max(config.min_object_height_m));
+        match best {
+            Some(f) => (f, corner_lines),
+            None if refined.is_none() => {
+                return Err(degenerate(format!(
+                    "one face visible: {} inliers on one line and no face with a corner at each end",
+                    inliers.len()
+                )))
+            }
+            None => {
+                return Err(FailureReason::FitRejected {
+                    model: "cube",
+                    detail: format!(
+                        "faces of {:.1} mm and {:.1} mm: one is only partly seen, and neither has a corner at each end",
+                        len0 * 1e3,
+                        len1 * 1e3
+                    ),
+                })
+            }
+        }
+    };
+    let [len0, len1] = centre.lengths_m;
+    let fh = config.grasp_height_fraction;
+    let mut c3 = Matrix3::zeros();
+    c3.fixed_view_mut::<2, 2>(0, 0)
+        .copy_from(&(centre.cov_m2 * factor));
+    c3[(2, 2)] = fh * fh * top_var;
+    let yaw = (lines.angle_rad + std::f64::consts::FRAC_PI_4)
+        .rem_euclid(std::f64::consts::FRAC_PI_2)
+        - std::f64::consts::FRAC_PI_4;
+    let rms_m = (inliers
+        .iter()
+        .map(|p| fit.residual(&lines, p).powi(2))
+        .sum::<f64>()
+        / inliers.len() as f64)
+        .sqrt();
+    let [n0, n1] = lines.normals();
+    let half = 0.5 * len0.max(len1);
+    let g = centre.centre;
+    let outline = [
+        (1.0, 1.0),
+        (-1.0, 1.0),
+        (-1.0, -1.0),
+        (1.0, -1.0),
+        (1.0, 1.0),
+    ]
+    .iter()
+    .map(|(a, b)| {
+        let q = g + n0 * (a * half) + n1 * (b * half);
+        Point3::new(q.x, q.y, top_m)
+    })
+    .collect();
+    Ok(ShapeResult {
+        shape: "cube",
+        grasp_in_support: Point3::new(g.x, g.y, fh * top_m),
+        cov_in_support: c3,
+        yaw_rad: Some(yaw),
+        radius_m: None,
+        size_m: [len0, len1, top_m],
+        height_m: top_m,
+        inliers: inliers.len(),
+        rms_m,
+        outline_in_support: outline,
+    })
+}
+
+/// The centre of a square footprint from one whole face: the face on `line` from its first to
+/// its last corner (length `s`), centre = the face's middle moved `s / 2` towards `inside`.
+/// `lengths_m` holds `[s, s]`.
+fn square_from_face(
+    lines: &OrthogonalLines,
+    line: usize,
+    sides: &[(usize, usize)],
+    inliers: &[PlanePoint],
+    is_corner: &[bool],
+    inside: &nalgebra::Vector2<f64>,
+) -> Option<FaceCentre> {
+    let n = lines.normals();
+    let along = n[1 - line];
+    let mut ends: Option<((f64, f64), (f64, f64))> = None;
+    for &(k, side) in sides {
+        if side != line || !is_corner.get(k).copied().unwrap_or(false) {
+            continue;
+        }
+        let p = &inliers[k];
+        let s = along.dot(&p.p.coords);
+        let var = (along.transpose() * p.cov_m2 * along)[(0, 0)];
+        ends = Some(match ends {
+            None => ((s, var), (s, var)),
+            Some((lo, hi)) => (
+                if s < lo.0 { (s, var) } else { lo },
+                if s > hi.0 { (s, var) } else { hi },
+            ),
+        });
+    }
+    let ((s_lo, v_lo), (s_hi, v_hi)) = ends?;
+    let length = s_hi - s_lo;
+    let offset = lines.offsets_m[line];
+    let sign = if n[line].dot(inside) - offset >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    };
+    let middle = n[line] * offset + along * (0.5 * (s_lo + s_hi));
+    let v_along = 0.25 * (v_lo + v_hi);
+    Some(FaceCentre {
+        centre: Point2::from(middle + n[line] * (sign * 0.5 * length)),
+        lengths_m: [length, length],
+        cov_m2: along * along.transpose() * v_along
+            + n[line] * n[line].transpose() * (v_along + 0.25 * (v_lo + v_hi)),
+    })
+}
+
+struct FaceCentre {
+    centre: Point2<f64>,
+    /// Lengths of the faces on line 0 and line 1.
+    lengths_m: [f64; 2],
+    cov_m2: Matrix2<f64>,
+}
+
+/// Where the two faces' mid-perpendiculars cross. Face 0 lies on line 0 and runs along `n1`;
+/// its extent is the range of `n1 . p` over its inliers, `s0` the middle; face 1 likewise along
+/// `n0` with middle `s1`. The mid-perpendiculars `n1 . p = s0` and `n0 . p = s1` meet at
+/// `s1 n0 + s0 n1`. Each middle's variance is a quarter of the sum of its two end points'
+/// variances along the face.
+fn face_centre(
+    lines: &OrthogonalLines,
+    sides: &[(usize, usize)],
+    inliers: &[PlanePoint],
+) -> FaceCentre {
+    let n = lines.normals();
+    let mut ext = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
+    let mut ext_var = [[0.0f64; 2]; 2];
+    for &(k, side) in sides {
+        let p = &inliers[k];
+        let along = n[1 - side];
+        let s = along.dot(&p.p.coords);
+        let var = (along.transpose() * p.cov_m2 * along)[(0, 0)];
+        if s < ext[side][0] {
+            ext[side][0] = s;
+            ext_var[side][0] = var;
+        }
+        if s > ext[side][1] {
+            ext[side][1] = s;
+            ext_var[side][1] = var;
+        }
+    }
+    let s0 = 0.5 * (ext[0][0] + ext[0][1]);
+    let s1 = 0.5 * (ext[1][0] + ext[1][1]);
+    let v0 = 0.25 * (ext_var[0][0] + ext_var[0][1]);
+    let v1 = 0.25 * (ext_var[1][0] + ext_var[1][1]);
+    FaceCentre {
+        centre: Point2::from(n[0] * s1 + n[1] * s0),
+        lengths_m: [ext[0][1] - ext[0][0], ext[1][1] - ext[1][0]],
+        cov_m2: n[0] * n[0].transpose() * v1 + n[1] * n[1].transpose() * v0,
+    }
+}
