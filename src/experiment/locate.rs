@@ -152,7 +152,9 @@ pub struct ObjectOutcome {
     /// Signed error along the up direction (located minus truth), millimetres.
     pub height_error_mm: Option<f64>,
     pub nees: Option<f64>,
+    /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
+    pub detail: Option<String>,
 }
 
 /// Figures of one variant.
@@ -380,6 +382,7 @@ pub fn evaluate(
                             height_error_mm: Some(up.dot(&e) * 1e3),
                             nees: q,
                             reason: None,
+                            detail: None,
                         });
                     }
                     (Some(j), _, _) => {
@@ -395,6 +398,7 @@ pub fn evaluate(
                             height_error_mm: None,
                             nees: None,
                             reason: Some(reason_kind(o)),
+                            detail: o.reason.clone(),
                         });
                     }
                 }
@@ -411,6 +415,7 @@ pub fn evaluate(
                     height_error_mm: None,
                     nees: None,
                     reason: Some("not_detected".to_string()),
+                    detail: None,
                 });
                 report.objects += 1;
                 match outcome.outcome {

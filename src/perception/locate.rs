@@ -1279,7 +1279,11 @@ fn fit_cube(
             };
             let z = (support_from_left * t.p_in_left).z;
             let sigma_z = (t.covariance_m2.trace() / 3.0).sqrt();
-            let band = (config.inlier_sigmas * sigma_z).max(level_t);
+            // The two levels are a whole object height apart: a corner is told to be on the
+            // nearer one unless it is far from both (a shadow or reflection corner).
+            let band = (config.inlier_sigmas * sigma_z)
+                .max(level_t)
+                .max(0.3 * top_m);
             for level in [top_m, 0.0] {
                 let r = (z - level).abs();
                 if r <= band {

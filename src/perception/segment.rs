@@ -175,8 +175,28 @@ pub fn segment_in_box(
         .max_by_key(|c| c.points.len())
         .map(|c| c.points)
         .unwrap_or_default();
-    let hull = convex_hull(outer.clone());
-    let polygon = approximate_polygon_dp(&hull, config.polygon_epsilon_px, true);
+    let mut hull = convex_hull(outer.clone());
+    if hull.len() < 3 {
+        return Err(SegmentFailure::TooFewCorners {
+            corners: hull.len(),
+        });
+    }
+    // Douglas-Peucker on the closed hull: split it at the vertex farthest from the first into
+    // two open chains, simplify each, join them.
+    let d2 = |a: &Point<i32>, b: &Point<i32>| {
+        let (dx, dy) = ((a.x - b.x) as i64, (a.y - b.y) as i64);
+        dx * dx + dy * dy
+    };
+    let far = (1..hull.len())
+        .max_by_key(|&i| d2(&hull[0], &hull[i]))
+        .unwrap_or(1);
+    let eps = config.polygon_epsilon_px.max(1e-3);
+    let mut polygon = approximate_polygon_dp(&hull[..=far], eps, false);
+    polygon.pop();
+    hull.push(hull[0]);
+    let mut second = approximate_polygon_dp(&hull[far..], eps, false);
+    second.pop();
+    polygon.extend(second);
     let corners = refined_corners(&polygon, &outer, config.min_side_px, 0.5);
     if corners.len() < 3 {
         return Err(SegmentFailure::TooFewCorners {
