@@ -18,8 +18,8 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// What `stereograsp experiment locate --truth-boxes --scenes 300` measured with the shipped
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
-const MEDIAN_MM_300: f64 = 0.65;
-const LOCATED_SHARE_300: f64 = 0.80;
+const MEDIAN_MM_300: f64 = 0.62;
+const LOCATED_SHARE_300: f64 = 0.876;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -52,8 +52,8 @@ fn locate(
 }
 
 /// Fresh scenes (seeds no experiment or calibration used), truth boxes: the median error and
-/// the located share must match the 300-scene figures within three standard errors of this
-/// sample (median: `1.2533 * 1.4826 * MAD / sqrt(n)`; share: `sqrt(p (1 - p) / n)`), and no
+/// the located share must be no worse than the 300-scene figures by more than three standard
+/// errors of this sample (median: `1.2533 * 1.4826 * MAD / sqrt(n)`; share: `sqrt(p (1 - p) / n)`), and no
 /// located grasp point may be farther than 20 mm from its object's (a wrong object).
 #[test]
 fn fresh_scenes_are_located_within_the_error_bounds() {
@@ -450,14 +450,23 @@ fn experiment_locate_writes_the_report_with_every_ablation() {
         ]
     );
     for x in v["variants"].as_array().unwrap() {
-        let (objects, located, missed) = (
-            x["objects"].as_u64().unwrap(),
-            x["located"].as_u64().unwrap(),
-            x["missed"].as_u64().unwrap(),
-        );
-        assert!(objects > 0);
-        // Every truth object is located, missed or wrong (a wrong one is neither of the others).
-        assert!(located + missed <= objects);
+        assert!(x["objects"].as_u64().unwrap() > 0);
+    }
+    // The per-object outcomes (of the shipped chain) add up to its counts.
+    let shipped = &v["variants"][0];
+    let outcomes = v["objects"].as_array().unwrap();
+    assert_eq!(outcomes.len() as u64, shipped["objects"].as_u64().unwrap());
+    for kind in ["located", "missed"] {
+        let n = outcomes.iter().filter(|o| o["outcome"] == kind).count() as u64;
+        assert_eq!(n, shipped[kind].as_u64().unwrap(), "{kind}");
+    }
+    for o in outcomes {
+        match o["outcome"].as_str().unwrap() {
+            "located" => assert!(o["error_mm"].as_f64().unwrap() < 20.0),
+            "wrong" => assert!(o["error_mm"].as_f64().unwrap() >= 20.0),
+            "missed" => assert!(o["reason"].is_string() && o["error_mm"].is_null()),
+            other => panic!("outcome {other}"),
+        }
     }
     assert!(v["detection_ms"].as_f64().unwrap() > 0.0);
     assert!(report.join("locate.md").exists() && report.join("objects.csv").exists());

@@ -90,6 +90,34 @@ impl LocateFileConfig {
                 l.grasp_height_fraction
             );
         }
+        let r = &l.rim;
+        if !(r.step_m >= 1e-5 && r.rays >= 3 && r.rays <= 3600 && r.half_patch_px >= 1) {
+            anyhow::bail!(
+                "rim: step_m must be >= 1e-5 m, rays in 3..=3600, half_patch_px >= 1; found step_m {}, rays {}, half_patch_px {}",
+                r.step_m,
+                r.rays,
+                r.half_patch_px
+            );
+        }
+        let g = &l.segment;
+        if !(g.hue_tolerance_deg > 0.0
+            && g.polygon_epsilon_px > 0.0
+            && g.centre_fraction > 0.0
+            && g.centre_fraction <= 1.0)
+        {
+            anyhow::bail!(
+                "segment: hue_tolerance_deg and polygon_epsilon_px must be > 0 and centre_fraction in (0, 1]; found {}, {}, {}",
+                g.hue_tolerance_deg,
+                g.polygon_epsilon_px,
+                g.centre_fraction
+            );
+        }
+        if l.ransac.max_iterations == 0 || l.ransac.max_iterations > 1_000_000 {
+            anyhow::bail!(
+                "ransac.max_iterations must be in 1..=1000000, found {}",
+                l.ransac.max_iterations
+            );
+        }
         if !(l.ransac.confidence > 0.0 && l.ransac.confidence < 1.0) {
             anyhow::bail!(
                 "ransac.confidence must be in (0, 1), found {}",

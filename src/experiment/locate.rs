@@ -361,10 +361,13 @@ pub fn evaluate(
                         let tg = Point3::from(t.grasp_point_in_left_m);
                         let e = Point3::from(g) - tg;
                         let planar = e - up * up.dot(&e);
-                        let q = o.covariance_m2.and_then(|c| {
-                            let c = Matrix3::from_fn(|a, b| c[a][b]);
-                            c.try_inverse().map(|ci| (e.transpose() * ci * e)[(0, 0)])
-                        });
+                        let q = o
+                            .covariance_m2
+                            .and_then(|c| {
+                                let c = Matrix3::from_fn(|a, b| c[a][b]);
+                                c.try_inverse().map(|ci| (e.transpose() * ci * e)[(0, 0)])
+                            })
+                            .filter(|q| q.is_finite());
                         let wrong = e.norm() > config.wrong_distance_m;
                         if wrong {
                             report.wrong += 1;

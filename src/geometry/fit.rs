@@ -856,12 +856,13 @@ mod tests {
                 &got.inliers.iter().map(|&i| data[i]).collect::<Vec<_>>(),
             )
             .unwrap();
-        let err = (c.centre - truth.centre).norm();
-        let sigma = sol.covariance[(0, 0)].sqrt();
-        assert!(
-            err < 5.0 * sigma.max(1e-5),
-            "centre error {err}, sigma {sigma}"
-        );
+        // Mahalanobis distance of the centre error under its 2x2 covariance: below the
+        // chi-square(2) 0.999 quantile, 13.8.
+        let e = c.centre - truth.centre;
+        let cc = sol.covariance.fixed_view::<2, 2>(0, 0).into_owned();
+        let d2 = (e.transpose() * cc.try_inverse().unwrap() * e)[(0, 0)];
+        assert!(d2 < 13.8, "centre error {e:?}, Mahalanobis^2 {d2}");
+        let err = e.norm();
         assert!((c.radius_m - truth.radius_m).abs() < 5.0 * sol.covariance[(2, 2)].sqrt());
         assert!(got.inliers.len() >= 68, "{}", got.inliers.len());
         // Plain least squares on the same data is far off.
@@ -930,8 +931,15 @@ mod tests {
                 "parameter {k}: {got} vs {want} (sigma {sigma})"
             );
         }
+        // apex = -r0 / k, its variance J C J^T with J = [-1/k, r0/k^2] on (r0, k).
         let apex = c.apex_height_m().unwrap();
-        assert!((apex - 0.1).abs() < 2e-3, "{apex}");
+        let j = nalgebra::Vector2::new(-1.0 / c.slope, c.base_radius_m / (c.slope * c.slope));
+        let ck = sol.covariance.fixed_view::<2, 2>(2, 2).into_owned();
+        let sigma_apex = (j.transpose() * ck * j)[(0, 0)].sqrt();
+        assert!(
+            (apex - 0.1).abs() < 5.0 * sigma_apex,
+            "apex {apex}, sigma {sigma_apex}"
+        );
     }
 
     #[test]
@@ -976,11 +984,16 @@ mod tests {
         let inliers: Vec<PlanePoint> = got.inliers.iter().map(|&i| data[i]).collect();
         let (m, sol) = fit.refine_with_covariance(&got.model, &inliers).unwrap();
         // The same pair may come back with its lines swapped (angle + 90 degrees).
-        let corner_err = (m.corner() - corner).norm();
-        assert!(
-            corner_err < 5.0 * (sol.covariance[(1, 1)] + sol.covariance[(2, 2)]).sqrt(),
-            "{corner_err}"
-        );
+        // corner = o0 n0 + o1 n1: its covariance J C J^T with J = [o0 n1 - o1 n0, n0, n1] on
+        // (angle, o0, o1); Mahalanobis^2 below the chi-square(2) 0.999 quantile, 13.8.
+        let [m0, m1] = m.normals();
+        let j =
+            nalgebra::Matrix2x3::from_columns(&[m.offsets_m[0] * m1 - m.offsets_m[1] * m0, m0, m1]);
+        let c3 = sol.covariance.fixed_view::<3, 3>(0, 0).into_owned();
+        let cc = j * c3 * j.transpose();
+        let e = m.corner() - corner;
+        let d2 = (e.transpose() * cc.try_inverse().unwrap() * e)[(0, 0)];
+        assert!(d2 < 13.8, "corner error {e:?}, Mahalanobis^2 {d2}");
         let angle_err = ((m.angle_rad - truth.angle_rad) / std::f64::consts::FRAC_PI_2)
             .fract()
             .abs();

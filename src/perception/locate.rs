@@ -14,20 +14,26 @@
 //!    least squares:
 //!    - round objects (detector class cylinder or cone): an upright cone ([`ConeFit`]) on all
 //!      points; when its slope is not significantly negative the object is a cylinder: its top
-//!      face's height ([`LevelFit`]) and a circle ([`CircleFit`]) through the side points and the
-//!      hull of the top-face points, projected onto the plane. The shape is chosen by the
-//!      geometry, not by the detector's class (cones and cylinders are confused by the detector);
-//!      both are reported.
+//!      face's height ([`LevelFit`], the highest level that holds the points) and a circle
+//!      ([`CircleFit`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
+//!      first circle through the side points and the hull of the top-face points (or from the
+//!      top face's extent when that first circle fails), and through the side points. The shape
+//!      is chosen by the geometry, not by the detector's class (cones and cylinders are confused
+//!      by the detector); both are reported.
 //!    - cubes: the top face's height, an HSV segmentation of the box in both images
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
 //!      triangulated, classified as top or bottom corners and moved onto their plane (the left
 //!      ray intersected with it), together with the side-face feature points projected onto the
 //!      support plane; two orthogonal lines ([`LinePairFit`]); the centre is where the two faces'
-//!      mid-perpendiculars cross, the yaw that of the faces.
+//!      mid-perpendiculars cross, the yaw that of the faces. When only one face has a corner at
+//!      each end (or the two faces' lengths disagree), the footprint is completed as a square
+//!      from that face, on the top face's side, and checked against the top face's points.
 //! 4. The grasp point is on the axis at `grasp_height_fraction` of the height. Its covariance is
 //!    propagated from the pixel noise through triangulation (each point's covariance) and the
-//!    fit (the weighted least squares normal matrix), scaled by the fit's a-posteriori variance
-//!    factor `chi2 / dof` when that exceeds 1.
+//!    fit (for circles and cones the weighted least squares normal matrix; for cubes the end
+//!    points' variances along each face), scaled by the fit's a-posteriori variance factor
+//!    `chi2 / dof` when that exceeds 1, plus an isotropic per-shape model error
+//!    ([`LocateConfig::model_sigma_m`]). The support plane's own uncertainty is not propagated.
 //! 5. An object that cannot be located gets a [`FailureReason`]; there is no fallback to the
 //!    depth at the box centre.
 
@@ -48,8 +54,8 @@ use super::rim::{sweep_rim, RimConfig};
 use super::segment::{segment_in_box, HsvSegmentConfig};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
-    CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
-    PlanePoint, SupportPoint,
+    Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
+    PlanePoint, SupportPoint, WlsSolution,
 };
 use crate::geometry::ransac::{least_squares, ransac, Consensus, Estimator, RansacConfig};
 use crate::geometry::rectify::RectifyError;
@@ -416,7 +422,10 @@ pub fn locate_objects(
     let mut active = Vec::new();
     for (k, pair) in pairs.iter().enumerate() {
         let m = config.border_margin_px;
-        let cut = |b: &[f64; 4]| b[0] <= m || b[1] <= m || b[2] >= w - m || b[3] >= h - m;
+        // Pixel edges: the image spans [-0.5, w - 0.5] x [-0.5, h - 0.5].
+        let cut = |b: &[f64; 4]| {
+            b[0] <= m - 0.5 || b[1] <= m - 0.5 || b[2] >= w - 0.5 - m || b[3] >= h - 0.5 - m
+        };
         let reason = if cut(&pair.box_left_px) {
             Some(FailureReason::CutByBorder {
                 side: "left",
@@ -881,7 +890,8 @@ fn variance_factor(chi2: f64, dof: usize) -> f64 {
     }
 }
 
-/// Residual standard deviation of a point in the horizontal plane (the larger in-plane sigma).
+/// Residual standard deviation of a point in the horizontal plane: the RMS of its two in-plane
+/// standard deviations.
 fn planar_sigma(p: &SupportPoint) -> f64 {
     let c = p.cov_m2.fixed_view::<2, 2>(0, 0);
     (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt()
@@ -943,7 +953,7 @@ fn top_level(
     let var = LevelFit::variance_m2(&chosen);
     let chi2: f64 = chosen
         .iter()
-        .map(|h| ((h.z_m - c.model) / h.sigma_m.max(1e-9)).powi(2))
+        .map(|h| ((h.z_m - c.model) / h.sigma_m.max(crate::geometry::fit::MIN_SIGMA_M)).powi(2))
         .sum();
     let var = var * variance_factor(chi2, chosen.len().saturating_sub(1));
     Ok((c.model, var, c.inliers, t))
@@ -1057,31 +1067,56 @@ fn fit_cylinder(
     let fit = CircleFit {
         radius_range_m: [2e-3, 0.3],
     };
-    let c =
-        robust(&fit, &circle_data, config, planar_t).ok_or_else(|| FailureReason::Degenerate {
-            model: "cylinder",
-            detail: format!(
+    // A first circle from the side points and the top face's hull. Its failure is reported
+    // only if the rim sweep, started from the top face's rough extent instead, fails too.
+    let first: Result<(Circle, WlsSolution, Vec<PlanePoint>), FailureReason> =
+        match robust(&fit, &circle_data, config, planar_t) {
+            None => Err(FailureReason::Degenerate {
+                model: "cylinder",
+                detail: format!(
                 "{side} side points and {} top-hull points give no circle (collinear or too few)",
                 hull.len()
             ),
-        })?;
-    let inliers: Vec<PlanePoint> = c.inliers.iter().map(|&i| circle_data[i]).collect();
-    if inliers.len() < config.min_inliers {
-        return Err(FailureReason::FitRejected {
-            model: "cylinder",
-            detail: format!(
-                "{} circle inliers, at least {} needed",
-                inliers.len(),
-                config.min_inliers
-            ),
-        });
-    }
-    let (circle, sol) = fit
-        .refine_with_covariance(&c.model, &inliers)
-        .ok_or_else(|| FailureReason::Degenerate {
-            model: "cylinder",
-            detail: "the circle's inliers do not determine it".to_string(),
-        })?;
+            }),
+            Some(c) => {
+                let inliers: Vec<PlanePoint> = c.inliers.iter().map(|&i| circle_data[i]).collect();
+                if inliers.len() < config.min_inliers {
+                    Err(FailureReason::FitRejected {
+                        model: "cylinder",
+                        detail: format!(
+                            "{} circle inliers, at least {} needed",
+                            inliers.len(),
+                            config.min_inliers
+                        ),
+                    })
+                } else {
+                    fit.refine_with_covariance(&c.model, &inliers)
+                        .map(|(circle, sol)| (circle, sol, inliers))
+                        .ok_or_else(|| FailureReason::Degenerate {
+                            model: "cylinder",
+                            detail: "the circle's inliers do not determine it".to_string(),
+                        })
+                }
+            }
+        };
+    let start = match &first {
+        Ok((circle, _, _)) => *circle,
+        Err(_) => {
+            let n = top_pts.len().max(1) as f64;
+            let centre = Point2::from(
+                top_pts
+                    .iter()
+                    .fold(nalgebra::Vector2::zeros(), |a, p| a + p.p.coords)
+                    / n,
+            );
+            let radius_m = top_pts
+                .iter()
+                .map(|p| (p.p - centre).norm())
+                .fold(0.0, f64::max);
+            Circle { centre, radius_m }
+        }
+    };
+    let circle = start;
     // The rim by a plane sweep at the top face's height: points on the true radius, all round.
     let (circle, sol, inliers) = {
         let centre_in_left =
@@ -1126,7 +1161,7 @@ fn fit_cylinder(
             });
         match rim_fit {
             Some(f) => f,
-            None => (circle, sol, inliers),
+            None => first?,
         }
     };
     // The top face must lie inside the circle.
@@ -1315,6 +1350,9 @@ fn fit_cube(
             continue;
         }
         let lambda = (level - o.z) / dir.z;
+        if !(lambda > 0.0) {
+            continue;
+        }
         let q = o + dir * lambda;
         // Lateral uncertainty of the ray at that distance.
         let sigma = config.pixel_sigma_px * lambda.abs() / rig.left.fx_px;

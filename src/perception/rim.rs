@@ -23,8 +23,8 @@ pub struct RimConfig {
     /// The top face agrees above this ZNCC, and disagrees below `low_zncc`.
     pub high_zncc: f32,
     pub low_zncc: f32,
-    /// The rim must follow this many agreeing steps and not be followed, within this many
-    /// measured steps, by agreement again.
+    /// The rim must come after at least this many agreeing steps (not necessarily in a row) and
+    /// not be followed, within this many measured steps, by agreement again.
     pub min_inside_steps: usize,
     pub min_outside_steps: usize,
 }

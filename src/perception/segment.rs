@@ -3,9 +3,9 @@
 //! and the hull's corner points (for the cube fit of [`super::locate`]).
 //!
 //! Pixel convention (ARCHITECTURE.md): the centre of the top-left pixel is (0, 0). Contour points
-//! are the centres of the component's boundary pixels, half a pixel inside the object's edge, so
-//! each hull side is moved out by half a pixel before neighbouring sides are intersected into
-//! corners.
+//! are the centres of the component's boundary pixels, half a pixel inside the object's edge for
+//! a side along a pixel row or column (about 0.35 px for a diagonal side), so each hull side is
+//! moved out by half a pixel before neighbouring sides are intersected into corners.
 
 use image::RgbImage;
 use imageproc::contours::{find_contours, BorderType};
@@ -129,6 +129,9 @@ pub fn segment_in_box(
             let a = (*hue as f64).to_radians();
             (s + a.sin(), c + a.cos())
         });
+    if s == 0.0 && c == 0.0 {
+        return Err(SegmentFailure::NoHue);
+    }
     let hue_deg = (s.atan2(c).to_degrees().rem_euclid(360.0)) as f32;
 
     let mask = image::GrayImage::from_fn(cw, ch, |x, y| {

@@ -101,10 +101,11 @@ pub enum RefineFailure {
 /// about a point: `f(c + d) = f(c) + J d + d^T H d / 2` per coordinate, from central
 /// differences over a 3x3 stencil of `STENCIL_PX` spacing (exact for a quadratic map). Over a
 /// patch the map (a rotation and the lens distortion) is smooth: the next term, the third
-/// derivative of the distortion times `|d|^3 / 6`, stays below 1e-3 px for `|d| <= 10` px even
-/// at the corners of a 1280x720 image with `k1 = -0.12` (a test checks it), against refined
-/// disparity errors of about 0.1 px; and each sample costs a few multiplications instead of a
-/// distortion.
+/// derivative of the distortion times `|d|^3 / 6`, stays below 1e-3 px for `|d| <= 10` px
+/// (the patch plus the search range and the disparity gradient's shift with the default
+/// settings) 100 px from the corners of a 1280x720 image with `k1 = -0.12` (a test checks it),
+/// against refined disparity errors of about 0.1 px; and each sample costs a few
+/// multiplications instead of a distortion.
 #[derive(Debug, Clone, Copy)]
 struct LocalMap {
     centre: Point2<f64>,
