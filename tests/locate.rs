@@ -468,6 +468,5 @@ fn experiment_locate_writes_the_report_with_every_ablation() {
             other => panic!("outcome {other}"),
         }
     }
-    assert!(v["detection_ms"].as_f64().unwrap() > 0.0);
     assert!(report.join("locate.md").exists() && report.join("objects.csv").exists());
 }

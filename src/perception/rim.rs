@@ -7,6 +7,7 @@
 
 use nalgebra::{Isometry3, Point2, Point3, Vector2};
 
+use super::features::refine::zncc_above;
 use super::image::GrayImage;
 use crate::geometry::StereoRig;
 
@@ -53,20 +54,9 @@ fn patch(image: &GrayImage, uv: &Point2<f64>, h: i32, out: &mut Vec<f32>) -> Opt
     Some(())
 }
 
+/// Two grey levels of standard deviation at least: a flat patch says nothing.
 fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
-    let n = a.len() as f32;
-    let ma = a.iter().sum::<f32>() / n;
-    let mb = b.iter().sum::<f32>() / n;
-    let (mut sab, mut saa, mut sbb) = (0.0f32, 0.0f32, 0.0f32);
-    for (x, y) in a.iter().zip(b) {
-        let (dx, dy) = (x - ma, y - mb);
-        sab += dx * dy;
-        saa += dx * dx;
-        sbb += dy * dy;
-    }
-    // Two grey levels of standard deviation at least: a flat patch says nothing.
-    let floor = n * (2.0 / 255.0f32).powi(2);
-    (saa > floor && sbb > floor).then(|| sab / (saa * sbb).sqrt())
+    zncc_above(a, b, 2.0)
 }
 
 /// Rim points in the support plane (x, y), one per ray where the sweep finds the end of the

@@ -226,6 +226,13 @@ impl Sampler<'_> {
 }
 
 fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
+    // Below about 0.5 grey levels of standard deviation there is nothing to correlate.
+    zncc_above(a, b, 0.5)
+}
+
+/// Zero-mean normalised cross-correlation of two equal-size patches (grey levels scaled to
+/// 0-1); `None` when either patch's standard deviation is below `min_std_grey` (0-255 levels).
+pub(crate) fn zncc_above(a: &[f32], b: &[f32], min_std_grey: f32) -> Option<f32> {
     let n = a.len() as f32;
     let ma = a.iter().sum::<f32>() / n;
     let mb = b.iter().sum::<f32>() / n;
@@ -236,8 +243,7 @@ fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
         saa += dx * dx;
         sbb += dy * dy;
     }
-    // Below about 0.5 grey levels of standard deviation there is nothing to correlate.
-    let floor = n * (0.5 / 255.0f32).powi(2);
+    let floor = n * (min_std_grey / 255.0f32).powi(2);
     (saa > floor && sbb > floor).then(|| sab / (saa * sbb).sqrt())
 }
 
