@@ -19,7 +19,7 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
 const MEDIAN_MM_300: f64 = 0.62;
-const LOCATED_SHARE_300: f64 = 0.876;
+const LOCATED_SHARE_300: f64 = 0.902;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -469,4 +469,117 @@ fn experiment_locate_writes_the_report_with_every_ablation() {
         }
     }
     assert!(report.join("locate.md").exists() && report.join("objects.csv").exists());
+    // The plots: the histogram counts every located object of the shipped chain, and the
+    // scatter has a point per located object.
+    let located = shipped["located"].as_u64().unwrap();
+    let histogram = std::fs::read_to_string(report.join("error_histogram.svg")).unwrap();
+    assert!(
+        histogram.starts_with("<svg"),
+        "{}",
+        &histogram[..60.min(histogram.len())]
+    );
+    assert!(
+        histogram.contains(&format!("(n = {located};")),
+        "histogram of {located}"
+    );
+    let scatter = std::fs::read_to_string(report.join("error_vs_distance.svg")).unwrap();
+    assert!(scatter.starts_with("<svg"));
+    let classes: std::collections::BTreeSet<&str> = outcomes
+        .iter()
+        .filter(|o| o["outcome"] == "located")
+        .map(|o| o["class"].as_str().unwrap())
+        .collect();
+    // One circle per located object and one per class in the legend.
+    assert_eq!(
+        scatter.matches("<circle").count() as u64,
+        located + classes.len() as u64
+    );
+}
+
+/// A second box on one object (the detector's two classes on it): one object is located, the
+/// less confident box is refused as a duplicate, and the located one is as without the twin.
+#[test]
+fn a_second_box_on_one_object_is_a_duplicate_not_a_second_object() {
+    let scene = renderer("tabletop_visible.toml").render(8_820_000).unwrap();
+    let truth = graspable_objects(&scene.truth);
+    let pairs = truth_pairs(&truth);
+    let alone = locate(&scene, &pairs, &LocateConfig::default());
+    let k = alone
+        .iter()
+        .position(|o| o.status == Status::Located)
+        .expect("a located object in the scene");
+    let mut twin = pairs[k].clone();
+    twin.class_name = if twin.class_name == "cone" {
+        "cylinder".to_string()
+    } else {
+        "cone".to_string()
+    };
+    twin.confidence_left = 0.5;
+    twin.confidence_right = 0.5;
+    for b in [&mut twin.box_left_px, &mut twin.box_right_px] {
+        b[0] += 2.0;
+        b[3] -= 2.0;
+    }
+    let mut with_twin = pairs.clone();
+    with_twin.push(twin);
+    let out = locate(&scene, &with_twin, &LocateConfig::default());
+    assert_eq!(out[k].status, Status::Located);
+    assert_eq!(out[k].grasp_point_in_left_m, alone[k].grasp_point_in_left_m);
+    let twin_out = &out[pairs.len()];
+    assert_eq!(twin_out.status, Status::Failed);
+    assert!(
+        matches!(twin_out.failure, Some(FailureReason::Duplicate { iou_left, .. }) if iou_left > 0.9),
+        "{:?}",
+        twin_out.failure
+    );
+}
+
+/// Boxes on balls labelled cone, as the detector does most (9 of its 11 boxes on balls in a
+/// 100-scene run with the detector). The fitted cone's base is wider than the ball and does not
+/// fit in the box, so most are refused. Not all: a ball can pass as a cylinder (3 of the 27
+/// balls of these seeds are located, README "Locating objects"); the test fails if more than a
+/// quarter are (the binomial 95 % upper limit of 3 in 27 is 0.29).
+#[test]
+fn most_balls_boxed_as_cones_are_not_located() {
+    let renderer = renderer("tabletop_visible.toml");
+    let (mut tried, mut located) = (0, 0);
+    for seed in 8_830_000..8_830_040u64 {
+        let scene = renderer.render(seed).unwrap();
+        let balls: Vec<&stereograsp::io::truth::TruthObject> = scene
+            .truth
+            .objects
+            .iter()
+            .filter(|o| {
+                o.shape == stereograsp::io::truth::Shape::Sphere
+                    && o.box_left_px.is_some()
+                    && o.box_right_px.is_some()
+            })
+            .collect();
+        if balls.is_empty() {
+            continue;
+        }
+        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
+        let first_ball = pairs.len();
+        for mut pair in truth_pairs(&balls) {
+            pair.class_name = "cone".to_string();
+            pairs.push(pair);
+        }
+        let out = locate(&scene, &pairs, &LocateConfig::default());
+        for o in &out[first_ball..] {
+            tried += 1;
+            if o.status == Status::Located {
+                located += 1;
+            } else {
+                assert!(
+                    o.reason.is_some(),
+                    "seed {seed}: a failure without a reason"
+                );
+            }
+        }
+    }
+    assert!(tried >= 20, "only {tried} balls in 40 scenes");
+    assert!(
+        4 * located <= tried,
+        "{located} of {tried} balls boxed as cones were located"
+    );
 }

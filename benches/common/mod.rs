@@ -1,4 +1,6 @@
-//! Helpers shared by the benchmarks that print JSON lines (`features`, `detect`).
+//! Helpers shared by the benchmarks that print JSON lines (`features`, `detect`, `locate`).
+// Each benchmark includes this module and uses some of it.
+#![allow(dead_code)]
 
 use std::path::PathBuf;
 use std::time::Instant;

@@ -218,7 +218,7 @@ fn run_detect(args: DetectEvalArgs) -> anyhow::Result<()> {
 
 fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
     use stereograsp::experiment::locate::{
-        evaluate, markdown, standard_variants, BoxSource, LocateEvalConfig,
+        evaluate, markdown, plots, standard_variants, BoxSource, LocateEvalConfig,
     };
     use stereograsp::sim::{Renderer, SceneConfig};
 
@@ -290,6 +290,11 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
         let path = dir.join("objects.csv");
         super::write_file(&path, &csv)?;
         println!("wrote {}", path.display());
+        for (name, svg) in plots(&report)? {
+            let path = dir.join(name);
+            super::write_file(&path, &svg)?;
+            println!("wrote {}", path.display());
+        }
     }
     Ok(())
 }

@@ -84,6 +84,16 @@ impl LocateFileConfig {
                 l.depth_range_m
             );
         }
+        if !(l.max_box_excess_px >= 0.0 && l.max_box_excess_fraction >= 0.0) {
+            anyhow::bail!(
+                "max_box_excess_px and max_box_excess_fraction must be >= 0, found {} and {}",
+                l.max_box_excess_px,
+                l.max_box_excess_fraction
+            );
+        }
+        if !(l.duplicate_iou > 0.0 && l.duplicate_iou <= 1.0) {
+            anyhow::bail!("duplicate_iou must be in (0, 1], found {}", l.duplicate_iou);
+        }
         if !(0.0..=1.0).contains(&l.grasp_height_fraction) {
             anyhow::bail!(
                 "grasp_height_fraction must be in [0, 1], found {}",

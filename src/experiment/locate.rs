@@ -20,6 +20,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::Serialize;
 
+use crate::experiment::plot::{histogram_svg, scatter_log_y_svg, Group, PlotError, Reference};
 use crate::geometry::rectify::RectifyError;
 use crate::io::truth::{ObjectClass, TruthObject};
 use crate::perception::detect::pairing::{pair_stereo_detections, PairingConfig, StereoPair};
@@ -152,9 +153,32 @@ pub struct ObjectOutcome {
     /// Signed error along the up direction (located minus truth), millimetres.
     pub height_error_mm: Option<f64>,
     pub nees: Option<f64>,
+    /// The object's triangulated points and the fit's inliers among them, when located.
+    pub points: Option<usize>,
+    pub inliers: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
+}
+
+impl ObjectOutcome {
+    fn missed(seed: u64, t: &TruthObject, reason: String, detail: Option<String>) -> Self {
+        Self {
+            scene_seed: seed,
+            class: t.class.name().to_string(),
+            depth_m: t.grasp_point_in_left_m[2],
+            outcome: "missed",
+            shape: None,
+            error_mm: None,
+            planar_error_mm: None,
+            height_error_mm: None,
+            nees: None,
+            points: None,
+            inliers: None,
+            reason: Some(reason),
+            detail,
+        }
+    }
 }
 
 /// Figures of one variant.
@@ -186,8 +210,29 @@ pub struct VariantReport {
     pub support_ms: f64,
     pub fit_ms: f64,
     pub localisation_ms: f64,
+    /// Each located output that matches no graspable object (by box IoU): the detector's false
+    /// positives that the chain located, and a second box on one object.
+    pub wrong_outputs: Vec<WrongOutput>,
     #[serde(skip)]
     pub outcomes: Vec<ObjectOutcome>,
+}
+
+/// A located output on no graspable object.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WrongOutput {
+    pub scene_seed: u64,
+    /// The detector's class and the shape the chain fitted.
+    pub class: String,
+    pub shape: Option<&'static str>,
+    pub box_left_px: [f64; 4],
+    /// The scene object the box overlaps most (`distractor sphere`, `cone`, ...), `None` when
+    /// it overlaps none (the table).
+    pub on: Option<String>,
+    /// That overlap's IoU (below the match threshold, or the object was matched by another
+    /// box).
+    pub iou: f64,
+    pub points: usize,
+    pub inliers: usize,
 }
 
 /// Everything [`evaluate`] measured.
@@ -327,7 +372,9 @@ pub fn evaluate(
             report.support_ms += loc.times.support_ms;
             report.fit_ms += loc.times.fit_ms;
             report.localisation_ms += total_ms;
-            // Each output to its truth object by box IoU (largest first, each used once).
+            // Each output to its truth object by box IoU (largest first, each used once), the
+            // located outputs before the failed ones: an object is located if any output
+            // located it (a failed second box on it is no miss).
             let mut claimed = vec![false; truth.len()];
             let mut truth_of: Vec<Option<usize>> = vec![None; loc.objects.len()];
             let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
@@ -341,7 +388,12 @@ pub fn evaluate(
                     }
                 }
             }
-            candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let is_located = |k: usize| loc.objects[k].status == Status::Located;
+            candidates.sort_by(|a, b| {
+                is_located(b.1)
+                    .cmp(&is_located(a.1))
+                    .then(b.0.total_cmp(&a.0))
+            });
             for (_, k, j) in candidates {
                 if truth_of[k].is_none() && !claimed[j] {
                     truth_of[k] = Some(j);
@@ -354,6 +406,31 @@ pub fn evaluate(
                 match (truth_of[k], located, o.grasp_point_in_left_m) {
                     (None, true, _) => {
                         report.wrong += 1;
+                        // What the box was on: the scene object (distractors included) it
+                        // overlaps most, if any.
+                        let best = scene
+                            .truth
+                            .objects
+                            .iter()
+                            .filter_map(|t| t.box_left_px.map(|b| (iou(&o.box_left_px, &b), t)))
+                            .max_by(|a, b| a.0.total_cmp(&b.0))
+                            .filter(|(u, _)| *u > 0.0);
+                        report.wrong_outputs.push(WrongOutput {
+                            scene_seed: seed,
+                            class: o.class.clone(),
+                            shape: o.shape,
+                            box_left_px: o.box_left_px,
+                            on: best.map(|(_, t)| {
+                                let shape = serde_json::to_value(t.shape)
+                                    .ok()
+                                    .and_then(|v| v.as_str().map(str::to_string))
+                                    .unwrap_or_default();
+                                format!("{} {shape}", t.class.name())
+                            }),
+                            iou: best.map_or(0.0, |(u, _)| u),
+                            points: o.points,
+                            inliers: o.inliers,
+                        });
                     }
                     (None, false, _) => {}
                     (Some(j), true, Some(g)) => {
@@ -384,41 +461,25 @@ pub fn evaluate(
                             planar_error_mm: Some(planar.norm() * 1e3),
                             height_error_mm: Some(up.dot(&e) * 1e3),
                             nees: q,
+                            points: Some(o.points),
+                            inliers: Some(o.inliers),
                             reason: None,
                             detail: None,
                         });
                     }
                     (Some(j), _, _) => {
-                        let t = truth[j];
-                        outcome_of[j] = Some(ObjectOutcome {
-                            scene_seed: seed,
-                            class: t.class.name().to_string(),
-                            depth_m: t.grasp_point_in_left_m[2],
-                            outcome: "missed",
-                            shape: None,
-                            error_mm: None,
-                            planar_error_mm: None,
-                            height_error_mm: None,
-                            nees: None,
-                            reason: Some(reason_kind(o)),
-                            detail: o.reason.clone(),
-                        });
+                        outcome_of[j] = Some(ObjectOutcome::missed(
+                            seed,
+                            truth[j],
+                            reason_kind(o),
+                            o.reason.clone(),
+                        ));
                     }
                 }
             }
             for (j, t) in truth.iter().enumerate() {
-                let outcome = outcome_of[j].take().unwrap_or_else(|| ObjectOutcome {
-                    scene_seed: seed,
-                    class: t.class.name().to_string(),
-                    depth_m: t.grasp_point_in_left_m[2],
-                    outcome: "missed",
-                    shape: None,
-                    error_mm: None,
-                    planar_error_mm: None,
-                    height_error_mm: None,
-                    nees: None,
-                    reason: Some("not_detected".to_string()),
-                    detail: None,
+                let outcome = outcome_of[j].take().unwrap_or_else(|| {
+                    ObjectOutcome::missed(seed, t, "not_detected".to_string(), None)
                 });
                 report.objects += 1;
                 match outcome.outcome {
@@ -499,6 +560,109 @@ pub fn evaluate(
     })
 }
 
+/// The report's plots of the first variant (the shipped chain), as `(file name, SVG)`:
+/// `error_histogram.svg`, the 3-D grasp-point error of located objects by class, and
+/// `error_vs_distance.svg`, each error against the grasp point's depth (log scale) with the median
+/// per distance bin and the 1 mm (median) and 3 mm (p95) targets.
+pub fn plots(report: &LocateReport) -> Result<Vec<(&'static str, String)>, PlotError> {
+    let located: Vec<&ObjectOutcome> = report
+        .objects
+        .iter()
+        .filter(|o| o.outcome == "located" && o.error_mm.is_some())
+        .collect();
+    let mut by_class: BTreeMap<&str, Vec<&ObjectOutcome>> = BTreeMap::new();
+    for o in &located {
+        by_class.entry(o.class.as_str()).or_default().push(o);
+    }
+    let name = report
+        .variants
+        .first()
+        .map_or("shipped", |v| v.name.as_str());
+    let title = |what: &str| {
+        format!(
+            "{what}: {name}, {} boxes, {} scenes",
+            report.boxes, report.scenes
+        )
+    };
+    let errors: Vec<Group<f64>> = by_class
+        .iter()
+        .map(|(class, objects)| Group {
+            label: class.to_string(),
+            values: objects.iter().filter_map(|o| o.error_mm).collect(),
+        })
+        .collect();
+    let histogram = histogram_svg(
+        &title("Grasp-point error"),
+        "3-D grasp-point error (mm)",
+        &errors,
+        0.25,
+        10.0,
+    )?;
+    let points: Vec<Group<(f64, f64)>> = by_class
+        .iter()
+        .map(|(class, objects)| Group {
+            label: class.to_string(),
+            values: objects
+                .iter()
+                .filter_map(|o| o.error_mm.map(|e| (o.depth_m, e)))
+                .collect(),
+        })
+        .collect();
+    let bins = report.config.as_ref().map_or_else(
+        || LocateEvalConfig::default().distance_bins_m,
+        |c| c.distance_bins_m.clone(),
+    );
+    let medians = Group {
+        label: "median per bin".to_string(),
+        values: bins
+            .windows(2)
+            .filter_map(|w| {
+                let mut e: Vec<f64> = located
+                    .iter()
+                    .filter(|o| o.depth_m >= w[0] && o.depth_m < w[1])
+                    .filter_map(|o| o.error_mm)
+                    .collect();
+                e.sort_by(f64::total_cmp);
+                e.get(e.len() / 2).map(|m| (0.5 * (w[0] + w[1]), *m))
+            })
+            .collect(),
+    };
+    let depths = located.iter().map(|o| o.depth_m);
+    let x_range = (
+        (depths.clone().fold(f64::INFINITY, f64::min) * 10.0).floor() / 10.0,
+        (depths.fold(f64::NEG_INFINITY, f64::max) * 10.0).ceil() / 10.0,
+    );
+    let x_range = if x_range.1 > x_range.0 {
+        x_range
+    } else {
+        (0.2, 1.0)
+    };
+    let references = [
+        Reference {
+            y: 1.0,
+            label: "1 mm (median target)".to_string(),
+        },
+        Reference {
+            y: 3.0,
+            label: "3 mm (p95 target)".to_string(),
+        },
+    ];
+    let scatter = scatter_log_y_svg(
+        &title("Grasp-point error against depth"),
+        "depth of the grasp point in the left camera (m)",
+        "3-D grasp-point error (mm)",
+        &points,
+        &medians,
+        &references,
+        x_range,
+        (0.01, 30.0),
+    )?;
+    Ok(vec![
+        ("error_histogram.svg", histogram),
+        ("error_vs_distance.svg", scatter),
+    ])
+}
+
 /// The report as a short Markdown table.
 pub fn markdown(report: &LocateReport) -> String {
     let mut s = format!(
@@ -547,6 +711,21 @@ pub fn markdown(report: &LocateReport) -> String {
         } else {
             list.join(", ")
         });
+        let mut on: BTreeMap<String, usize> = BTreeMap::new();
+        for w in &first.wrong_outputs {
+            *on.entry(w.on.clone().unwrap_or_else(|| "nothing".to_string()))
+                .or_insert(0) += 1;
+        }
+        let list: Vec<String> = on.iter().map(|(k, n)| format!("on {k} {n}")).collect();
+        s.push_str(&format!(
+            "\n\n{} located outputs on no graspable object: {}",
+            first.name,
+            if list.is_empty() {
+                "none".to_string()
+            } else {
+                list.join(", ")
+            }
+        ));
         s.push_str(&format!(
             "\n\nStage times of {} per pair: features {:.1} ms (SURF {:.1}, matching {:.1}, refinement {:.1}), triangulation {:.1} ms, support plane {:.1} ms, fits {:.1} ms.\n",
             first.name, first.features_ms, first.surf_ms, first.matching_ms, first.refinement_ms, first.triangulation_ms, first.support_ms, first.fit_ms

@@ -3,5 +3,6 @@
 pub mod detection;
 pub mod features;
 pub mod locate;
+pub mod plot;
 pub mod repeatability;
 pub mod rig_model;

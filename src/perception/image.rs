@@ -60,28 +60,82 @@ impl GrayImage {
 
     /// Bilinear sample at image coordinates (pixel centres at integers). `None` outside
     /// `[0, width-1] x [0, height-1]`.
+    #[inline]
     pub fn sample_bilinear(&self, x: f64, y: f64) -> Option<f32> {
-        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64)
+        let (w, h) = (self.width, self.height);
+        if !(x >= 0.0
+            && y >= 0.0
+            && x <= w.saturating_sub(1) as f64
+            && y <= h.saturating_sub(1) as f64)
         {
             return None;
         }
         // x, y >= 0 here, so truncation is the floor (and needs no libm call).
-        let x0 = (x as usize).min(self.width.saturating_sub(2));
-        let y0 = (y as usize).min(self.height.saturating_sub(2));
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let x0 = (x as usize).min(w.saturating_sub(2));
+        let y0 = (y as usize).min(h.saturating_sub(2));
         let fx = (x - x0 as f64) as f32;
         let fy = (y - y0 as f64) as f32;
-        let row0 = self
-            .data
-            .get(y0 * self.width..y0 * self.width + self.width)?;
-        let row1 = self
-            .data
-            .get(y1 * self.width..y1 * self.width + self.width)?;
-        let (a, b) = (*row0.get(x0)?, *row0.get(x1)?);
-        let (c, d) = (*row1.get(x0)?, *row1.get(x1)?);
+        // The next column and row, or the same one in an image one pixel wide or high.
+        let dx = usize::from(w > 1);
+        let dy = if h > 1 { w } else { 0 };
+        let i = y0 * w + x0;
+        let (a, b) = (*self.data.get(i)?, *self.data.get(i + dx)?);
+        let (c, d) = (*self.data.get(i + dy)?, *self.data.get(i + dy + dx)?);
         let top = a + (b - a) * fx;
         let bottom = c + (d - c) * fx;
         Some(top + (bottom - top) * fy)
+    }
+
+    /// Bilinear sample and its gradient `(value, d/dx, d/dy)` at image coordinates: the
+    /// gradient is the bilinear interpolation of the central differences at the four pixels
+    /// around the point, so it is continuous (the derivative of the bilinear interpolant jumps
+    /// at pixel edges, which stalls Gauss-Newton at a minimum on an edge). `None` where a
+    /// central difference would leave the image, that is outside `[1, width-2] x [1, height-2]`.
+    #[inline]
+    pub fn sample_bilinear_with_gradient(&self, x: f64, y: f64) -> Option<(f32, f32, f32)> {
+        let (w, h) = (self.width, self.height);
+        if w < 4 || h < 4 {
+            return None;
+        }
+        if !(x >= 1.0
+            && y >= 1.0
+            && x <= w.saturating_sub(2) as f64
+            && y <= h.saturating_sub(2) as f64)
+        {
+            return None;
+        }
+        // 1 <= x <= w - 2, so w >= 3 and x0 + 2 <= w - 1 (and the same for rows).
+        let x0 = (x as usize).min(w - 3);
+        let y0 = (y as usize).min(h - 3);
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let i = y0 * w + x0;
+        let px = |k: usize| self.data.get(k).copied();
+        // Rows y0 - 1 .. y0 + 2 at columns x0 - 1 .. x0 + 2, as needed.
+        let (a, b) = (px(i)?, px(i + 1)?);
+        let (c, d) = (px(i + w)?, px(i + w + 1)?);
+        let value = {
+            let top = a + (b - a) * fx;
+            let bottom = c + (d - c) * fx;
+            top + (bottom - top) * fy
+        };
+        let gx = |row: usize, left: f32, right: f32| -> Option<(f32, f32)> {
+            Some((0.5 * (right - px(row - 1)?), 0.5 * (px(row + 2)? - left)))
+        };
+        let (gx_a, gx_b) = gx(i, a, b)?;
+        let (gx_c, gx_d) = gx(i + w, c, d)?;
+        let (gy_a, gy_b) = (0.5 * (c - px(i - w)?), 0.5 * (d - px(i - w + 1)?));
+        let (gy_c, gy_d) = (0.5 * (px(i + 2 * w)? - a), 0.5 * (px(i + 2 * w + 1)? - b));
+        let lerp = |p: f32, q: f32, r: f32, s: f32| {
+            let top = p + (q - p) * fx;
+            let bottom = r + (s - r) * fx;
+            top + (bottom - top) * fy
+        };
+        Some((
+            value,
+            lerp(gx_a, gx_b, gx_c, gx_d),
+            lerp(gy_a, gy_b, gy_c, gy_d),
+        ))
     }
 
     /// Converts a decoded image of any layout and depth to grey, with the ITU-R BT.601 luma
@@ -340,5 +394,44 @@ mod tests {
         assert_eq!(img.sample_bilinear(0.5, 0.5), Some(1.5));
         assert_eq!(img.sample_bilinear(1.0, 1.0), Some(3.0));
         assert_eq!(img.sample_bilinear(1.01, 0.0), None);
+    }
+
+    #[test]
+    fn the_sampled_gradient_is_exact_on_a_ramp_and_continuous_across_pixel_edges() {
+        // A ramp: the central differences are exact, so is their interpolation.
+        let (w, h) = (9usize, 7usize);
+        let ramp = GrayImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|k| 0.5 * (k % w) as f32 - 0.25 * (k / w) as f32)
+                .collect(),
+        };
+        for (x, y) in [(1.0, 1.0), (3.3, 2.7), (7.0, 5.0), (4.999, 3.001)] {
+            let (v, gx, gy) = ramp.sample_bilinear_with_gradient(x, y).unwrap();
+            assert!((v - ramp.sample_bilinear(x, y).unwrap()).abs() < 1e-6);
+            assert!(
+                (gx - 0.5).abs() < 1e-6 && (gy + 0.25).abs() < 1e-6,
+                "{gx} {gy}"
+            );
+        }
+        // Outside [1, w - 2] x [1, h - 2] a central difference would leave the image.
+        assert_eq!(ramp.sample_bilinear_with_gradient(0.99, 3.0), None);
+        assert_eq!(ramp.sample_bilinear_with_gradient(3.0, 5.01), None);
+        // On a curved image the gradient has no jump at a pixel edge (the derivative of the
+        // bilinear interpolant has one).
+        let curved = GrayImage {
+            width: w,
+            height: h,
+            data: (0..w * h).map(|k| ((k % w) as f32).powi(2)).collect(),
+        };
+        let (_, before, _) = curved.sample_bilinear_with_gradient(3.999, 3.0).unwrap();
+        let (_, after, _) = curved.sample_bilinear_with_gradient(4.001, 3.0).unwrap();
+        assert!(
+            (before - 8.0).abs() < 0.01 && (after - 8.0).abs() < 0.01,
+            "{before} {after}"
+        );
+        let tiny = GrayImage::new(3, 3, 1.0);
+        assert_eq!(tiny.sample_bilinear_with_gradient(1.0, 1.0), None);
     }
 }

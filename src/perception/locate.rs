@@ -1,6 +1,8 @@
 //! Object localisation: from paired detection boxes to grasp points with covariances.
 //!
 //! Per stereo pair:
+//! 0. Boxes that overlap by `duplicate_iou` in both images are one object (the detector's boxes
+//!    of two classes on it): the more confident is located, the other fails as a duplicate.
 //! 1. SURF features inside every box (grown by `box_margin_px`) and in a ring of `table_ring_px`
 //!    around it, epipolar matching and sub-pixel refinement ([`stereo_features`]), then
 //!    triangulation with the full rig model; points are rejected by reprojection error, parallax
@@ -24,10 +26,15 @@
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
 //!      triangulated, classified as top or bottom corners and moved onto their plane (the left
 //!      ray intersected with it), together with the side-face feature points projected onto the
-//!      support plane; two orthogonal lines ([`LinePairFit`]); the centre is where the two faces'
-//!      mid-perpendiculars cross, the yaw that of the faces. When only one face has a corner at
+//!      support plane; two orthogonal lines ([`LinePairFit`], restricted to pairs that bound the
+//!      top face: a square's four corners also lie on its two diagonals); the centre is where the
+//!      two faces' mid-perpendiculars cross, the yaw that of the faces. When only one face has a corner at
 //!      each end (or the two faces' lengths disagree), the footprint is completed as a square
 //!      from that face, on the top face's side, and checked against the top face's points.
+//!
+//!    The fitted solid, projected into both images, must lie within its boxes (with
+//!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
+//!    ball boxed as a cone say, gets a fitted solid far larger than the ball and is refused.
 //! 4. The grasp point is on the axis at `grasp_height_fraction` of the height. Its covariance is
 //!    propagated from the pixel noise through triangulation (each point's covariance) and the
 //!    fit (for circles and cones the weighted least squares normal matrix; for cubes the end
@@ -44,8 +51,10 @@ use nalgebra::{
     Isometry3, Matrix2, Matrix3, Point2, Point3, Rotation3, Translation3, Unit, UnitQuaternion,
     Vector3,
 };
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
 use super::features::pipeline::{stereo_features, MatcherKind, StereoFeatureConfig};
 use super::features::PixelRect;
@@ -91,6 +100,13 @@ pub struct LocateConfig {
     pub table_ring_px: f64,
     /// A box touching the image border within this is "cut by the border", pixels.
     pub border_margin_px: f64,
+    /// Two pairs whose boxes overlap by at least this IoU in both images are one object (the
+    /// detector's boxes of two classes on one object): only the more confident is located.
+    pub duplicate_iou: f64,
+    /// The fitted solid, projected, may reach this far beyond its box in either image: pixels
+    /// plus this fraction of the box's width or height (the box's own error and the fit's).
+    pub max_box_excess_px: f64,
+    pub max_box_excess_fraction: f64,
     /// Fewer left keypoints than this in a box: textureless.
     pub min_keypoints: usize,
     /// At most this many left keypoints (the strongest) in each box and in each of the four
@@ -153,6 +169,9 @@ impl Default for LocateConfig {
             box_margin_px: 3.0,
             table_ring_px: 20.0,
             border_margin_px: 1.0,
+            duplicate_iou: 0.7,
+            max_box_excess_px: 4.0,
+            max_box_excess_fraction: 0.1,
             min_keypoints: 6,
             max_keypoints_per_region: 300,
             min_points: 8,
@@ -279,6 +298,13 @@ pub enum FailureReason {
     FitRejected { model: &'static str, detail: String },
     #[error("degenerate ({model}): {detail}")]
     Degenerate { model: &'static str, detail: String },
+    #[error("a second box on one object: IoU {iou_left:.2} (left) and {iou_right:.2} (right) with the more confident {class} box {box_left_px:?}")]
+    Duplicate {
+        class: String,
+        box_left_px: [f64; 4],
+        iou_left: f64,
+        iou_right: f64,
+    },
     #[error("not a graspable class: {class}")]
     UnsupportedClass { class: String },
 }
@@ -451,6 +477,36 @@ pub fn locate_objects(
             None => active.push(k),
         }
     }
+    // A second box on one object (two classes, one object): the more confident is kept.
+    let confidence = |p: &StereoPair| p.confidence_left + p.confidence_right;
+    let mut by_confidence = active.clone();
+    by_confidence.sort_by(|&a, &b| confidence(&pairs[b]).total_cmp(&confidence(&pairs[a])));
+    let mut kept: Vec<usize> = Vec::new();
+    for k in by_confidence {
+        let pair = &pairs[k];
+        let twin = kept.iter().find_map(|&j| {
+            let (l, r) = (
+                iou(&pair.box_left_px, &pairs[j].box_left_px),
+                iou(&pair.box_right_px, &pairs[j].box_right_px),
+            );
+            (l >= config.duplicate_iou && r >= config.duplicate_iou).then_some((j, l, r))
+        });
+        match twin {
+            Some((j, iou_left, iou_right)) => {
+                objects[k] = Some(failed(
+                    pair,
+                    FailureReason::Duplicate {
+                        class: pairs[j].class_name.clone(),
+                        box_left_px: pairs[j].box_left_px,
+                        iou_left,
+                        iou_right,
+                    },
+                ));
+            }
+            None => kept.push(k),
+        }
+    }
+    active.retain(|k| kept.contains(k));
 
     // 1. Features in the boxes and the rings around them, triangulated.
     let t0 = Instant::now();
@@ -594,22 +650,30 @@ pub fn locate_objects(
             }
         }
         Some(Ok(plane)) => {
-            for &k in &active {
-                let pair = &pairs[k];
-                let mine: Vec<&ScenePoint> = points
-                    .iter()
-                    .filter(|p| {
-                        inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
-                            && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
-                    })
-                    .collect();
-                let keypoints = keypoints_left
-                    .iter()
-                    .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
-                    .count();
-                objects[k] = Some(locate_one(
-                    images, rig, pair, &mine, keypoints, &plane, config,
-                ));
+            // The objects are independent (each fit seeds its own generator): in parallel.
+            let located: Vec<(usize, LocatedObject)> = active
+                .par_iter()
+                .map(|&k| {
+                    let pair = &pairs[k];
+                    let mine: Vec<&ScenePoint> = points
+                        .iter()
+                        .filter(|p| {
+                            inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
+                                && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
+                        })
+                        .collect();
+                    let keypoints = keypoints_left
+                        .iter()
+                        .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
+                        .count();
+                    (
+                        k,
+                        locate_one(images, rig, pair, &mine, keypoints, &plane, config),
+                    )
+                })
+                .collect();
+            for (k, object) in located {
+                objects[k] = Some(object);
             }
             support_plane = Some(plane);
         }
@@ -770,6 +834,62 @@ fn robust<E: Estimator>(
     }
 }
 
+/// Two orthogonal faces of a square column, seen from above: [`LinePairFit`] whose lines must
+/// bound the top face (its points on one side of each line). Four corners of a square also lie on
+/// its two diagonals, which are orthogonal too; with few side points that pair wins the consensus
+/// and gives a yaw 45 degrees off and faces a diagonal long. A pair of lines that cuts the top
+/// face is no candidate.
+struct FacePairFit<'a> {
+    lines: LinePairFit,
+    top_face: &'a [Point2<f64>],
+    /// Top-face points this far on the wrong side still count as on the face (their noise).
+    tolerance_m: f64,
+}
+
+impl FacePairFit<'_> {
+    /// Whether a line of the pair has more than a tenth of the top-face points on each side.
+    fn cuts_the_top_face(&self, lines: &OrthogonalLines) -> bool {
+        let n = self.top_face.len();
+        (0..2).any(|k| {
+            let (mut below, mut above) = (0, 0);
+            for p in self.top_face {
+                let d = lines.distances_m(p)[k];
+                if d < -self.tolerance_m {
+                    below += 1;
+                } else if d > self.tolerance_m {
+                    above += 1;
+                }
+            }
+            10 * below > n && 10 * above > n
+        })
+    }
+}
+
+impl Estimator for FacePairFit<'_> {
+    type Datum = PlanePoint;
+    type Model = OrthogonalLines;
+
+    fn sample_size(&self) -> usize {
+        self.lines.sample_size()
+    }
+
+    fn fit(&self, sample: &[PlanePoint]) -> Vec<OrthogonalLines> {
+        let mut models = self.lines.fit(sample);
+        models.retain(|m| !self.cuts_the_top_face(m));
+        models
+    }
+
+    fn residual(&self, model: &OrthogonalLines, datum: &PlanePoint) -> f64 {
+        self.lines.residual(model, datum)
+    }
+
+    fn refine(&self, model: &OrthogonalLines, inliers: &[PlanePoint]) -> Option<OrthogonalLines> {
+        self.lines
+            .refine(model, inliers)
+            .filter(|m| !self.cuts_the_top_face(m))
+    }
+}
+
 /// A fitted shape in the support frame, before it is moved to the left frame.
 struct ShapeResult {
     shape: &'static str,
@@ -842,6 +962,10 @@ fn locate_one(
             class: other.to_string(),
         }),
     };
+    let result = result.and_then(|s| {
+        check_extent(rig, pair, plane, &s, config)?;
+        Ok(s)
+    });
     match result {
         Err(reason) => fail(base, reason),
         Ok(s) => {
@@ -879,6 +1003,87 @@ fn locate_one(
             }
         }
     }
+}
+
+/// The fitted solid's bottom and top outlines in the support frame: for round shapes the base
+/// circle and the top circle (a cone's apex), for a cube the square at the table and at its top.
+fn solid_in_support(s: &ShapeResult) -> Vec<Point3<f64>> {
+    let centre = Point2::new(s.grasp_in_support.x, s.grasp_in_support.y);
+    match (s.shape, s.radius_m) {
+        ("cube", _) | (_, None) => s
+            .outline_in_support
+            .iter()
+            .flat_map(|p| {
+                [
+                    Point3::new(p.x, p.y, 0.0),
+                    Point3::new(p.x, p.y, s.height_m),
+                ]
+            })
+            .collect(),
+        (shape, Some(r)) => {
+            let top = if shape == "cone" { 0.0 } else { r };
+            let mut points = circle_points(&centre, r, 0.0);
+            points.extend(circle_points(&centre, top, s.height_m));
+            points
+        }
+    }
+}
+
+/// The fitted solid, projected into both images, must lie within its boxes, grown by
+/// `max_box_excess_px` plus `max_box_excess_fraction` of the box's size: a detector's box on
+/// something else (a ball boxed as a cone gets a fitted base far wider than the ball) is
+/// refused here instead of sending the arm to it.
+fn check_extent(
+    rig: &StereoRig,
+    pair: &StereoPair,
+    plane: &SupportPlane,
+    s: &ShapeResult,
+    config: &LocateConfig,
+) -> Result<(), FailureReason> {
+    let solid = solid_in_support(s);
+    let sides = [
+        ("left", pair.box_left_px, &rig.left, Isometry3::identity()),
+        ("right", pair.box_right_px, &rig.right, rig.right_from_left),
+    ];
+    for (side, b, camera, from_left) in sides {
+        let mut extent = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for p in &solid {
+            let Some(px) = camera.project(&(from_left * (plane.left_from_support * p))) else {
+                continue;
+            };
+            // Pixel centres at integers, box edges half a pixel out.
+            extent = [
+                extent[0].min(px.x - 0.5),
+                extent[1].min(px.y - 0.5),
+                extent[2].max(px.x + 0.5),
+                extent[3].max(px.y + 0.5),
+            ];
+        }
+        let tolerance =
+            |size: f64| config.max_box_excess_px + config.max_box_excess_fraction * size;
+        let (tw, th) = (tolerance(b[2] - b[0]), tolerance(b[3] - b[1]));
+        let excess = [
+            ("left", b[0] - extent[0], tw),
+            ("top", b[1] - extent[1], th),
+            ("right", extent[2] - b[2], tw),
+            ("bottom", extent[3] - b[3], th),
+        ];
+        if let Some((edge, e, t)) = excess.iter().find(|(_, e, t)| !(e <= t)) {
+            return Err(FailureReason::FitRejected {
+                model: s.shape,
+                detail: format!(
+                    "the fitted {} projects {e:.1} px beyond the {edge} edge of its {side} box (tolerance {t:.1} px): the box holds something else",
+                    s.shape
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// `max(1, chi2 / dof)`: the a-posteriori variance factor, never below the noise model.
@@ -1372,9 +1577,17 @@ fn fit_cube(
         config,
         line_data.iter().map(|p| (0.5 * p.cov_m2.trace()).sqrt()),
     );
-    let fit = LinePairFit {
-        corner_radius_m: planar_t,
-        ..LinePairFit::default()
+    let top_face: Vec<Point2<f64>> = top
+        .iter()
+        .map(|&i| Point2::new(data[i].p.x, data[i].p.y))
+        .collect();
+    let fit = FacePairFit {
+        lines: LinePairFit {
+            corner_radius_m: planar_t,
+            ..LinePairFit::default()
+        },
+        top_face: &top_face,
+        tolerance_m: planar_t,
     };
     let c = match config.fit_method {
         FitMethod::Ransac => ransac(
@@ -1395,12 +1608,15 @@ fn fit_cube(
         ))
     })?;
     let inliers: Vec<PlanePoint> = c.inliers.iter().map(|&i| line_data[i]).collect();
-    let refined = fit.refine_with_covariance(&c.model, &inliers);
+    let refined = fit
+        .lines
+        .refine_with_covariance(&c.model, &inliers)
+        .filter(|(m, _)| !fit.cuts_the_top_face(m));
     let (lines, factor) = match &refined {
         Some((l, sol)) => (*l, variance_factor(sol.chi2, sol.dof)),
         None => (c.model, 1.0),
     };
-    let sides = fit.assign(&lines, &inliers);
+    let sides = fit.lines.assign(&lines, &inliers);
     let both = face_centre(&lines, &sides, &inliers);
     let [len0, len1] = both.lengths_m;
     let faces_agree = (len0 - len1).abs() <= config.max_face_mismatch * len0.max(len1);
@@ -1425,7 +1641,7 @@ fn fit_cube(
         )
         .map(|c| c.model)
         .unwrap_or(lines);
-        let corner_sides = fit.assign(&corner_lines, &corner_pts);
+        let corner_sides = fit.lines.assign(&corner_lines, &corner_pts);
         let corner_sides: Vec<(usize, usize)> = corner_sides
             .into_iter()
             .filter(|&(k, side)| corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t)

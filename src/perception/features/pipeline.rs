@@ -1,16 +1,19 @@
 //! The stereo feature pipeline: SURF inside paired regions of interest, matching (epipolar or
 //! brute force) and sub-pixel refinement, with counts of what was rejected and why.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::time::Instant;
 
 use nalgebra::Point2;
+use rayon::prelude::*;
 
 use super::integral::PixelRect;
 use super::matching::{
     match_brute_force, BruteForceConfig, DescriptorMatch, EpipolarConfig, EpipolarMatcher,
 };
-use super::refine::{refine_match, RefineConfig, RefineFailure};
+use super::refine::{
+    refine_match, refine_match_cross_checked, RefineConfig, RefineFailure, Refined,
+};
 use super::surf::{detect_and_describe, Keypoint, SurfConfig};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::rectify::{RectifyError, Side};
@@ -121,20 +124,24 @@ pub fn detect_in_rois_capped(
     config: &SurfConfig,
     cap: Option<usize>,
 ) -> Vec<Keypoint> {
-    let mut all: Vec<Keypoint> = Vec::new();
-    for roi in rois {
-        let mut found = detect_and_describe(image, roi, config);
-        if let Some(cap) = cap {
-            found.sort_by(|a, b| b.response.total_cmp(&a.response));
-            found.truncate(cap);
-        }
-        for kp in found {
-            if !all
-                .iter()
-                .any(|k| k.x_px == kp.x_px && k.y_px == kp.y_px && k.scale_px == kp.scale_px)
-            {
-                all.push(kp);
+    // The regions in parallel, merged in their order; a keypoint that two overlapping regions
+    // both found is kept once.
+    let found: Vec<Vec<Keypoint>> = rois
+        .par_iter()
+        .map(|roi| {
+            let mut found = detect_and_describe(image, roi, config);
+            if let Some(cap) = cap {
+                found.sort_by(|a, b| b.response.total_cmp(&a.response));
+                found.truncate(cap);
             }
+            found
+        })
+        .collect();
+    let mut seen = HashSet::new();
+    let mut all: Vec<Keypoint> = Vec::new();
+    for kp in found.into_iter().flatten() {
+        if seen.insert([kp.x_px.to_bits(), kp.y_px.to_bits(), kp.scale_px.to_bits()]) {
+            all.push(kp);
         }
     }
     all
@@ -238,13 +245,17 @@ pub fn stereo_features(
             .collect()
     };
     let t0 = Instant::now();
-    let keypoints_left = detect_in_rois_capped(
-        left,
-        &rois_left,
-        &config.surf,
-        config.max_left_keypoints_per_roi,
+    let (keypoints_left, keypoints_right) = rayon::join(
+        || {
+            detect_in_rois_capped(
+                left,
+                &rois_left,
+                &config.surf,
+                config.max_left_keypoints_per_roi,
+            )
+        },
+        || detect_in_rois(right, &rois_right, &config.surf),
     );
-    let keypoints_right = detect_in_rois(right, &rois_right, &config.surf);
     let detect_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();
     let descriptor_matches: Vec<DescriptorMatch> = match config.matcher {
@@ -258,35 +269,36 @@ pub fn stereo_features(
     let match_ms = t1.elapsed().as_secs_f64() * 1e3;
     let t2 = Instant::now();
     let f = rig.fundamental();
+    // Each match is refined on its own: in parallel, collected in the matches' order.
+    let refined: Vec<Result<Refined, RefineFailure>> = descriptor_matches
+        .par_iter()
+        .map(|m| {
+            let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
+            let lp = Point2::new(l.x_px, l.y_px);
+            let rp = Point2::new(r.x_px, r.y_px);
+            let rect = &matcher.rectification;
+            match config.cross_check_half_window_px {
+                None => refine_match(rect, left, right, &lp, &rp, &config.refine),
+                Some(h) => {
+                    let (refined, second_disparity_px) =
+                        refine_match_cross_checked(rect, left, right, &lp, &rp, &config.refine, h)?;
+                    if (second_disparity_px - refined.disparity_px).abs()
+                        > config.max_cross_check_px
+                    {
+                        Err(RefineFailure::WindowsDisagree)
+                    } else {
+                        Ok(refined)
+                    }
+                }
+            }
+        })
+        .collect();
     let mut matches = Vec::new();
     let mut refinement_rejected = BTreeMap::new();
-    for m in &descriptor_matches {
+    for (m, refined) in descriptor_matches.iter().zip(refined) {
         let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
         let lp = Point2::new(l.x_px, l.y_px);
         let rp = Point2::new(r.x_px, r.y_px);
-        let refined = refine_match(
-            &matcher.rectification,
-            left,
-            right,
-            &lp,
-            &rp,
-            &config.refine,
-        )
-        .and_then(|refined| {
-            let Some(h) = config.cross_check_half_window_px else {
-                return Ok(refined);
-            };
-            let other = RefineConfig {
-                half_window_px: h,
-                ..config.refine
-            };
-            let second = refine_match(&matcher.rectification, left, right, &lp, &rp, &other)?;
-            if (second.disparity_px - refined.disparity_px).abs() > config.max_cross_check_px {
-                Err(RefineFailure::WindowsDisagree)
-            } else {
-                Ok(refined)
-            }
-        });
         match refined {
             Ok(refined) => {
                 let ideal =

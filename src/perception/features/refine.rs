@@ -6,7 +6,10 @@
 //! zero-mean normalised cross-correlation (ZNCC); a parabola through the peak and its neighbours
 //! gives a first sub-pixel shift; Gauss-Newton on the affine photometric model
 //! `L(x) = a R(x + delta) + b` (least squares over the patch, bilinear interpolation) then refines
-//! `delta` to convergence. The refined right point lies exactly on the left point's epipolar line.
+//! `delta` to convergence. Its Jacobian takes the image gradient at each sample (the interpolated
+//! central differences, [`GrayImage::sample_bilinear_with_gradient`]) through the derivative of
+//! the rectification map: one image pass per iteration. The refined right point lies exactly on
+//! the left point's epipolar line.
 //!
 //! With [`RefineConfig::disparity_gradient`], the shift varies linearly over the patch:
 //! `L(i, j) = a R(along + delta + g_i i + g_j j, across + j) + b` for the patch offsets `(i, j)`,
@@ -157,6 +160,22 @@ impl LocalMap {
         };
         Point2::new(at(&self.coefficients[0]), at(&self.coefficients[1]))
     }
+
+    /// The source point and its derivative along rectified x (`vertical` false) or y.
+    fn eval_with_derivative(&self, p: &Point2<f64>, vertical: bool) -> (Point2<f64>, [f64; 2]) {
+        let (dx, dy) = (p.x - self.centre.x, p.y - self.centre.y);
+        let d = |c: &[f64; 6]| {
+            if vertical {
+                c[2] + c[4] * dx + c[5] * dy
+            } else {
+                c[1] + c[3] * dx + c[4] * dy
+            }
+        };
+        (
+            self.eval(p),
+            [d(&self.coefficients[0]), d(&self.coefficients[1])],
+        )
+    }
 }
 
 struct Sampler<'a> {
@@ -225,6 +244,58 @@ impl Sampler<'_> {
     }
 }
 
+impl Sampler<'_> {
+    /// As [`Sampler::warped_patch`] on the right image, with each sample's derivative along the
+    /// line (per rectified pixel of `along`) in `derivative`: the image gradient at the source
+    /// point times the map's derivative there.
+    #[allow(clippy::too_many_arguments)]
+    fn warped_patch_with_derivative(
+        &self,
+        image: &GrayImage,
+        along: f64,
+        across: f64,
+        gradient: [f64; 2],
+        h: i64,
+        out: &mut Vec<f32>,
+        derivative: &mut Vec<f32>,
+    ) -> Option<()> {
+        out.clear();
+        derivative.clear();
+        const E: f64 = 0.25;
+        for j in -h..=h {
+            for i in -h..=h {
+                let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
+                let p = self.rect_point(along + i as f64 + shift, across + j as f64);
+                let (src, d) = match &self.local[1] {
+                    Some(map) => map.eval_with_derivative(&p, self.vertical),
+                    None => {
+                        // Near the edge of the rectified domain: the map's derivative by
+                        // central differences of the exact map.
+                        let q = |e: f64| {
+                            self.rect.source_pixel(
+                                Side::Right,
+                                &self.rect_point(along + i as f64 + shift + e, across + j as f64),
+                            )
+                        };
+                        let (plus, minus) = (q(E)?, q(-E)?);
+                        (
+                            self.rect.source_pixel(Side::Right, &p)?,
+                            [
+                                (plus.x - minus.x) / (2.0 * E),
+                                (plus.y - minus.y) / (2.0 * E),
+                            ],
+                        )
+                    }
+                };
+                let (value, gx, gy) = image.sample_bilinear_with_gradient(src.x, src.y)?;
+                out.push(value);
+                derivative.push(gx * d[0] as f32 + gy * d[1] as f32);
+            }
+        }
+        Some(())
+    }
+}
+
 fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
     // Below about 0.5 grey levels of standard deviation there is nothing to correlate.
     zncc_above(a, b, 0.5)
@@ -280,24 +351,23 @@ impl GaussNewton<'_> {
             mut gradient,
             ..
         } = start;
-        let (mut right_patch, mut plus, mut minus) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut right_patch, mut derivative) = (Vec::new(), Vec::new());
         let side_len = 2 * self.h + 1;
         let n = if with_gradient { 5 } else { 3 };
         for _ in 0..self.config.max_iterations {
-            let e = 0.25;
-            for (shift, out) in [(0.0, &mut right_patch), (e, &mut plus), (-e, &mut minus)] {
-                self.sampler
-                    .warped_patch(
-                        self.right_image,
-                        Side::Right,
-                        self.ar + delta + shift,
-                        self.cl,
-                        gradient,
-                        self.h,
-                        out,
-                    )
-                    .ok_or(RefineFailure::OutsideImage)?;
-            }
+            self.sampler
+                .warped_patch_with_derivative(
+                    self.right_image,
+                    self.ar + delta,
+                    self.cl,
+                    gradient,
+                    self.h,
+                    &mut right_patch,
+                    &mut derivative,
+                )
+                .ok_or(RefineFailure::OutsideImage)?;
+            // The normal equations, accumulated on the upper triangle only (the 5x5 outer
+            // product per sample was the loop's main cost) and mirrored below.
             let mut jtj = SMatrix::<f64, 5, 5>::zeros();
             let mut jtr = SVector::<f64, 5>::zeros();
             let mut gradient_energy = 0.0;
@@ -307,13 +377,22 @@ impl GaussNewton<'_> {
                     (k as i64 / side_len - self.h) as f64,
                 );
                 let r_val = right_patch[k] as f64;
-                let grad = (plus[k] - minus[k]) as f64 / (2.0 * e);
+                let grad = derivative[k] as f64;
                 let residual = self.left_patch[k] as f64 - (a * r_val + b);
                 let ag = a * grad;
-                let jac = SVector::<f64, 5>::new(ag, r_val, 1.0, ag * i, ag * j);
+                let jac = [ag, r_val, 1.0, ag * i, ag * j];
                 gradient_energy += ag * ag;
-                jtj += jac * jac.transpose();
-                jtr += jac * residual;
+                for (row, &x) in jac.iter().enumerate().take(n) {
+                    for (col, &y) in jac.iter().enumerate().take(n).skip(row) {
+                        jtj[(row, col)] += x * y;
+                    }
+                    jtr[row] += x * residual;
+                }
+            }
+            for row in 0..n {
+                for col in 0..row {
+                    jtj[(row, col)] = jtj[(col, row)];
+                }
             }
             let step = if with_gradient {
                 jtj.lu().solve(&jtr)
@@ -364,37 +443,211 @@ pub fn refine_match(
     right_px: &Point2<f64>,
     config: &RefineConfig,
 ) -> Result<Refined, RefineFailure> {
-    let mut sampler = Sampler {
-        rect,
-        vertical: rect.vertical,
-        local: [None, None],
+    let problem = Problem::new(rect, left_px, right_px)?;
+    problem
+        .refine(left_image, right_image, config, None)
+        .map(|(refined, _)| refined)
+}
+
+/// Refines as [`refine_match`], then again with a `(2 cross_half_window_px + 1)^2` patch, and
+/// returns the first result with the second patch's disparity beside it. The second refinement
+/// starts from the first one's solution (shift, photometric gain and offset, disparity
+/// gradient) instead of searching again: where the two patches see the same surface their
+/// optima coincide and it converges in a step or two; where the larger patch straddles a depth
+/// edge its optimum moves and the difference shows it. Both share one expansion of the
+/// rectification maps.
+pub fn refine_match_cross_checked(
+    rect: &Rectification,
+    left_image: &GrayImage,
+    right_image: &GrayImage,
+    left_px: &Point2<f64>,
+    right_px: &Point2<f64>,
+    config: &RefineConfig,
+    cross_half_window_px: usize,
+) -> Result<(Refined, f64), RefineFailure> {
+    let problem = Problem::new(rect, left_px, right_px)?;
+    let (refined, solution) = problem.refine(left_image, right_image, config, None)?;
+    let other = RefineConfig {
+        half_window_px: cross_half_window_px,
+        ..*config
     };
-    let split = |p: Point2<f64>| {
-        if rect.vertical {
-            (p.y, p.x)
-        } else {
-            (p.x, p.y)
+    let (second, _) = problem.refine(left_image, right_image, &other, Some(solution))?;
+    Ok((refined, second.disparity_px))
+}
+
+/// One match's rectified coordinates and the local maps around them.
+struct Problem<'a> {
+    sampler: Sampler<'a>,
+    left_px: Point2<f64>,
+    /// Left point along and across the rectified line, and the right keypoint along it.
+    al: f64,
+    cl: f64,
+    ar: f64,
+}
+
+impl<'a> Problem<'a> {
+    fn new(
+        rect: &'a Rectification,
+        left_px: &Point2<f64>,
+        right_px: &Point2<f64>,
+    ) -> Result<Self, RefineFailure> {
+        let mut sampler = Sampler {
+            rect,
+            vertical: rect.vertical,
+            local: [None, None],
+        };
+        let split = |p: Point2<f64>| {
+            if rect.vertical {
+                (p.y, p.x)
+            } else {
+                (p.x, p.y)
+            }
+        };
+        let (al, cl) = split(
+            rect.rectify_pixel(Side::Left, left_px)
+                .ok_or(RefineFailure::OutsideImage)?,
+        );
+        let (ar, _) = split(
+            rect.rectify_pixel(Side::Right, right_px)
+                .ok_or(RefineFailure::OutsideImage)?,
+        );
+        sampler.local = [
+            LocalMap::new(rect, Side::Left, sampler.rect_point(al, cl)),
+            LocalMap::new(rect, Side::Right, sampler.rect_point(ar, cl)),
+        ];
+        Ok(Self {
+            sampler,
+            left_px: *left_px,
+            al,
+            cl,
+            ar,
+        })
+    }
+
+    /// The refinement with `config`'s patch: from the integer search when `start` is `None`,
+    /// else from `start` (Gauss-Newton only).
+    fn refine(
+        &self,
+        left_image: &GrayImage,
+        right_image: &GrayImage,
+        config: &RefineConfig,
+        start: Option<Solution>,
+    ) -> Result<(Refined, Solution), RefineFailure> {
+        let Self {
+            sampler,
+            al,
+            cl,
+            ar,
+            ..
+        } = self;
+        let (al, cl, ar) = (*al, *cl, *ar);
+        let h = config.half_window_px as i64;
+        let mut left_patch = Vec::new();
+        sampler
+            .patch(left_image, Side::Left, al, cl, h, &mut left_patch)
+            .ok_or(RefineFailure::OutsideImage)?;
+        let mut right_patch = Vec::new();
+        let problem = GaussNewton {
+            sampler,
+            right_image,
+            left_patch: &left_patch,
+            ar,
+            cl,
+            h,
+            config,
+        };
+        let solution = match start {
+            Some(start) => problem.solve(start, config.disparity_gradient)?,
+            None => {
+                let delta0 = integer_search(sampler, right_image, &left_patch, ar, cl, h, config)?;
+                // The constant-shift model first; then, when asked, the disparity-gradient
+                // model from its solution, kept only if it converges too (an ill-conditioned
+                // gradient leaves the constant fit, which converged on its own terms).
+                let constant = problem.solve(
+                    Solution {
+                        delta: delta0,
+                        a: 1.0,
+                        b: 0.0,
+                        gradient: [0.0; 2],
+                        gradient_energy: 0.0,
+                    },
+                    false,
+                )?;
+                if config.disparity_gradient {
+                    problem.solve(constant, true)?
+                } else {
+                    constant
+                }
+            }
+        };
+        let Solution {
+            delta,
+            a,
+            b,
+            gradient,
+            gradient_energy,
+        } = solution;
+        sampler
+            .warped_patch(
+                right_image,
+                Side::Right,
+                ar + delta,
+                cl,
+                gradient,
+                h,
+                &mut right_patch,
+            )
+            .ok_or(RefineFailure::OutsideImage)?;
+        let score = zncc(&left_patch, &right_patch).ok_or(RefineFailure::Textureless)?;
+        if score < config.min_zncc {
+            return Err(RefineFailure::LowCorrelation);
         }
-    };
-    let (al, cl) = split(
-        rect.rectify_pixel(Side::Left, left_px)
-            .ok_or(RefineFailure::OutsideImage)?,
-    );
-    let (ar, _) = split(
-        rect.rectify_pixel(Side::Right, right_px)
-            .ok_or(RefineFailure::OutsideImage)?,
-    );
-    sampler.local = [
-        LocalMap::new(rect, Side::Left, sampler.rect_point(al, cl)),
-        LocalMap::new(rect, Side::Right, sampler.rect_point(ar, cl)),
-    ];
-    let h = config.half_window_px as i64;
-    let mut left_patch = Vec::new();
-    sampler
-        .patch(left_image, Side::Left, al, cl, h, &mut left_patch)
-        .ok_or(RefineFailure::OutsideImage)?;
+        let n = left_patch.len() as f64;
+        let residual = (left_patch
+            .iter()
+            .zip(&right_patch)
+            .map(|(l, r)| (*l as f64 - (a * *r as f64 + b)).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let sigma_i = residual.max(config.noise_floor_grey / 255.0);
+        let disparity_sigma_px = if gradient_energy > 0.0 {
+            sigma_i / gradient_energy.sqrt()
+        } else {
+            f64::INFINITY
+        };
+        if disparity_sigma_px > config.max_disparity_sigma_px {
+            return Err(RefineFailure::Aperture);
+        }
+        let right_rect = sampler.rect_point(ar + delta, cl);
+        let right_refined = sampler
+            .rect
+            .source_pixel(Side::Right, &right_rect)
+            .ok_or(RefineFailure::OutsideImage)?;
+        let refined = Refined {
+            left_px: self.left_px,
+            right_px: right_refined,
+            disparity_px: al - (ar + delta),
+            shift_px: delta,
+            zncc: score,
+            residual_grey: (residual * 255.0) as f32,
+            disparity_sigma_px,
+        };
+        Ok((refined, solution))
+    }
+}
+
+/// The integer search along the line and a parabola through the ZNCC peak: the first shift.
+fn integer_search(
+    sampler: &Sampler,
+    right_image: &GrayImage,
+    left_patch: &[f32],
+    ar: f64,
+    cl: f64,
+    h: i64,
+    config: &RefineConfig,
+) -> Result<f64, RefineFailure> {
     let mut right_patch = Vec::new();
-    // Integer search along the line.
     let mut scores = Vec::new();
     for k in -config.search_px..=config.search_px {
         let ok = sampler.patch(
@@ -405,7 +658,7 @@ pub fn refine_match(
             h,
             &mut right_patch,
         );
-        let score = ok.and_then(|_| zncc(&left_patch, &right_patch));
+        let score = ok.and_then(|_| zncc(left_patch, &right_patch));
         scores.push(score);
     }
     if scores.iter().all(Option::is_none) {
@@ -433,86 +686,7 @@ pub fn refine_match(
     } else {
         0.0
     };
-    let delta0 = (best_k as i32 - config.search_px) as f64 + parabola.clamp(-0.5, 0.5) as f64;
-    // The constant-shift model first; then, when asked, the disparity-gradient model from its
-    // solution, kept only if it converges too (an ill-conditioned gradient leaves the constant
-    // fit, which converged on its own terms).
-    let problem = GaussNewton {
-        sampler: &sampler,
-        right_image,
-        left_patch: &left_patch,
-        ar,
-        cl,
-        h,
-        config,
-    };
-    let constant = problem.solve(
-        Solution {
-            delta: delta0,
-            a: 1.0,
-            b: 0.0,
-            gradient: [0.0; 2],
-            gradient_energy: 0.0,
-        },
-        false,
-    )?;
-    let solution = if config.disparity_gradient {
-        problem.solve(constant, true)?
-    } else {
-        constant
-    };
-    let Solution {
-        delta,
-        a,
-        b,
-        gradient,
-        gradient_energy,
-    } = solution;
-    sampler
-        .warped_patch(
-            right_image,
-            Side::Right,
-            ar + delta,
-            cl,
-            gradient,
-            h,
-            &mut right_patch,
-        )
-        .ok_or(RefineFailure::OutsideImage)?;
-    let score = zncc(&left_patch, &right_patch).ok_or(RefineFailure::Textureless)?;
-    if score < config.min_zncc {
-        return Err(RefineFailure::LowCorrelation);
-    }
-    let n = left_patch.len() as f64;
-    let residual = (left_patch
-        .iter()
-        .zip(&right_patch)
-        .map(|(l, r)| (*l as f64 - (a * *r as f64 + b)).powi(2))
-        .sum::<f64>()
-        / n)
-        .sqrt();
-    let sigma_i = residual.max(config.noise_floor_grey / 255.0);
-    let disparity_sigma_px = if gradient_energy > 0.0 {
-        sigma_i / gradient_energy.sqrt()
-    } else {
-        f64::INFINITY
-    };
-    if disparity_sigma_px > config.max_disparity_sigma_px {
-        return Err(RefineFailure::Aperture);
-    }
-    let right_rect = sampler.rect_point(ar + delta, cl);
-    let right_refined = rect
-        .source_pixel(Side::Right, &right_rect)
-        .ok_or(RefineFailure::OutsideImage)?;
-    Ok(Refined {
-        left_px: *left_px,
-        right_px: right_refined,
-        disparity_px: al - (ar + delta),
-        shift_px: delta,
-        zncc: score,
-        residual_grey: (residual * 255.0) as f32,
-        disparity_sigma_px,
-    })
+    Ok((best_k as i32 - config.search_px) as f64 + parabola.clamp(-0.5, 0.5) as f64)
 }
 
 #[cfg(test)]
