@@ -19,7 +19,7 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
 const MEDIAN_MM_300: f64 = 0.62;
-const LOCATED_SHARE_300: f64 = 0.902;
+const LOCATED_SHARE_300: f64 = 0.899;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -534,11 +534,11 @@ fn a_second_box_on_one_object_is_a_duplicate_not_a_second_object() {
     );
 }
 
-/// Boxes on balls labelled cone, as the detector does most (9 of its 11 boxes on balls in a
-/// 100-scene run with the detector). The fitted cone's base is wider than the ball and does not
-/// fit in the box, so most are refused. Not all: a ball can pass as a cylinder (3 of the 27
-/// balls of these seeds are located, README "Locating objects"); the test fails if more than a
-/// quarter are (the binomial 95 % upper limit of 3 in 27 is 0.29).
+/// Boxes on balls labelled cone, as the detector labels them (all 7 balls it boxed and the chain
+/// located in the 300-scene run were boxed as cones). The fitted cone's base is wider than the
+/// ball and does not fit in the box, so most are refused. Not all: a ball can pass as a
+/// cylinder (on these seeds 3 of the 27 balls were located when this test was written); the
+/// test fails if more than a quarter are (the binomial 95 % upper limit of 3 in 27 is 0.29).
 #[test]
 fn most_balls_boxed_as_cones_are_not_located() {
     let renderer = renderer("tabletop_visible.toml");

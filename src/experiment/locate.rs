@@ -17,7 +17,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::experiment::plot::{histogram_svg, scatter_log_y_svg, Group, PlotError, Reference};
@@ -28,8 +28,8 @@ use crate::perception::detect::{iou, DetectError, Detection, Detector};
 use crate::perception::features::pipeline::MatcherKind;
 use crate::perception::image::GrayImage;
 use crate::perception::locate::{
-    locate_objects, FitMethod, LocateConfig, LocatedObject, RigModel, Status, StereoImages,
-    SupportPrior,
+    locate_objects, FailureReason, FitMethod, LocateConfig, LocatedObject, RigModel, Status,
+    StereoImages, SupportPrior,
 };
 use crate::sim::{Renderer, SimError};
 
@@ -153,6 +153,9 @@ pub struct ObjectOutcome {
     /// Signed error along the up direction (located minus truth), millimetres.
     pub height_error_mm: Option<f64>,
     pub nees: Option<f64>,
+    /// A located cube's yaw minus the truth's, folded into [-45, 45) degrees (a square's faces
+    /// repeat every quarter turn).
+    pub yaw_error_deg: Option<f64>,
     /// The object's triangulated points and the fit's inliers among them, when located.
     pub points: Option<usize>,
     pub inliers: Option<usize>,
@@ -173,6 +176,7 @@ impl ObjectOutcome {
             planar_error_mm: None,
             height_error_mm: None,
             nees: None,
+            yaw_error_deg: None,
             points: None,
             inliers: None,
             reason: Some(reason),
@@ -210,6 +214,8 @@ pub struct VariantReport {
     pub support_ms: f64,
     pub fit_ms: f64,
     pub localisation_ms: f64,
+    /// `|yaw error|` of the located cubes, degrees (in the `_mm` fields).
+    pub cube_yaw_error_deg: ErrorStats,
     /// Each located output that matches no graspable object (by box IoU): the detector's false
     /// positives that the chain located, and a second box on one object.
     pub wrong_outputs: Vec<WrongOutput>,
@@ -225,8 +231,8 @@ pub struct WrongOutput {
     pub class: String,
     pub shape: Option<&'static str>,
     pub box_left_px: [f64; 4],
-    /// The scene object the box overlaps most (`distractor sphere`, `cone`, ...), `None` when
-    /// it overlaps none (the table).
+    /// The scene object the box overlaps most (`distractor sphere`, `distractor box`, `cone`,
+    /// ...), `None` when it overlaps none (the table).
     pub on: Option<String>,
     /// That overlap's IoU (below the match threshold, or the object was matched by another
     /// box).
@@ -247,6 +253,23 @@ pub struct LocateReport {
     pub variants: Vec<VariantReport>,
     /// Per-object outcomes of the first variant.
     pub objects: Vec<ObjectOutcome>,
+}
+
+/// The truth cube's yaw in the support frame of `up` (x: the left camera's x axis projected onto
+/// the plane, as `locate` sets it): the angle of the cube's x axis, radians.
+fn cube_yaw_rad(t: &TruthObject, up: &Vector3<f64>) -> Option<f64> {
+    let [x, y, z, w] = t.pose_in_left.quaternion_xyzw;
+    let rotation = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    let face = rotation * Vector3::x();
+    let ex = (Vector3::x() - up * up.x).try_normalize(1e-9)?;
+    let ey = up.cross(&ex);
+    Some(face.dot(&ey).atan2(face.dot(&ex)))
+}
+
+/// An angle difference folded into [-45, 45) degrees, in degrees.
+fn quarter_turn_error(d_rad: f64) -> f64 {
+    let q = std::f64::consts::FRAC_PI_4;
+    ((d_rad + q).rem_euclid(2.0 * q) - q).to_degrees()
 }
 
 fn graspable(o: &TruthObject) -> bool {
@@ -388,12 +411,14 @@ pub fn evaluate(
                     }
                 }
             }
-            let is_located = |k: usize| loc.objects[k].status == Status::Located;
-            candidates.sort_by(|a, b| {
-                is_located(b.1)
-                    .cmp(&is_located(a.1))
-                    .then(b.0.total_cmp(&a.0))
-            });
+            // Rank 2: located, 1: failed for its own reason, 0: refused as a second box (its
+            // miss reason is the kept box's, which claims the object first).
+            let rank = |k: usize| match (&loc.objects[k].status, &loc.objects[k].failure) {
+                (Status::Located, _) => 2,
+                (_, Some(FailureReason::Duplicate { .. })) => 0,
+                _ => 1,
+            };
+            candidates.sort_by(|a, b| rank(b.1).cmp(&rank(a.1)).then(b.0.total_cmp(&a.0)));
             for (_, k, j) in candidates {
                 if truth_of[k].is_none() && !claimed[j] {
                     truth_of[k] = Some(j);
@@ -420,12 +445,11 @@ pub fn evaluate(
                             class: o.class.clone(),
                             shape: o.shape,
                             box_left_px: o.box_left_px,
-                            on: best.map(|(_, t)| {
-                                let shape = serde_json::to_value(t.shape)
-                                    .ok()
-                                    .and_then(|v| v.as_str().map(str::to_string))
-                                    .unwrap_or_default();
-                                format!("{} {shape}", t.class.name())
+                            on: best.map(|(_, t)| match t.class {
+                                ObjectClass::Distractor => {
+                                    format!("distractor {}", t.shape.name())
+                                }
+                                class => class.name().to_string(),
                             }),
                             iou: best.map_or(0.0, |(u, _)| u),
                             points: o.points,
@@ -451,10 +475,17 @@ pub fn evaluate(
                         } else if let Some(q) = q {
                             nees[v].push(q);
                         }
+                        let yaw_error_deg = match (t.class, o.yaw_rad) {
+                            (ObjectClass::Cube, Some(yaw)) => {
+                                cube_yaw_rad(t, &up).map(|truth| quarter_turn_error(yaw - truth))
+                            }
+                            _ => None,
+                        };
                         outcome_of[j] = Some(ObjectOutcome {
                             scene_seed: seed,
                             class: t.class.name().to_string(),
                             depth_m: tg.z,
+                            yaw_error_deg,
                             outcome: if wrong { "wrong" } else { "located" },
                             shape: o.shape,
                             error_mm: Some(e.norm() * 1e3),
@@ -519,6 +550,11 @@ pub fn evaluate(
                 .error_3d_by_class
                 .insert(class.to_string(), ErrorStats::of(&v));
         }
+        let yaw: Vec<f64> = located
+            .iter()
+            .filter_map(|o| o.yaw_error_deg.map(f64::abs))
+            .collect();
+        report.cube_yaw_error_deg = ErrorStats::of(&yaw);
         for w in config.distance_bins_m.windows(2) {
             let v: Vec<f64> = located
                 .iter()
@@ -711,6 +747,11 @@ pub fn markdown(report: &LocateReport) -> String {
         } else {
             list.join(", ")
         });
+        let y = &first.cube_yaw_error_deg;
+        s.push_str(&format!(
+            "\n\n{} cube yaw error (folded to a quarter turn): median {:.2} deg, p95 {:.2} deg, max {:.2} deg over {} cubes",
+            first.name, y.median_mm, y.p95_mm, y.max_mm, y.count
+        ));
         let mut on: BTreeMap<String, usize> = BTreeMap::new();
         for w in &first.wrong_outputs {
             *on.entry(w.on.clone().unwrap_or_else(|| "nothing".to_string()))

@@ -39,10 +39,19 @@ fn colour(k: usize) -> RGBColor {
     COLOURS[k % COLOURS.len()]
 }
 
+/// The most bins a histogram has.
+pub const MAX_BINS: usize = 10_000;
+
 /// Counts of `values` in bins of `bin_width` from 0; values at or beyond `x_max` fall in the last
-/// bin, so that none is lost from the plot (its title says so).
+/// bin, so that none is lost from the plot (its title says so). At most [`MAX_BINS`] bins (a
+/// non-positive or non-finite width or range gives one).
 pub fn bin_counts(values: &[f64], bin_width: f64, x_max: f64) -> Vec<usize> {
-    let bins = ((x_max / bin_width).ceil() as usize).max(1);
+    let ratio = x_max / bin_width;
+    let bins = if ratio.is_finite() && ratio > 1.0 {
+        (ratio.ceil() as usize).min(MAX_BINS)
+    } else {
+        1
+    };
     let mut counts = vec![0; bins];
     for &v in values.iter().filter(|v| v.is_finite()) {
         let k = ((v.max(0.0) / bin_width) as usize).min(bins - 1);
@@ -61,9 +70,11 @@ pub fn histogram_svg(
     x_max: f64,
 ) -> Result<String, PlotError> {
     let err = plot_error(title);
-    if !(bin_width > 0.0 && x_max > bin_width) {
+    if !(bin_width > 0.0 && x_max > bin_width && x_max.is_finite())
+        || x_max / bin_width > MAX_BINS as f64
+    {
         return Err(err(format!(
-            "bin width {bin_width} and range {x_max} give no bins"
+            "bin width {bin_width} and range {x_max} give no bins or more than {MAX_BINS}"
         )));
     }
     let all: Vec<f64> = groups.iter().flat_map(|g| g.values.clone()).collect();
@@ -278,6 +289,10 @@ mod tests {
         .unwrap();
         assert!(svg.contains("median") && svg.contains("1 mm"));
         assert!(histogram_svg("bad", "mm", &groups, 0.0, 5.0).is_err());
+        assert!(histogram_svg("bad", "mm", &groups, 0.25, f64::INFINITY).is_err());
+        assert!(histogram_svg("bad", "mm", &groups, 1e-9, 5.0).is_err());
+        assert_eq!(bin_counts(&[1.0], 0.0, 5.0), vec![1]);
+        assert_eq!(bin_counts(&[1.0], 1e-12, 1.0).len(), MAX_BINS);
         assert!(scatter_log_y_svg(
             "bad",
             "m",

@@ -113,6 +113,19 @@ pub enum Shape {
     Capsule,
 }
 
+impl Shape {
+    /// The name in `truth.json` (`cylinder`, `cone`, `box`, `sphere`, `capsule`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Cylinder => "cylinder",
+            Self::Cone => "cone",
+            Self::Box => "box",
+            Self::Sphere => "sphere",
+            Self::Capsule => "capsule",
+        }
+    }
+}
+
 /// A rigid transform `to_from_from` as written in the file.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
@@ -275,6 +288,19 @@ pub fn write(truth: &Truth, path: &Path) -> Result<(), TruthError> {
 mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn shape_names_are_the_file_names() {
+        for shape in [
+            Shape::Cylinder,
+            Shape::Cone,
+            Shape::Box,
+            Shape::Sphere,
+            Shape::Capsule,
+        ] {
+            assert_eq!(serde_json::to_value(shape).unwrap(), shape.name());
+        }
+    }
 
     fn truth() -> Truth {
         let pose = Isometry3::from_parts(

@@ -90,7 +90,8 @@ impl GrayImage {
     /// gradient is the bilinear interpolation of the central differences at the four pixels
     /// around the point, so it is continuous (the derivative of the bilinear interpolant jumps
     /// at pixel edges, which stalls Gauss-Newton at a minimum on an edge). `None` where a
-    /// central difference would leave the image, that is outside `[1, width-2] x [1, height-2]`.
+    /// central difference would leave the image, that is outside `[1, width-2] x [1, height-2]`,
+    /// and in images less than 4 pixels wide or high.
     #[inline]
     pub fn sample_bilinear_with_gradient(&self, x: f64, y: f64) -> Option<(f32, f32, f32)> {
         let (w, h) = (self.width, self.height);
@@ -104,7 +105,8 @@ impl GrayImage {
         {
             return None;
         }
-        // 1 <= x <= w - 2, so w >= 3 and x0 + 2 <= w - 1 (and the same for rows).
+        // w >= 4 and 1 <= x <= w - 2, so 1 <= x0 <= w - 3 and x0 + 2 <= w - 1 (and the same
+        // for rows).
         let x0 = (x as usize).min(w - 3);
         let y0 = (y as usize).min(h - 3);
         let fx = (x - x0 as f64) as f32;

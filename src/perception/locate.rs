@@ -1053,15 +1053,22 @@ fn check_extent(
             f64::NEG_INFINITY,
         ];
         for p in &solid {
+            // The box's edges are pixel edges and the projection is continuous: they compare
+            // as they are.
             let Some(px) = camera.project(&(from_left * (plane.left_from_support * p))) else {
-                continue;
+                return Err(FailureReason::FitRejected {
+                    model: s.shape,
+                    detail: format!(
+                        "part of the fitted {} does not project into the {side} camera (behind it or outside its lens model)",
+                        s.shape
+                    ),
+                });
             };
-            // Pixel centres at integers, box edges half a pixel out.
             extent = [
-                extent[0].min(px.x - 0.5),
-                extent[1].min(px.y - 0.5),
-                extent[2].max(px.x + 0.5),
-                extent[3].max(px.y + 0.5),
+                extent[0].min(px.x),
+                extent[1].min(px.y),
+                extent[2].max(px.x),
+                extent[3].max(px.y),
             ];
         }
         let tolerance =
@@ -1647,10 +1654,7 @@ fn fit_cube(
             .filter(|&(k, side)| corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t)
             .collect();
         let all_corners = vec![true; corner_pts.len()];
-        let top_pts: Vec<Point2<f64>> = top
-            .iter()
-            .map(|&i| Point2::new(data[i].p.x, data[i].p.y))
-            .collect();
+        let top_pts = &top_face;
         let complete: Vec<FaceCentre> = (0..2)
             .filter_map(|line| {
                 square_from_face(

@@ -445,17 +445,18 @@ pub fn refine_match(
 ) -> Result<Refined, RefineFailure> {
     let problem = Problem::new(rect, left_px, right_px)?;
     problem
-        .refine(left_image, right_image, config, None)
+        .refine(left_image, right_image, config, Start::Search)
         .map(|(refined, _)| refined)
 }
 
 /// Refines as [`refine_match`], then again with a `(2 cross_half_window_px + 1)^2` patch, and
-/// returns the first result with the second patch's disparity beside it. The second refinement
-/// starts from the first one's solution (shift, photometric gain and offset, disparity
-/// gradient) instead of searching again: where the two patches see the same surface their
-/// optima coincide and it converges in a step or two; where the larger patch straddles a depth
-/// edge its optimum moves and the difference shows it. Both share one expansion of the
-/// rectification maps.
+/// returns the first result with the second patch's disparity beside it. The second patch's own
+/// integer search runs first: when its correlation peak is within a pixel of the first
+/// solution, its Gauss-Newton starts from that solution (shift, photometric gain and offset,
+/// disparity gradient), where the two patches' optima coincide on one surface, and converges in
+/// a few steps; when the peak is elsewhere (the larger patch straddles a depth edge and sees the
+/// other surface) it starts from that peak, as [`refine_match`] would, and the disparities
+/// differ. Both share one expansion of the rectification maps.
 pub fn refine_match_cross_checked(
     rect: &Rectification,
     left_image: &GrayImage,
@@ -466,13 +467,22 @@ pub fn refine_match_cross_checked(
     cross_half_window_px: usize,
 ) -> Result<(Refined, f64), RefineFailure> {
     let problem = Problem::new(rect, left_px, right_px)?;
-    let (refined, solution) = problem.refine(left_image, right_image, config, None)?;
+    let (refined, solution) = problem.refine(left_image, right_image, config, Start::Search)?;
     let other = RefineConfig {
         half_window_px: cross_half_window_px,
         ..*config
     };
-    let (second, _) = problem.refine(left_image, right_image, &other, Some(solution))?;
+    let (second, _) = problem.refine(left_image, right_image, &other, Start::Near(solution))?;
     Ok((refined, second.disparity_px))
+}
+
+/// Where a refinement starts.
+#[derive(Debug, Clone, Copy)]
+enum Start {
+    /// The integer search's peak.
+    Search,
+    /// This solution, when the integer search's peak is within a pixel of it; else the peak.
+    Near(Solution),
 }
 
 /// One match's rectified coordinates and the local maps around them.
@@ -524,14 +534,13 @@ impl<'a> Problem<'a> {
         })
     }
 
-    /// The refinement with `config`'s patch: from the integer search when `start` is `None`,
-    /// else from `start` (Gauss-Newton only).
+    /// The refinement with `config`'s patch, from `start`.
     fn refine(
         &self,
         left_image: &GrayImage,
         right_image: &GrayImage,
         config: &RefineConfig,
-        start: Option<Solution>,
+        start: Start,
     ) -> Result<(Refined, Solution), RefineFailure> {
         let Self {
             sampler,
@@ -556,10 +565,12 @@ impl<'a> Problem<'a> {
             h,
             config,
         };
+        let delta0 = integer_search(sampler, right_image, &left_patch, ar, cl, h, config)?;
         let solution = match start {
-            Some(start) => problem.solve(start, config.disparity_gradient)?,
-            None => {
-                let delta0 = integer_search(sampler, right_image, &left_patch, ar, cl, h, config)?;
+            Start::Near(near) if (near.delta - delta0).abs() <= 1.0 => {
+                problem.solve(near, config.disparity_gradient)?
+            }
+            _ => {
                 // The constant-shift model first; then, when asked, the disparity-gradient
                 // model from its solution, kept only if it converges too (an ill-conditioned
                 // gradient leaves the constant fit, which converged on its own terms).
@@ -692,6 +703,36 @@ fn integer_search(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_local_maps_derivative_along_the_line_matches_the_exact_map() {
+        let rig = crate::geometry::test_rigs::imperfect_converging_rig(0.002);
+        let rect = Rectification::new(&rig).unwrap();
+        for side in [Side::Left, Side::Right] {
+            let centre = Point2::new(640.0, 360.0);
+            let map = LocalMap::new(&rect, side, centre).unwrap();
+            for vertical in [false, true] {
+                for (dx, dy) in [(0.0, 0.0), (6.5, -3.0), (-8.0, 7.25)] {
+                    let p = Point2::new(centre.x + dx, centre.y + dy);
+                    let (_, d) = map.eval_with_derivative(&p, vertical);
+                    let e = 1e-3;
+                    let step = if vertical {
+                        nalgebra::Vector2::new(0.0, e)
+                    } else {
+                        nalgebra::Vector2::new(e, 0.0)
+                    };
+                    let plus = rect.source_pixel(side, &(p + step)).unwrap();
+                    let minus = rect.source_pixel(side, &(p - step)).unwrap();
+                    let exact = (plus - minus) / (2.0 * e);
+                    let err = (nalgebra::Vector2::new(d[0], d[1]) - exact).norm();
+                    assert!(
+                        err < 1e-4,
+                        "{side:?} vertical {vertical} at ({dx}, {dy}): {err}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn the_local_map_matches_the_exact_map_over_a_patch() {
