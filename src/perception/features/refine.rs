@@ -572,8 +572,9 @@ impl<'a> Problem<'a> {
             }
             _ => {
                 // The constant-shift model first; then, when asked, the disparity-gradient
-                // model from its solution, kept only if it converges too (an ill-conditioned
-                // gradient leaves the constant fit, which converged on its own terms).
+                // model from its solution, which must converge too: a match whose gradient fit
+                // does not converge is refused (`NoConvergence`), not kept with the constant
+                // fit.
                 let constant = problem.solve(
                     Solution {
                         delta: delta0,
