@@ -270,35 +270,35 @@ pub fn stereo_features(
     let t2 = Instant::now();
     let f = rig.fundamental();
     // Each match is refined on its own: in parallel, collected in the matches' order.
-    let refined: Vec<Result<Refined, RefineFailure>> = descriptor_matches
+    type Refinement = (Point2<f64>, Point2<f64>, Result<Refined, RefineFailure>);
+    let refined: Vec<Refinement> = descriptor_matches
         .par_iter()
         .map(|m| {
             let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
             let lp = Point2::new(l.x_px, l.y_px);
             let rp = Point2::new(r.x_px, r.y_px);
             let rect = &matcher.rectification;
-            match config.cross_check_half_window_px {
+            let result = match config.cross_check_half_window_px {
                 None => refine_match(rect, left, right, &lp, &rp, &config.refine),
                 Some(h) => {
-                    let (refined, second_disparity_px) =
-                        refine_match_cross_checked(rect, left, right, &lp, &rp, &config.refine, h)?;
-                    if (second_disparity_px - refined.disparity_px).abs()
-                        > config.max_cross_check_px
-                    {
-                        Err(RefineFailure::WindowsDisagree)
-                    } else {
-                        Ok(refined)
-                    }
+                    refine_match_cross_checked(rect, left, right, &lp, &rp, &config.refine, h)
+                        .and_then(|(refined, second_disparity_px)| {
+                            if (second_disparity_px - refined.disparity_px).abs()
+                                > config.max_cross_check_px
+                            {
+                                Err(RefineFailure::WindowsDisagree)
+                            } else {
+                                Ok(refined)
+                            }
+                        })
                 }
-            }
+            };
+            (lp, rp, result)
         })
         .collect();
     let mut matches = Vec::new();
     let mut refinement_rejected = BTreeMap::new();
-    for (m, refined) in descriptor_matches.iter().zip(refined) {
-        let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
-        let lp = Point2::new(l.x_px, l.y_px);
-        let rp = Point2::new(r.x_px, r.y_px);
+    for (m, (lp, rp, refined)) in descriptor_matches.iter().zip(refined) {
         match refined {
             Ok(refined) => {
                 let ideal =
