@@ -86,12 +86,15 @@ impl GrayImage {
         Some(top + (bottom - top) * fy)
     }
 
-    /// Bilinear sample and its gradient `(value, d/dx, d/dy)` at image coordinates: the
-    /// gradient is the bilinear interpolation of the central differences at the four pixels
-    /// around the point, so it is continuous (the derivative of the bilinear interpolant jumps
-    /// at pixel edges, which stalls Gauss-Newton at a minimum on an edge). `None` where a
-    /// central difference would leave the image, that is outside `[1, width-2] x [1, height-2]`,
-    /// and in images less than 4 pixels wide or high.
+    /// Bilinear sample and its gradient `(value, d/dx, d/dy)` at image coordinates. The
+    /// gradient is `I(x + 1/2, y) - I(x - 1/2, y)` (and the same in y) of the bilinear
+    /// interpolant `I`: the interpolant's own slope at the middle of each pixel cell, linearly
+    /// interpolated between cell middles. It is continuous (the interpolant's derivative jumps at
+    /// pixel edges, which stalls Gauss-Newton at a minimum on an edge) and, unlike central
+    /// differences over two pixels, keeps the full slope of a sharp edge: central differences
+    /// halve it, and a Gauss-Newton step taken with half the slope overshoots by nearly twice the
+    /// error and oscillates. `None` where the stencil would leave the image, that is outside
+    /// `[1, width-2] x [1, height-2]`, and in images less than 4 pixels wide or high.
     #[inline]
     pub fn sample_bilinear_with_gradient(&self, x: f64, y: f64) -> Option<(f32, f32, f32)> {
         let (w, h) = (self.width, self.height);
@@ -113,31 +116,40 @@ impl GrayImage {
         let fy = (y - y0 as f64) as f32;
         let i = y0 * w + x0;
         let px = |k: usize| self.data.get(k).copied();
-        // Rows y0 - 1 .. y0 + 2 at columns x0 - 1 .. x0 + 2, as needed.
         let (a, b) = (px(i)?, px(i + 1)?);
         let (c, d) = (px(i + w)?, px(i + w + 1)?);
-        let value = {
-            let top = a + (b - a) * fx;
-            let bottom = c + (d - c) * fx;
-            top + (bottom - top) * fy
+        let lerp = |p: f32, q: f32, t: f32| p + (q - p) * t;
+        let value = lerp(lerp(a, b, fx), lerp(c, d, fx), fy);
+        // The slope along one axis at fraction `t` of the cell [0, 1] whose samples before,
+        // at the start, at the end and after are `m, p, q, n`: the cell's slope `q - p` at its
+        // middle, interpolated towards the neighbouring cell's.
+        let slope = |m: f32, p: f32, q: f32, n: f32, t: f32| {
+            if t < 0.5 {
+                lerp(p - m, q - p, t + 0.5)
+            } else {
+                lerp(q - p, n - q, t - 0.5)
+            }
         };
-        let gx = |row: usize, left: f32, right: f32| -> Option<(f32, f32)> {
-            Some((0.5 * (right - px(row - 1)?), 0.5 * (px(row + 2)? - left)))
+        // Rows y0 - 1 .. y0 + 2 and columns x0 - 1 .. x0 + 2, as needed.
+        let row_slope = |row: usize, p: f32, q: f32| -> Option<f32> {
+            let (m, n) = if fx < 0.5 {
+                (px(row - 1)?, 0.0)
+            } else {
+                (0.0, px(row + 2)?)
+            };
+            Some(slope(m, p, q, n, fx))
         };
-        let (gx_a, gx_b) = gx(i, a, b)?;
-        let (gx_c, gx_d) = gx(i + w, c, d)?;
-        let (gy_a, gy_b) = (0.5 * (c - px(i - w)?), 0.5 * (d - px(i - w + 1)?));
-        let (gy_c, gy_d) = (0.5 * (px(i + 2 * w)? - a), 0.5 * (px(i + 2 * w + 1)? - b));
-        let lerp = |p: f32, q: f32, r: f32, s: f32| {
-            let top = p + (q - p) * fx;
-            let bottom = r + (s - r) * fx;
-            top + (bottom - top) * fy
+        let gx = lerp(row_slope(i, a, b)?, row_slope(i + w, c, d)?, fy);
+        let column_slope = |col: usize, p: f32, q: f32| -> Option<f32> {
+            let (m, n) = if fy < 0.5 {
+                (px(col - w)?, 0.0)
+            } else {
+                (0.0, px(col + 2 * w)?)
+            };
+            Some(slope(m, p, q, n, fy))
         };
-        Some((
-            value,
-            lerp(gx_a, gx_b, gx_c, gx_d),
-            lerp(gy_a, gy_b, gy_c, gy_d),
-        ))
+        let gy = lerp(column_slope(i, a, c)?, column_slope(i + 1, b, d)?, fx);
+        Some((value, gx, gy))
     }
 
     /// Converts a decoded image of any layout and depth to grey, with the ITU-R BT.601 luma
@@ -400,7 +412,7 @@ mod tests {
 
     #[test]
     fn the_sampled_gradient_is_exact_on_a_ramp_and_continuous_across_pixel_edges() {
-        // A ramp: the central differences are exact, so is their interpolation.
+        // A ramp: every cell's slope is the same, so is their interpolation.
         let (w, h) = (9usize, 7usize);
         let ramp = GrayImage {
             width: w,
@@ -417,7 +429,7 @@ mod tests {
                 "{gx} {gy}"
             );
         }
-        // Outside [1, w - 2] x [1, h - 2] a central difference would leave the image.
+        // Outside [1, w - 2] x [1, h - 2] the stencil would leave the image.
         assert_eq!(ramp.sample_bilinear_with_gradient(0.99, 3.0), None);
         assert_eq!(ramp.sample_bilinear_with_gradient(3.0, 5.01), None);
         // On a curved image the gradient has no jump at a pixel edge (the derivative of the
@@ -435,5 +447,26 @@ mod tests {
         );
         let tiny = GrayImage::new(3, 3, 1.0);
         assert_eq!(tiny.sample_bilinear_with_gradient(1.0, 1.0), None);
+    }
+
+    #[test]
+    fn the_sampled_gradient_keeps_the_full_slope_of_a_sharp_edge() {
+        // A step between columns 4 and 5: the interpolant rises by 1 over that cell. Central
+        // differences would give 0.5 there; the cell's own slope is 1 at its middle and stays
+        // above half of it across the cell.
+        let (w, h) = (10usize, 5usize);
+        let edge = GrayImage {
+            width: w,
+            height: h,
+            data: (0..w * h).map(|k| f32::from(k % w >= 5)).collect(),
+        };
+        let at = |x: f64| edge.sample_bilinear_with_gradient(x, 2.0).unwrap();
+        assert!((at(4.5).1 - 1.0).abs() < 1e-6, "{:?}", at(4.5));
+        for x in [4.01, 4.25, 4.75, 4.99] {
+            assert!(at(x).1 > 0.5, "at {x}: {:?}", at(x));
+        }
+        // And it falls to zero a cell away, where the image is flat.
+        assert!(at(3.5).1.abs() < 1e-6 && at(6.5).1.abs() < 1e-6);
+        assert!(at(4.5).2.abs() < 1e-6);
     }
 }

@@ -4,7 +4,7 @@
 //! 0. Boxes that overlap by `duplicate_iou` in both images are one object (the detector's boxes
 //!    of two classes on it): the more confident is located, the other fails as a duplicate.
 //! 1. SURF features inside every box (grown by `box_margin_px`) and in a ring of `table_ring_px`
-//!    around it, epipolar matching and sub-pixel refinement ([`stereo_features`]), then
+//!    around it, epipolar matching and sub-pixel refinement ([`stereo_features_capped`]), then
 //!    triangulation with the full rig model; points are rejected by reprojection error, parallax
 //!    and depth range.
 //! 2. The support plane: fitted (RANSAC, [`PlaneFit`]) to the ring points, or its normal from the
@@ -19,9 +19,11 @@
 //!      face's height ([`LevelFit`], the highest level that holds the points) and a circle
 //!      ([`CircleFit`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
 //!      first circle through the side points and the hull of the top-face points (or from the
-//!      top face's extent when that first circle fails), and through the side points. The shape
-//!      is chosen by the geometry, not by the detector's class (cones and cylinders are confused
-//!      by the detector); both are reported.
+//!      top face's extent when that first circle fails), and through the side points. A box
+//!      of class cylinder whose points show a cone is located as a cone; a box of class cone
+//!      whose points show no cone is refused, not located as a cylinder (with few points that
+//!      put the grasp point at a height the cone does not have; and a ball boxed as a cone
+//!      passed as a cylinder).
 //!    - cubes: the top face's height, an HSV segmentation of the box in both images
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
 //!      triangulated, classified as top or bottom corners and moved onto their plane (the left
@@ -56,7 +58,7 @@ use serde::{Deserialize, Serialize};
 
 use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
-use super::features::pipeline::{stereo_features, MatcherKind, StereoFeatureConfig};
+use super::features::pipeline::{stereo_features_capped, MatcherKind, StereoFeatureConfig};
 use super::features::PixelRect;
 use super::image::GrayImage;
 use super::rim::{sweep_rim, RimConfig};
@@ -109,9 +111,13 @@ pub struct LocateConfig {
     pub max_box_excess_fraction: f64,
     /// Fewer left keypoints than this in a box: textureless.
     pub min_keypoints: usize,
-    /// At most this many left keypoints (the strongest) in each box and in each of the four
-    /// strips of its table ring: bounds the refinement time of large, textured objects.
+    /// At most this many left keypoints (the strongest) in each box: bounds the refinement
+    /// time of large, textured objects.
     pub max_keypoints_per_region: usize,
+    /// At most this many left keypoints (the strongest) in each of the four strips of a box's
+    /// table ring. The ring's points only serve the support plane, whose three parameters a
+    /// few dozen points per box fix; most refined matches were the table's.
+    pub max_table_keypoints_per_strip: usize,
     /// Fewer triangulated object points than this: too few matches.
     pub min_points: usize,
     /// A fit with fewer inliers is rejected.
@@ -174,6 +180,7 @@ impl Default for LocateConfig {
             max_box_excess_fraction: 0.1,
             min_keypoints: 6,
             max_keypoints_per_region: 300,
+            max_table_keypoints_per_strip: 20,
             min_points: 8,
             min_inliers: 6,
             max_reprojection_px: 1.0,
@@ -515,20 +522,27 @@ pub fn locate_objects(
     // own region so that the keypoint cap applies to the object and to the table separately.
     let (lw, lh) = (images.left.width, images.left.height);
     let mut rois_left: Vec<PixelRect> = Vec::new();
+    let mut caps_left: Vec<Option<usize>> = Vec::new();
     for &k in &active {
         let b = pairs[k].box_left_px;
         let m = config.box_margin_px;
         let inner = [b[0] - m, b[1] - m, b[2] + m, b[3] + m];
         let outer = [b[0] - ring, b[1] - ring, b[2] + ring, b[3] + ring];
-        for r in [
-            inner,
+        let strips = [
             [outer[0], outer[1], outer[2], inner[1]],
             [outer[0], inner[3], outer[2], outer[3]],
             [outer[0], inner[1], inner[0], inner[3]],
             [inner[2], inner[1], outer[2], inner[3]],
-        ] {
+        ];
+        let regions = std::iter::once((inner, config.max_keypoints_per_region)).chain(
+            strips
+                .into_iter()
+                .map(|r| (r, config.max_table_keypoints_per_strip)),
+        );
+        for (r, cap) in regions {
             if let Some(rect) = rect_of(&r, 0.0).clip(lw, lh) {
                 rois_left.push(rect);
+                caps_left.push(Some(cap));
             }
         }
     }
@@ -550,11 +564,12 @@ pub fn locate_objects(
         if let Some(m) = config.matcher {
             feature_config.matcher = m;
         }
-        let features = stereo_features(
+        let features = stereo_features_capped(
             images.left,
             images.right,
             rig,
             &rois_left,
+            &caps_left,
             &rois_right,
             &feature_config,
         )?;
@@ -956,7 +971,7 @@ fn locate_one(
     }
     let data: Vec<SupportPoint> = above.iter().map(|(s, _)| *s).collect();
     let result = match pair.class_name.as_str() {
-        "cylinder" | "cone" => fit_round(images, rig, plane, &data, config),
+        "cylinder" | "cone" => fit_round(images, rig, plane, &data, &pair.class_name, config),
         "cube" => fit_cube(images, rig, pair, &data, plane, config),
         other => Err(FailureReason::UnsupportedClass {
             class: other.to_string(),
@@ -1109,6 +1124,10 @@ fn planar_sigma(p: &SupportPoint) -> f64 {
     (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt()
 }
 
+/// Points more than this many inlier thresholds above a top face's level make it a level
+/// lower down (see [`top_level`]).
+const TOP_FACE_BAND: f64 = 3.0;
+
 fn top_level(
     data: &[SupportPoint],
     config: &LocateConfig,
@@ -1151,12 +1170,29 @@ fn top_level(
             iterations: c.iterations + higher.iterations,
         };
     }
-    // What is left above the level cannot be a top face's outliers when it is many: the top
-    // face was not seen (a tall object seen from the side, a top without texture).
-    let above = heights.iter().filter(|h| h.z_m > c.model + t).count();
+    // What is left well above the level cannot be a top face's outliers when it is many: the
+    // top face was not seen (a tall object seen from the side, a top without texture), and
+    // the side's points reach far above the level found. Points just above the inlier band
+    // (up to `TOP_FACE_BAND` bands) are the top face's own noise tail: refined disparities
+    // have heavier tails than the Gaussian the threshold assumes (p90 near 0.24 px against
+    // 0.16 px for the model's sigma), and on rendered scenes such points sit within a
+    // millimetre or two of faces whose level is right to a few tenths.
+    if c.inliers.len() < config.min_inliers {
+        return Err(format!(
+            "no top face: the best level ({:.1} mm) holds {} points, at least {} needed",
+            c.model * 1e3,
+            c.inliers.len(),
+            config.min_inliers
+        ));
+    }
+    let above = heights
+        .iter()
+        .filter(|h| h.z_m > c.model + TOP_FACE_BAND * t)
+        .count();
     if above > 2usize.max(c.inliers.len() / 10) {
         return Err(format!(
-            "no top face: {above} points lie above the best level ({:.1} mm, {} points)",
+            "no top face: {above} points lie more than {:.1} mm above the best level ({:.1} mm, {} points)",
+            TOP_FACE_BAND * t * 1e3,
             c.model * 1e3,
             c.inliers.len()
         ));
@@ -1176,6 +1212,7 @@ fn fit_round(
     rig: &StereoRig,
     plane: &SupportPlane,
     data: &[SupportPoint],
+    class: &str,
     config: &LocateConfig,
 ) -> Result<ShapeResult, FailureReason> {
     let planar_t = threshold(config, data.iter().map(planar_sigma));
@@ -1243,6 +1280,15 @@ fn fit_round(
                     }
                 }
             }
+        }
+        // A cylinder is the answer when the slope is not significant; for a box the detector
+        // calls a cone that would put a cone's grasp point at a cylinder's height (the cone's
+        // apex taken for a top face), and locate a ball boxed as a cone as a cylinder.
+        if class == "cone" {
+            return Err(FailureReason::FitRejected {
+                model: "cone",
+                detail: format!("boxed as a cone, the points show no cone: {cone_detail}"),
+            });
         }
     }
     fit_cylinder(images, rig, plane, data, config, planar_t).map_err(|e| match e {

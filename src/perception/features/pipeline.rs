@@ -124,15 +124,26 @@ pub fn detect_in_rois_capped(
     config: &SurfConfig,
     cap: Option<usize>,
 ) -> Vec<Keypoint> {
+    let regions: Vec<(PixelRect, Option<usize>)> = rois.iter().map(|r| (*r, cap)).collect();
+    detect_in_regions(image, &regions, config)
+}
+
+/// As [`detect_in_rois`], with a cap of its own for each region: at most that many keypoints of
+/// the region, the strongest (`None`: all).
+pub fn detect_in_regions(
+    image: &GrayImage,
+    regions: &[(PixelRect, Option<usize>)],
+    config: &SurfConfig,
+) -> Vec<Keypoint> {
     // The regions in parallel, merged in their order; a keypoint that two overlapping regions
     // both found is kept once.
-    let found: Vec<Vec<Keypoint>> = rois
+    let found: Vec<Vec<Keypoint>> = regions
         .par_iter()
-        .map(|roi| {
+        .map(|(roi, cap)| {
             let mut found = detect_and_describe(image, roi, config);
             if let Some(cap) = cap {
                 found.sort_by(|a, b| b.response.total_cmp(&a.response));
-                found.truncate(cap);
+                found.truncate(*cap);
             }
             found
         })
@@ -205,12 +216,28 @@ pub fn right_search_roi(
 }
 
 /// Runs the pipeline. `rois_left` empty means the whole image; `rois_right` empty means the
-/// search region of each left region ([`right_search_roi`]).
+/// search region of each left region ([`right_search_roi`]). Each left region keeps at most
+/// `config.max_left_keypoints_per_roi` keypoints.
 pub fn stereo_features(
     left: &GrayImage,
     right: &GrayImage,
     rig: &StereoRig,
     rois_left: &[PixelRect],
+    rois_right: &[PixelRect],
+    config: &StereoFeatureConfig,
+) -> Result<StereoFeatures, RectifyError> {
+    let caps = vec![config.max_left_keypoints_per_roi; rois_left.len()];
+    stereo_features_capped(left, right, rig, rois_left, &caps, rois_right, config)
+}
+
+/// As [`stereo_features`], with a keypoint cap for each left region (`left_caps[k]` for
+/// `rois_left[k]`; a region without an entry keeps `config.max_left_keypoints_per_roi`).
+pub fn stereo_features_capped(
+    left: &GrayImage,
+    right: &GrayImage,
+    rig: &StereoRig,
+    rois_left: &[PixelRect],
+    left_caps: &[Option<usize>],
     rois_right: &[PixelRect],
     config: &StereoFeatureConfig,
 ) -> Result<StereoFeatures, RectifyError> {
@@ -244,16 +271,22 @@ pub fn stereo_features(
             .filter_map(|r| r.clip(right.width, right.height))
             .collect()
     };
+    let regions_left: Vec<(PixelRect, Option<usize>)> = rois_left
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            (
+                *r,
+                left_caps
+                    .get(k)
+                    .copied()
+                    .unwrap_or(config.max_left_keypoints_per_roi),
+            )
+        })
+        .collect();
     let t0 = Instant::now();
     let (keypoints_left, keypoints_right) = rayon::join(
-        || {
-            detect_in_rois_capped(
-                left,
-                &rois_left,
-                &config.surf,
-                config.max_left_keypoints_per_roi,
-            )
-        },
+        || detect_in_regions(left, &regions_left, &config.surf),
         || detect_in_rois(right, &rois_right, &config.surf),
     );
     let detect_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -281,16 +314,27 @@ pub fn stereo_features(
             let result = match config.cross_check_half_window_px {
                 None => refine_match(rect, left, right, &lp, &rp, &config.refine),
                 Some(h) => {
-                    refine_match_cross_checked(rect, left, right, &lp, &rp, &config.refine, h)
-                        .and_then(|(refined, second_disparity_px)| {
-                            if (second_disparity_px - refined.disparity_px).abs()
-                                > config.max_cross_check_px
-                            {
-                                Err(RefineFailure::WindowsDisagree)
-                            } else {
-                                Ok(refined)
-                            }
-                        })
+                    // A tenth of the threshold: the comparison moves by at most that.
+                    let tolerance = 0.1 * config.max_cross_check_px;
+                    refine_match_cross_checked(
+                        rect,
+                        left,
+                        right,
+                        &lp,
+                        &rp,
+                        &config.refine,
+                        h,
+                        tolerance,
+                    )
+                    .and_then(|(refined, second_disparity_px)| {
+                        if (second_disparity_px - refined.disparity_px).abs()
+                            > config.max_cross_check_px
+                        {
+                            Err(RefineFailure::WindowsDisagree)
+                        } else {
+                            Ok(refined)
+                        }
+                    })
                 }
             };
             (lp, rp, result)

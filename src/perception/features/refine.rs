@@ -4,14 +4,17 @@
 //! point is the row `v_rect(left)`: the left patch around the left point, the right patch on the
 //! same rectified row, shifted by `delta` along it. An integer search over `delta` maximises the
 //! zero-mean normalised cross-correlation (ZNCC); a parabola through the peak and its neighbours
-//! gives a first sub-pixel shift; Gauss-Newton on the affine photometric model
+//! gives a first sub-pixel shift; Levenberg-Marquardt on the affine photometric model
 //! `L(x) = a R(x + delta) + b` (least squares over the patch, bilinear interpolation) then refines
-//! `delta` to convergence. Its Jacobian takes the image gradient at each sample (the interpolated
-//! central differences, [`GrayImage::sample_bilinear_with_gradient`]) through the derivative of
-//! the rectification map: one image pass per iteration. The refined right point lies exactly on
-//! the left point's epipolar line.
+//! `delta` until a step moves it by less than a tenth of its own standard deviation. Its Jacobian
+//! takes the image gradient at each sample (the bilinear interpolant's slope at the pixel cells'
+//! middles, interpolated: [`GrayImage::sample_bilinear_with_gradient`]) through the derivative
+//! of the rectification map: one image pass per iteration. A step that does not lower the cost
+//! is refused and the damping raised. The refined right point lies exactly on the left point's
+//! epipolar line.
 //!
-//! With [`RefineConfig::disparity_gradient`], the shift varies linearly over the patch:
+//! With [`RefineConfig::disparity_gradient`] (the default), the shift varies linearly over the
+//! patch:
 //! `L(i, j) = a R(along + delta + g_i i + g_j j, across + j) + b` for the patch offsets `(i, j)`,
 //! `g_i, g_j` the disparity gradient along and across the line. A surface slanted to the baseline
 //! (the table seen at a tilt, an object's side) has a disparity that changes across the patch;
@@ -31,8 +34,11 @@ pub struct RefineConfig {
     pub half_window_px: usize,
     /// Integer search range around the matched position along the line, in pixels.
     pub search_px: i32,
-    /// Gauss-Newton iterations at most.
+    /// Levenberg-Marquardt iterations at most (each samples the patch once).
     pub max_iterations: usize,
+    /// The shift has converged when a step moves it by less than the larger of this and
+    /// [`SHIFT_TOLERANCE_SIGMAS`] of its standard deviation, in pixels.
+    pub min_shift_tolerance_px: f64,
     /// Matches whose refined ZNCC is below this are refused (the patches do not agree).
     pub min_zncc: f32,
     /// Matches whose disparity standard deviation exceeds this are refused (no texture along the
@@ -52,6 +58,7 @@ impl Default for RefineConfig {
             half_window_px: 4,
             search_px: 2,
             max_iterations: 10,
+            min_shift_tolerance_px: 1e-3,
             min_zncc: 0.8,
             max_disparity_sigma_px: 0.1,
             noise_floor_grey: 1.0,
@@ -76,7 +83,7 @@ pub struct Refined {
     /// RMS of `L - (a R + b)` over the patch, in grey levels (0-255).
     pub residual_grey: f32,
     /// Standard deviation of the refined disparity, in rectified pixels: `sigma_I / sqrt(sum (a
-    /// dR/d delta)^2)` from the final Gauss-Newton step, with `sigma_I` the larger of the residual
+    /// dR/d delta)^2)` from the final iteration, with `sigma_I` the larger of the residual
     /// RMS and the noise floor. Large when the patch has little texture along the epipolar line.
     pub disparity_sigma_px: f64,
 }
@@ -318,7 +325,7 @@ pub(crate) fn zncc_above(a: &[f32], b: &[f32], min_std_grey: f32) -> Option<f32>
     (saa > floor && sbb > floor).then(|| sab / (saa * sbb).sqrt())
 }
 
-/// A Gauss-Newton state: shift, photometric gain and offset, disparity gradient.
+/// A refinement state: shift, photometric gain and offset, disparity gradient.
 #[derive(Debug, Clone, Copy)]
 struct Solution {
     delta: f64,
@@ -329,7 +336,7 @@ struct Solution {
     gradient_energy: f64,
 }
 
-struct GaussNewton<'a> {
+struct PatchFit<'a> {
     sampler: &'a Sampler<'a>,
     right_image: &'a GrayImage,
     left_patch: &'a [f32],
@@ -339,66 +346,105 @@ struct GaussNewton<'a> {
     config: &'a RefineConfig,
 }
 
-impl GaussNewton<'_> {
-    /// Gauss-Newton on `L = a R(ar + delta + g_i i + g_j j) + b` from `start`: parameters
-    /// `[delta, a, b]`, plus `[g_i, g_j]` when `with_gradient`. Converged when the shift step
-    /// falls below 1e-3 px.
-    fn solve(&self, start: Solution, with_gradient: bool) -> Result<Solution, RefineFailure> {
-        let Solution {
-            mut delta,
-            mut a,
-            mut b,
-            mut gradient,
-            ..
-        } = start;
-        let (mut right_patch, mut derivative) = (Vec::new(), Vec::new());
+/// The least-squares problem at one parameter vector: the normal equations (`n` x `n` upper
+/// left block used), the cost and what the shift's standard deviation needs.
+struct Linearised {
+    jtj: SMatrix<f64, 5, 5>,
+    jtr: SVector<f64, 5>,
+    /// `sum (L - (a R + b))^2`.
+    cost: f64,
+    gradient_energy: f64,
+}
+
+/// The shift has converged when a step moves it by less than this share of its own standard
+/// deviation (or by less than [`RefineConfig::min_shift_tolerance_px`]): the rest adds under
+/// 1 % to its variance.
+pub const SHIFT_TOLERANCE_SIGMAS: f64 = 0.1;
+
+impl PatchFit<'_> {
+    fn linearise(
+        &self,
+        s: &Solution,
+        n: usize,
+        right_patch: &mut Vec<f32>,
+        derivative: &mut Vec<f32>,
+    ) -> Option<Linearised> {
         let side_len = 2 * self.h + 1;
-        let n = if with_gradient { 5 } else { 3 };
-        for _ in 0..self.config.max_iterations {
-            self.sampler
-                .warped_patch_with_derivative(
-                    self.right_image,
-                    self.ar + delta,
-                    self.cl,
-                    gradient,
-                    self.h,
-                    &mut right_patch,
-                    &mut derivative,
-                )
-                .ok_or(RefineFailure::OutsideImage)?;
-            // The normal equations, accumulated on the upper triangle only (the 5x5 outer
-            // product per sample was the loop's main cost) and mirrored below.
-            let mut jtj = SMatrix::<f64, 5, 5>::zeros();
-            let mut jtr = SVector::<f64, 5>::zeros();
-            let mut gradient_energy = 0.0;
-            for k in 0..self.left_patch.len() {
-                let (i, j) = (
-                    (k as i64 % side_len - self.h) as f64,
-                    (k as i64 / side_len - self.h) as f64,
-                );
-                let r_val = right_patch[k] as f64;
-                let grad = derivative[k] as f64;
-                let residual = self.left_patch[k] as f64 - (a * r_val + b);
-                let ag = a * grad;
-                let jac = [ag, r_val, 1.0, ag * i, ag * j];
-                gradient_energy += ag * ag;
-                for (row, &x) in jac.iter().enumerate().take(n) {
-                    for (col, &y) in jac.iter().enumerate().take(n).skip(row) {
-                        jtj[(row, col)] += x * y;
-                    }
-                    jtr[row] += x * residual;
+        self.sampler.warped_patch_with_derivative(
+            self.right_image,
+            self.ar + s.delta,
+            self.cl,
+            s.gradient,
+            self.h,
+            right_patch,
+            derivative,
+        )?;
+        // The normal equations, accumulated on the upper triangle only (the 5x5 outer product
+        // per sample was the loop's main cost) and mirrored below.
+        let mut jtj = SMatrix::<f64, 5, 5>::zeros();
+        let mut jtr = SVector::<f64, 5>::zeros();
+        let (mut cost, mut gradient_energy) = (0.0, 0.0);
+        for k in 0..self.left_patch.len() {
+            let (i, j) = (
+                (k as i64 % side_len - self.h) as f64,
+                (k as i64 / side_len - self.h) as f64,
+            );
+            let r_val = right_patch[k] as f64;
+            let grad = derivative[k] as f64;
+            let residual = self.left_patch[k] as f64 - (s.a * r_val + s.b);
+            let ag = s.a * grad;
+            let jac = [ag, r_val, 1.0, ag * i, ag * j];
+            gradient_energy += ag * ag;
+            cost += residual * residual;
+            for (row, &x) in jac.iter().enumerate().take(n) {
+                for (col, &y) in jac.iter().enumerate().take(n).skip(row) {
+                    jtj[(row, col)] += x * y;
                 }
+                jtr[row] += x * residual;
             }
-            for row in 0..n {
-                for col in 0..row {
-                    jtj[(row, col)] = jtj[(col, row)];
-                }
+        }
+        for row in 0..n {
+            for col in 0..row {
+                jtj[(row, col)] = jtj[(col, row)];
+            }
+        }
+        Some(Linearised {
+            jtj,
+            jtr,
+            cost,
+            gradient_energy,
+        })
+    }
+
+    /// Levenberg-Marquardt on `L = a R(ar + delta + g_i i + g_j j) + b` from `start`:
+    /// parameters `[delta, a, b]`, plus `[g_i, g_j]` when `with_gradient`. A step that does
+    /// not lower the cost (or leaves the search range or the image) is refused and the damping
+    /// raised; an accepted one lowers it, so near the minimum the steps are Gauss-Newton's.
+    /// Without the test the 5-parameter model, whose gradient terms are weakly determined on
+    /// little texture, oscillated with a growing amplitude on a fifth of the matches.
+    /// Converged when the shift step falls below [`SHIFT_TOLERANCE_SIGMAS`] of the shift's
+    /// standard deviation; each iteration samples the patch once.
+    fn solve(&self, start: Solution, with_gradient: bool) -> Result<Solution, RefineFailure> {
+        let n = if with_gradient { 5 } else { 3 };
+        let (mut right_patch, mut derivative) = (Vec::new(), Vec::new());
+        let mut current = start;
+        let mut at = self
+            .linearise(&current, n, &mut right_patch, &mut derivative)
+            .ok_or(RefineFailure::OutsideImage)?;
+        current.gradient_energy = at.gradient_energy;
+        let patch_len = self.left_patch.len() as f64;
+        let noise = self.config.noise_floor_grey / 255.0;
+        let mut lambda = 0.0;
+        for _ in 0..self.config.max_iterations {
+            let mut a = at.jtj;
+            for d in 0..n {
+                a[(d, d)] *= 1.0 + lambda;
             }
             let step = if with_gradient {
-                jtj.lu().solve(&jtr)
+                a.lu().solve(&at.jtr)
             } else {
-                let sub = jtj.fixed_view::<3, 3>(0, 0).into_owned();
-                let r = jtr.fixed_rows::<3>(0).into_owned();
+                let sub = a.fixed_view::<3, 3>(0, 0).into_owned();
+                let r = at.jtr.fixed_rows::<3>(0).into_owned();
                 sub.lu()
                     .solve(&r)
                     .map(|s| SVector::<f64, 5>::new(s[0], s[1], s[2], 0.0, 0.0))
@@ -407,27 +453,56 @@ impl GaussNewton<'_> {
                 return Err(RefineFailure::Textureless);
             };
             let step_delta = step[0].clamp(-0.5, 0.5);
-            delta += step_delta;
-            a += step[1];
-            b += step[2];
-            if n == 5 {
-                let g_max = self.config.max_disparity_gradient;
-                gradient = [
-                    (gradient[0] + step[3]).clamp(-g_max, g_max),
-                    (gradient[1] + step[4]).clamp(-g_max, g_max),
-                ];
-            }
-            if delta.abs() > self.config.search_px as f64 + 1.0 {
-                return Err(RefineFailure::NoConvergence);
-            }
-            if step_delta.abs() < 1e-3 {
-                return Ok(Solution {
-                    delta,
-                    a,
-                    b,
-                    gradient,
-                    gradient_energy,
-                });
+            let g_max = self.config.max_disparity_gradient;
+            let candidate = Solution {
+                delta: current.delta + step_delta,
+                a: current.a + step[1],
+                b: current.b + step[2],
+                gradient: if with_gradient {
+                    [
+                        (current.gradient[0] + step[3]).clamp(-g_max, g_max),
+                        (current.gradient[1] + step[4]).clamp(-g_max, g_max),
+                    ]
+                } else {
+                    current.gradient
+                },
+                gradient_energy: 0.0,
+            };
+            let sigma_i = (at.cost / patch_len).sqrt().max(noise);
+            let tolerance = if at.gradient_energy > 0.0 {
+                (SHIFT_TOLERANCE_SIGMAS * sigma_i / at.gradient_energy.sqrt())
+                    .max(self.config.min_shift_tolerance_px)
+            } else {
+                self.config.min_shift_tolerance_px
+            };
+            // Damping shortens the step only after steps that failed to lower the cost: a step
+            // it made small says the cost's minimum along the step is within the tolerance.
+            let converged = step_delta.abs() < tolerance;
+            let next = (candidate.delta.abs() <= self.config.search_px as f64 + 1.0)
+                .then(|| self.linearise(&candidate, n, &mut right_patch, &mut derivative))
+                .flatten();
+            match next {
+                Some(next) if next.cost <= at.cost => {
+                    current = Solution {
+                        gradient_energy: next.gradient_energy,
+                        ..candidate
+                    };
+                    at = next;
+                    if converged {
+                        return Ok(current);
+                    }
+                    lambda *= 0.1;
+                    if lambda < 1e-6 {
+                        lambda = 0.0;
+                    }
+                }
+                _ => {
+                    // At the minimum a step can fail to lower the cost by rounding alone.
+                    if converged {
+                        return Ok(current);
+                    }
+                    lambda = if lambda == 0.0 { 1e-3 } else { lambda * 10.0 };
+                }
             }
         }
         Err(RefineFailure::NoConvergence)
@@ -452,11 +527,15 @@ pub fn refine_match(
 /// Refines as [`refine_match`], then again with a `(2 cross_half_window_px + 1)^2` patch, and
 /// returns the first result with the second patch's disparity beside it. The second patch's own
 /// integer search runs first: when its correlation peak is within a pixel of the first
-/// solution, its Gauss-Newton starts from that solution (shift, photometric gain and offset,
+/// solution, its refinement starts from that solution (shift, photometric gain and offset,
 /// disparity gradient), where the two patches' optima coincide on one surface, and converges in
 /// a few steps; when the peak is elsewhere (the larger patch straddles a depth edge and sees the
 /// other surface) it starts from that peak, as [`refine_match`] would, and the disparities
-/// differ. Both share one expansion of the rectification maps.
+/// differ. Both share one expansion of the rectification maps. The second refinement stops at
+/// `cross_tolerance_px` (or `config`'s tolerance if larger): the caller compares the two
+/// disparities with a threshold, and a tolerance a tenth of it cannot change that comparison
+/// by more than the tenth.
+#[allow(clippy::too_many_arguments)]
 pub fn refine_match_cross_checked(
     rect: &Rectification,
     left_image: &GrayImage,
@@ -465,11 +544,13 @@ pub fn refine_match_cross_checked(
     right_px: &Point2<f64>,
     config: &RefineConfig,
     cross_half_window_px: usize,
+    cross_tolerance_px: f64,
 ) -> Result<(Refined, f64), RefineFailure> {
     let problem = Problem::new(rect, left_px, right_px)?;
     let (refined, solution) = problem.refine(left_image, right_image, config, Start::Search)?;
     let other = RefineConfig {
         half_window_px: cross_half_window_px,
+        min_shift_tolerance_px: config.min_shift_tolerance_px.max(cross_tolerance_px),
         ..*config
     };
     let (second, _) = problem.refine(left_image, right_image, &other, Start::Near(solution))?;
@@ -556,7 +637,7 @@ impl<'a> Problem<'a> {
             .patch(left_image, Side::Left, al, cl, h, &mut left_patch)
             .ok_or(RefineFailure::OutsideImage)?;
         let mut right_patch = Vec::new();
-        let problem = GaussNewton {
+        let problem = PatchFit {
             sampler,
             right_image,
             left_patch: &left_patch,
@@ -570,27 +651,16 @@ impl<'a> Problem<'a> {
             Start::Near(near) if (near.delta - delta0).abs() <= 1.0 => {
                 problem.solve(near, config.disparity_gradient)?
             }
-            _ => {
-                // The constant-shift model first; then, when asked, the disparity-gradient
-                // model from its solution, which must converge too: a match whose gradient fit
-                // does not converge is refused (`NoConvergence`), not kept with the constant
-                // fit.
-                let constant = problem.solve(
-                    Solution {
-                        delta: delta0,
-                        a: 1.0,
-                        b: 0.0,
-                        gradient: [0.0; 2],
-                        gradient_energy: 0.0,
-                    },
-                    false,
-                )?;
-                if config.disparity_gradient {
-                    problem.solve(constant, true)?
-                } else {
-                    constant
-                }
-            }
+            _ => problem.solve(
+                Solution {
+                    delta: delta0,
+                    a: 1.0,
+                    b: 0.0,
+                    gradient: [0.0; 2],
+                    gradient_energy: 0.0,
+                },
+                config.disparity_gradient,
+            )?,
         };
         let Solution {
             delta,
@@ -704,6 +774,87 @@ fn integer_search(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A parallel rig (rectification is the identity) and a pair of a textured plane slanted
+    /// along the baseline (frequencies up to 0.45 of Nyquist in the right image): the disparity grows by
+    /// 0.1 px per right pixel. Returns the images and the right point of each left point.
+    fn slanted_pair() -> (
+        crate::geometry::StereoRig,
+        GrayImage,
+        GrayImage,
+        impl Fn(f64) -> f64,
+    ) {
+        use crate::geometry::{Distortion, ImageSize, PinholeCamera, StereoRig};
+        let (w, h) = (200usize, 100usize);
+        let cam = PinholeCamera::new(
+            500.0,
+            500.0,
+            99.5,
+            49.5,
+            Distortion::NONE,
+            ImageSize::new(w as u32, h as u32),
+        )
+        .unwrap();
+        let rig =
+            StereoRig::new(cam, cam, nalgebra::Isometry3::translation(-0.1, 0.0, 0.0)).unwrap();
+        let texture = |x: f64, y: f64| {
+            (0.5 + 0.2 * (1.3 * x + 0.3 * y).sin()
+                + 0.15 * (1.1 * y - 0.6 * x + 1.0).sin()
+                + 0.1 * (0.9 * x + 0.8 * y).sin()) as f32
+        };
+        // d(xr) = 12.3 + 0.1 xr: the left point xl = xr + d(xr) = 1.1 xr + 12.3.
+        let disparity = |xr: f64| 12.3 + 0.1 * xr;
+        let image = |f: &dyn Fn(f64, f64) -> f32| GrayImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|k| f((k % w) as f64, (k / w) as f64))
+                .collect(),
+        };
+        let left = image(&texture);
+        let right = image(&|x, y| texture(x + disparity(x), y));
+        (rig, left, right, move |xl: f64| (xl - 12.3) / 1.1)
+    }
+
+    /// The sub-pixel refinement converges on a slanted texture and recovers the shift. With the
+    /// image gradient taken by central differences (which flatten the slope of fine texture)
+    /// and undamped Gauss-Newton steps, 44 of these 66 matches oscillated past the iteration
+    /// cap and were refused.
+    #[test]
+    fn the_refinement_converges_on_a_slanted_texture() {
+        let (rig, left, right, right_x) = slanted_pair();
+        let rect = Rectification::new(&rig).unwrap();
+        let config = RefineConfig::default();
+        let (mut count, mut worst) = (0, 0.0f64);
+        for yl in (30..=70).step_by(8) {
+            for xl in (60..=140).step_by(8) {
+                let (xl, yl) = (xl as f64, yl as f64);
+                let xr = right_x(xl);
+                let lp = Point2::new(xl, yl);
+                // The keypoint: the nearest pixel, as a detector might give it.
+                let rp = Point2::new(xr.round(), yl);
+                let (refined, second) =
+                    refine_match_cross_checked(&rect, &left, &right, &lp, &rp, &config, 6, 0.03)
+                        .unwrap_or_else(|e| panic!("({xl}, {yl}): {e}"));
+                let error = (refined.right_px.x - xr).abs();
+                worst = worst.max(error);
+                // Noise-free: what is left is bilinear interpolation's own bias (pixel
+                // locking), up to about 0.025 px at these frequencies.
+                assert!(
+                    error < 0.03,
+                    "({xl}, {yl}): right x {} for {xr}",
+                    refined.right_px.x
+                );
+                assert!(
+                    (second - refined.disparity_px).abs() < 0.05,
+                    "({xl}, {yl}): the windows give {} and {second}",
+                    refined.disparity_px
+                );
+                count += 1;
+            }
+        }
+        assert_eq!(count, 66, "worst error {worst}");
+    }
 
     #[test]
     fn the_local_maps_derivative_along_the_line_matches_the_exact_map() {
