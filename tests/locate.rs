@@ -18,8 +18,8 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// What `stereograsp experiment locate --truth-boxes --scenes 300` measured with the shipped
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
-const MEDIAN_MM_300: f64 = 0.62;
-const LOCATED_SHARE_300: f64 = 0.899;
+const MEDIAN_MM_300: f64 = 0.66;
+const LOCATED_SHARE_300: f64 = 0.934;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -581,5 +581,45 @@ fn most_balls_boxed_as_cones_are_not_located() {
     assert!(
         4 * located <= tried,
         "{located} of {tried} balls boxed as cones were located"
+    );
+}
+
+/// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in the
+/// 300-scene run). A box of class cone whose points show no cone is refused with that reason,
+/// never located as a cylinder: a cone seen with few points, or a ball, passed as one with a
+/// grasp point at a height it does not have, and nothing in the points told them from a true
+/// cylinder (a rim and wall check let 8 balls through in 300 scenes). A cylinder located with
+/// its own class is refused, or located as a cone (its points showing a cone), when boxed as a
+/// cone.
+#[test]
+fn a_box_of_class_cone_is_never_located_as_a_cylinder() {
+    let renderer = renderer("tabletop_visible.toml");
+    let (mut tried, mut refused_as_no_cone) = (0, 0);
+    for seed in 8_840_000..8_840_020u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let own = locate(&scene, &pairs, &LocateConfig::default());
+        let mut relabelled = pairs.clone();
+        for p in relabelled.iter_mut().filter(|p| p.class_name == "cylinder") {
+            p.class_name = "cone".to_string();
+        }
+        let out = locate(&scene, &relabelled, &LocateConfig::default());
+        for (k, o) in out.iter().enumerate() {
+            assert_ne!(o.shape, Some("cylinder"), "seed {seed}: {o:?}");
+            if pairs[k].class_name != "cylinder" || own[k].shape != Some("cylinder") {
+                continue;
+            }
+            tried += 1;
+            if o.status != Status::Located {
+                let reason = o.reason.as_deref().unwrap();
+                refused_as_no_cone += usize::from(reason.contains("boxed as a cone"));
+            }
+        }
+    }
+    assert!(tried >= 20, "only {tried} located cylinders in 20 scenes");
+    assert!(
+        refused_as_no_cone > 0,
+        "{tried} cylinders, none refused as no cone"
     );
 }

@@ -244,16 +244,8 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
             |done, _| bar.set_position(done as u64),
         )?
     } else {
-        let mut detect = super::detect::DetectFileConfig::read(&file.detect_config)?;
-        if !file.mirror_pass {
-            detect.detector.flip_test = false;
-        }
-        let model = detect
-            .model
-            .clone()
-            .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", file.detect_config.display()))?;
-        let pairing = detect.pairing.clone();
-        let mut loaded = super::detect::load_with(detect, &model, args.threads)?;
+        let mut loaded = file.load_detector(args.threads)?;
+        let pairing = loaded.config.pairing.clone();
         evaluate(
             &renderer,
             &mut BoxSource::Detector(loaded.object.as_mut(), pairing),

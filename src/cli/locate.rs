@@ -65,6 +65,20 @@ impl LocateFileConfig {
         Ok(config)
     }
 
+    /// The chain's detector: the detector config this file names, with the mirror pass as
+    /// this file says, and `threads` ONNX Runtime threads when given.
+    pub fn load_detector(&self, threads: Option<usize>) -> anyhow::Result<super::detect::Loaded> {
+        let mut detect = super::detect::DetectFileConfig::read(&self.detect_config)?;
+        if !self.mirror_pass {
+            detect.detector.flip_test = false;
+        }
+        let model = detect
+            .model
+            .clone()
+            .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", self.detect_config.display()))?;
+        super::detect::load_with(detect, &model, threads)
+    }
+
     fn validate(&self) -> anyhow::Result<()> {
         let l = &self.locate;
         let positive = [
@@ -231,15 +245,7 @@ pub fn run(args: LocateArgs) -> anyhow::Result<()> {
         GrayImage::from_dynamic(&right_dyn),
     );
 
-    let mut detect = super::detect::DetectFileConfig::read(&file.detect_config)?;
-    if !file.mirror_pass {
-        detect.detector.flip_test = false;
-    }
-    let model = detect
-        .model
-        .clone()
-        .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", file.detect_config.display()))?;
-    let mut loaded = super::detect::load_with(detect, &model, args.threads)?;
+    let mut loaded = file.load_detector(args.threads)?;
     let t0 = Instant::now();
     let found_left = loaded.detect(&left_rgb)?;
     let found_right = loaded.detect(&right_rgb)?;

@@ -21,9 +21,9 @@
 //!      first circle through the side points and the hull of the top-face points (or from the
 //!      top face's extent when that first circle fails), and through the side points. A box
 //!      of class cylinder whose points show a cone is located as a cone; a box of class cone
-//!      whose points show no cone is refused, not located as a cylinder (with few points that
-//!      put the grasp point at a height the cone does not have; and a ball boxed as a cone
-//!      passed as a cylinder).
+//!      whose points show no cone is refused, not located as a cylinder: that is also a cone
+//!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
+//!      not have. The detector boxes some cylinders as cones; they are refused with them.
 //!    - cubes: the top face's height, an HSV segmentation of the box in both images
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
 //!      triangulated, classified as top or bottom corners and moved onto their plane (the left
@@ -1218,6 +1218,7 @@ fn fit_round(
     let planar_t = threshold(config, data.iter().map(planar_sigma));
     let mut cone_detail = String::from("cone model off");
     if config.cone_model {
+        cone_detail = "the cone's inliers do not determine it".to_string();
         let fit = ConeFit::default();
         match robust(&fit, data, config, planar_t) {
             None => cone_detail = "no cone consensus".to_string(),
@@ -1281,9 +1282,12 @@ fn fit_round(
                 }
             }
         }
-        // A cylinder is the answer when the slope is not significant; for a box the detector
-        // calls a cone that would put a cone's grasp point at a cylinder's height (the cone's
-        // apex taken for a top face), and locate a ball boxed as a cone as a cylinder.
+        // A cylinder is the answer when the slope is not significant, but not for a box the
+        // detector calls a cone: that is also a cone seen with few points, or a ball, which as
+        // a cylinder get a grasp point at a height they do not have. The detector does box
+        // some cylinders as cones (24 of 417 in the 300-scene run); those are refused too. A
+        // check that such a cylinder shows its rim and a wall no wider than it let them
+        // through, and 8 balls with them.
         if class == "cone" {
             return Err(FailureReason::FitRejected {
                 model: "cone",

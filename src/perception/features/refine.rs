@@ -420,8 +420,9 @@ impl PatchFit<'_> {
     /// parameters `[delta, a, b]`, plus `[g_i, g_j]` when `with_gradient`. A step that does
     /// not lower the cost (or leaves the search range or the image) is refused and the damping
     /// raised; an accepted one lowers it, so near the minimum the steps are Gauss-Newton's.
-    /// Without the test the 5-parameter model, whose gradient terms are weakly determined on
-    /// little texture, oscillated with a growing amplitude on a fifth of the matches.
+    /// Undamped, with the central differences' flattened gradient before, the 5-parameter model
+    /// (its gradient terms weakly determined on little texture) oscillated or crept past the
+    /// iteration cap on a fifth of the matches of rendered scenes, which were refused.
     /// Converged when the shift step falls below [`SHIFT_TOLERANCE_SIGMAS`] of the shift's
     /// standard deviation; each iteration samples the patch once.
     fn solve(&self, start: Solution, with_gradient: bool) -> Result<Solution, RefineFailure> {
