@@ -92,6 +92,13 @@ impl LocateFileConfig {
                 anyhow::bail!("{name} must be > 0, found {v}");
             }
         }
+        if l.max_keypoints_per_region == 0 || l.max_table_keypoints_per_strip == 0 {
+            anyhow::bail!(
+                "max_keypoints_per_region and max_table_keypoints_per_strip must be >= 1 (no keypoints: nothing to locate, no support plane), found {} and {}",
+                l.max_keypoints_per_region,
+                l.max_table_keypoints_per_strip
+            );
+        }
         if !(l.depth_range_m[0] > 0.0 && l.depth_range_m[1] > l.depth_range_m[0]) {
             anyhow::bail!(
                 "depth_range_m must be [near, far] with 0 < near < far, found {:?}",

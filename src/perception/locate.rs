@@ -116,7 +116,8 @@ pub struct LocateConfig {
     pub max_keypoints_per_region: usize,
     /// At most this many left keypoints (the strongest) in each of the four strips of a box's
     /// table ring. The ring's points only serve the support plane, whose three parameters a
-    /// few dozen points per box fix; most refined matches were the table's.
+    /// few dozen points per box fix (20 instead of 300 located the same share of objects on
+    /// development scenes, with fewer matches to refine).
     pub max_table_keypoints_per_strip: usize,
     /// Fewer triangulated object points than this: too few matches.
     pub min_points: usize,
