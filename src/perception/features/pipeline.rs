@@ -114,17 +114,7 @@ pub struct StereoFeatures {
 
 /// Detects keypoints in several regions, without duplicates where regions overlap.
 pub fn detect_in_rois(image: &GrayImage, rois: &[PixelRect], config: &SurfConfig) -> Vec<Keypoint> {
-    detect_in_rois_capped(image, rois, config, None)
-}
-
-/// As [`detect_in_rois`], keeping at most `cap` keypoints of each region, the strongest.
-pub fn detect_in_rois_capped(
-    image: &GrayImage,
-    rois: &[PixelRect],
-    config: &SurfConfig,
-    cap: Option<usize>,
-) -> Vec<Keypoint> {
-    let regions: Vec<(PixelRect, Option<usize>)> = rois.iter().map(|r| (*r, cap)).collect();
+    let regions: Vec<(PixelRect, Option<usize>)> = rois.iter().map(|r| (*r, None)).collect();
     detect_in_regions(image, &regions, config)
 }
 
