@@ -30,9 +30,11 @@
 //!      ray intersected with it), together with the side-face feature points projected onto the
 //!      support plane; two orthogonal lines ([`LinePairFit`], restricted to pairs that bound the
 //!      top face: a square's four corners also lie on its two diagonals); the centre is where the
-//!      two faces' mid-perpendiculars cross, the yaw that of the faces. When only one face has a corner at
-//!      each end (or the two faces' lengths disagree), the footprint is completed as a square
-//!      from that face, on the top face's side, and checked against the top face's points.
+//!      two faces' mid-perpendiculars cross, the yaw that of the faces. When one face is shorter
+//!      than the other (seen in part), the footprint is completed as a square from the longer
+//!      face, on the top face's side; when the two disagree by more than `max_face_mismatch`, or
+//!      only one face is seen, from a face with a corner at each end. The square is checked
+//!      against the top face's points.
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
@@ -144,7 +146,9 @@ pub struct LocateConfig {
     pub grasp_height_fraction: f64,
     /// Hull corners of a cube pair left-right when their Sampson distance is below this, pixels.
     pub max_corner_epipolar_px: f64,
-    /// The two faces of a cube may differ in length by this share of the longer one.
+    /// The two faces of a cube may differ in length by this share of the longer one (the shorter
+    /// is then taken as seen in part, and the longer gives the centre); beyond it, only the
+    /// corners place the faces.
     pub max_face_mismatch: f64,
     pub ransac: RansacConfig,
     pub segment: HsvSegmentConfig,
@@ -1675,83 +1679,62 @@ fn fit_cube(
         None => (c.model, 1.0),
     };
     let sides = fit.lines.assign(&lines, &inliers);
-    let both = face_centre(&lines, &sides, &inliers);
-    let [len0, len1] = both.lengths_m;
-    let faces_agree = (len0 - len1).abs() <= config.max_face_mismatch * len0.max(len1);
-    let (centre, lines) = if refined.is_some() && faces_agree {
-        (both, lines)
-    } else {
-        // One face seen whole (a corner at each end) and the top face: the footprint is a square
-        // (cube or square column), so the centre is half the face length inside the face, on
-        // the top face's side. The longer face is used when the two disagree.
-        let top_centroid = top.iter().fold(nalgebra::Vector2::zeros(), |acc, &i| {
-            acc + nalgebra::Vector2::new(data[i].p.x, data[i].p.y)
-        }) / top.len().max(1) as f64;
-        // The faces from the corners alone (the most exact points), each corner on its lines.
-        let corner_pts: Vec<PlanePoint> = line_data[..corner_count].to_vec();
-        let corner_lines = ransac(
-            &fit,
-            &corner_pts,
-            &RansacConfig {
-                inlier_threshold: planar_t,
-                ..config.ransac
-            },
-        )
-        .map(|c| c.model)
-        .unwrap_or(lines);
-        let corner_sides = fit.lines.assign(&corner_lines, &corner_pts);
-        let corner_sides: Vec<(usize, usize)> = corner_sides
-            .into_iter()
-            .filter(|&(k, side)| corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t)
-            .collect();
-        let all_corners = vec![true; corner_pts.len()];
-        let top_pts = &top_face;
-        let complete: Vec<FaceCentre> = (0..2)
-            .filter_map(|line| {
-                square_from_face(
-                    &corner_lines,
-                    line,
-                    &corner_sides,
-                    &corner_pts,
-                    &all_corners,
-                    &top_centroid,
-                )
-            })
-            .filter(|f| {
-                // The top face must lie in the completed square.
-                let [n0, n1] = corner_lines.normals();
-                let half = 0.5 * f.lengths_m[0] + planar_t;
-                let outside = top_pts
-                    .iter()
-                    .filter(|p| {
-                        let d = p.coords - f.centre.coords;
-                        n0.dot(&d).abs() > half || n1.dot(&d).abs() > half
-                    })
-                    .count();
-                10 * outside <= top_pts.len() && !top_pts.is_empty()
-            })
-            .collect();
-        let best = complete
-            .into_iter()
-            .max_by(|x, y| x.lengths_m[0].total_cmp(&y.lengths_m[0]))
-            .filter(|f| f.lengths_m[0] >= 2.0 * planar_t.max(config.min_object_height_m));
-        match best {
-            Some(f) => (f, corner_lines),
-            None if refined.is_none() => {
-                return Err(degenerate(format!(
-                    "one face visible: {} inliers on one line and no face with a corner at each end",
-                    inliers.len()
-                )))
-            }
-            None => {
-                return Err(FailureReason::FitRejected {
-                    model: "cube",
-                    detail: format!(
-                        "faces of {:.1} mm and {:.1} mm: one is only partly seen, and neither has a corner at each end",
-                        len0 * 1e3,
-                        len1 * 1e3
-                    ),
+    // The centre of the square footprint: from both faces when they agree, else from the
+    // corners alone (see `SquareFootprint::centre_of_two_faces`).
+    let footprint = SquareFootprint::new(
+        &top_face,
+        planar_t,
+        2.0 * planar_t.max(config.min_object_height_m),
+        config.max_face_mismatch,
+    );
+    let offsets_var = refined
+        .as_ref()
+        .map(|(_, sol)| [sol.covariance[(1, 1)], sol.covariance[(2, 2)]]);
+    let (from_faces, [len0, len1]) = match offsets_var {
+        Some(v) => footprint.centre_of_two_faces(&lines, &sides, &inliers, v),
+        None => (None, [0.0; 2]),
+    };
+    let (centre, lines) = match from_faces {
+        Some(f) => (f, lines),
+        None => {
+            // The faces from the corners alone (the most exact points), each corner on its lines.
+            let corner_pts: Vec<PlanePoint> = line_data[..corner_count].to_vec();
+            let corner_lines = ransac(
+                &fit,
+                &corner_pts,
+                &RansacConfig {
+                    inlier_threshold: planar_t,
+                    ..config.ransac
+                },
+            )
+            .map(|c| c.model)
+            .unwrap_or(lines);
+            let corner_sides: Vec<(usize, usize)> = fit
+                .lines
+                .assign(&corner_lines, &corner_pts)
+                .into_iter()
+                .filter(|&(k, side)| {
+                    corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t
                 })
+                .collect();
+            match footprint.complete_one_face(&corner_lines, &corner_sides, &corner_pts, [0.0; 2]) {
+                Some(f) => (f, corner_lines),
+                None if refined.is_none() => {
+                    return Err(degenerate(format!(
+                        "one face visible: {} inliers on one line and no face with a corner at each end",
+                        inliers.len()
+                    )))
+                }
+                None => {
+                    return Err(FailureReason::FitRejected {
+                        model: "cube",
+                        detail: format!(
+                            "faces of {:.1} mm and {:.1} mm: one is only partly seen, and neither has a corner at each end",
+                            len0 * 1e3,
+                            len1 * 1e3
+                        ),
+                    })
+                }
             }
         }
     };
@@ -1800,22 +1783,127 @@ fn fit_cube(
     })
 }
 
+/// How a square footprint (cube or square column) is completed from its faces and checked
+/// against the top face's points (see [`SquareFootprint::centre_of_two_faces`]).
+struct SquareFootprint<'a> {
+    top_face: &'a [Point2<f64>],
+    top_centroid: nalgebra::Vector2<f64>,
+    /// The points' inlier threshold, metres: top-face points this far outside still count in.
+    tolerance_m: f64,
+    /// A smaller square is refused, metres.
+    min_side_m: f64,
+    /// See [`LocateConfig::max_face_mismatch`].
+    max_face_mismatch: f64,
+}
+
+impl<'a> SquareFootprint<'a> {
+    fn new(
+        top_face: &'a [Point2<f64>],
+        tolerance_m: f64,
+        min_side_m: f64,
+        max_face_mismatch: f64,
+    ) -> Self {
+        let top_centroid = top_face
+            .iter()
+            .fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords)
+            / top_face.len().max(1) as f64;
+        Self {
+            top_face,
+            top_centroid,
+            tolerance_m,
+            min_side_m,
+            max_face_mismatch,
+        }
+    }
+
+    /// The square completed from the longer of the two faces ([`square_from_face`]) that holds
+    /// nine tenths of the top face's points, if any.
+    fn complete_one_face(
+        &self,
+        lines: &OrthogonalLines,
+        sides: &[(usize, usize)],
+        points: &[PlanePoint],
+        offsets_var: [f64; 2],
+    ) -> Option<FaceCentre> {
+        let [n0, n1] = lines.normals();
+        (0..2)
+            .filter_map(|line| {
+                square_from_face(
+                    lines,
+                    line,
+                    sides,
+                    points,
+                    offsets_var[line],
+                    &self.top_centroid,
+                )
+            })
+            .filter(|f| {
+                let half = 0.5 * f.lengths_m[0] + self.tolerance_m;
+                let outside = self
+                    .top_face
+                    .iter()
+                    .filter(|p| {
+                        let d = p.coords - f.centre.coords;
+                        n0.dot(&d).abs() > half || n1.dot(&d).abs() > half
+                    })
+                    .count();
+                10 * outside <= self.top_face.len() && !self.top_face.is_empty()
+            })
+            .max_by(|x, y| x.lengths_m[0].total_cmp(&y.lengths_m[0]))
+            .filter(|f| f.lengths_m[0] >= self.min_side_m)
+    }
+
+    /// The centre from both faces of a refined pair, and the two faces' lengths:
+    /// - two faces of one length (within twice the threshold) are both seen whole: their
+    ///   mid-perpendiculars cross at the centre ([`face_centre`]);
+    /// - two faces that differ more, but by no more than `max_face_mismatch`: the shorter is seen
+    ///   only in part (its far end has no points), and crossing the mid-perpendiculars would
+    ///   move the centre by half the part not seen (4-14 mm on development scenes, with a
+    ///   covariance that did not know it), so the longer face is taken whole
+    ///   ([`Self::complete_one_face`]);
+    /// - faces that differ more than that are more often a spurious line than a face seen in
+    ///   part: `None` (the caller places the faces by the corners alone).
+    fn centre_of_two_faces(
+        &self,
+        lines: &OrthogonalLines,
+        sides: &[(usize, usize)],
+        inliers: &[PlanePoint],
+        offsets_var: [f64; 2],
+    ) -> (Option<FaceCentre>, [f64; 2]) {
+        let length = |line: usize| {
+            square_from_face(lines, line, sides, inliers, 0.0, &self.top_centroid)
+                .map_or(0.0, |f| f.lengths_m[0])
+        };
+        let lengths = [length(0), length(1)];
+        let gap = (lengths[0] - lengths[1]).abs();
+        let centre = if gap > self.max_face_mismatch * lengths[0].max(lengths[1]) {
+            None
+        } else if gap <= 2.0 * self.tolerance_m {
+            Some(face_centre(lines, sides, inliers))
+        } else {
+            self.complete_one_face(lines, sides, inliers, offsets_var)
+        };
+        (centre, lengths)
+    }
+}
+
 /// The centre of a square footprint from one whole face: the face on `line` from its first to
-/// its last corner (length `s`), centre = the face's middle moved `s / 2` towards `inside`.
-/// `lengths_m` holds `[s, s]`.
+/// its last point in `sides` (length `s`), centre = the face's middle moved `s / 2` towards
+/// `inside`. `lengths_m` holds `[s, s]`. The covariance: along the face, the mean of the two end
+/// points'; across it, the line's offset variance `offset_var` plus a quarter of the length's.
 fn square_from_face(
     lines: &OrthogonalLines,
     line: usize,
     sides: &[(usize, usize)],
     inliers: &[PlanePoint],
-    is_corner: &[bool],
+    offset_var: f64,
     inside: &nalgebra::Vector2<f64>,
 ) -> Option<FaceCentre> {
     let n = lines.normals();
     let along = n[1 - line];
     let mut ends: Option<((f64, f64), (f64, f64))> = None;
     for &(k, side) in sides {
-        if side != line || !is_corner.get(k).copied().unwrap_or(false) {
+        if side != line {
             continue;
         }
         let p = &inliers[k];
@@ -1843,15 +1931,8 @@ fn square_from_face(
         centre: Point2::from(middle + n[line] * (sign * 0.5 * length)),
         lengths_m: [length, length],
         cov_m2: along * along.transpose() * v_along
-            + n[line] * n[line].transpose() * (v_along + 0.25 * (v_lo + v_hi)),
+            + n[line] * n[line].transpose() * (offset_var + 0.25 * (v_lo + v_hi)),
     })
-}
-
-struct FaceCentre {
-    centre: Point2<f64>,
-    /// Lengths of the faces on line 0 and line 1.
-    lengths_m: [f64; 2],
-    cov_m2: Matrix2<f64>,
 }
 
 /// Where the two faces' mid-perpendiculars cross. Face 0 lies on line 0 and runs along `n1`;
@@ -1889,5 +1970,114 @@ fn face_centre(
         centre: Point2::from(n[0] * s1 + n[1] * s0),
         lengths_m: [ext[0][1] - ext[0][0], ext[1][1] - ext[1][0]],
         cov_m2: n[0] * n[0].transpose() * v1 + n[1] * n[1].transpose() * v0,
+    }
+}
+
+struct FaceCentre {
+    centre: Point2<f64>,
+    /// The footprint's side lengths (a square: both the same).
+    lengths_m: [f64; 2],
+    cov_m2: Matrix2<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A square footprint of side 40 mm, centre (0.1, 0.05) m, turned 0.3 rad: face 0 seen from
+    /// its corner over `seen0` of its length, face 1 over `seen1`, points every 2 mm; the top face
+    /// a grid over its inner 80 %. Returns the pair of lines, the points with their sides, the
+    /// top face and the true centre.
+    type SquareScene = (
+        OrthogonalLines,
+        Vec<PlanePoint>,
+        Vec<(usize, usize)>,
+        Vec<Point2<f64>>,
+        Point2<f64>,
+    );
+
+    fn square_scene(seen0: f64, seen1: f64) -> SquareScene {
+        let side = 0.04;
+        let centre = Point2::new(0.1, 0.05);
+        let angle: f64 = 0.3;
+        let (s, c) = angle.sin_cos();
+        let (n0, n1) = (nalgebra::Vector2::new(c, s), nalgebra::Vector2::new(-s, c));
+        // The visible corner: the centre moved half a side against both normals.
+        let corner = centre - (n0 + n1) * (0.5 * side);
+        let lines = OrthogonalLines {
+            angle_rad: angle,
+            offsets_m: [n0.dot(&corner.coords), n1.dot(&corner.coords)],
+        };
+        let mut points = Vec::new();
+        let mut sides = Vec::new();
+        for (line, seen, along) in [(0, seen0, n1), (1, seen1, n0)] {
+            let steps = (seen * side / 0.002).round() as usize;
+            for k in 0..=steps {
+                sides.push((points.len(), line));
+                let p = corner + along * (k as f64 * 0.002);
+                points.push(PlanePoint {
+                    p,
+                    cov_m2: Matrix2::identity() * 1e-8,
+                });
+            }
+        }
+        let top: Vec<Point2<f64>> = (0..9)
+            .flat_map(|i| (0..9).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                let (a, b) = (i as f64 / 8.0 - 0.5, j as f64 / 8.0 - 0.5);
+                centre + (n0 * a + n1 * b) * (0.8 * side)
+            })
+            .collect();
+        (lines, points, sides, top, centre)
+    }
+
+    #[test]
+    fn a_cube_face_seen_in_part_does_not_move_the_centre() {
+        // Face 1 seen over 80 % of its length: within the 25 % mismatch.
+        let (lines, points, sides, top, truth) = square_scene(1.0, 0.8);
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let centre = centre.unwrap();
+        assert!((lengths[0] - 0.04).abs() < 1e-9 && (lengths[1] - 0.032).abs() < 1e-9);
+        assert!(
+            (centre.centre - truth).norm() < 1e-6,
+            "centre {:?}, truth {truth:?}",
+            centre.centre
+        );
+        assert!((centre.lengths_m[0] - 0.04).abs() < 1e-9);
+        // Crossing the mid-perpendiculars is 4 mm off along face 1: the bias this avoids.
+        let crossing = face_centre(&lines, &sides, &points);
+        assert!(((crossing.centre - truth).norm() - 0.004).abs() < 1e-6);
+    }
+
+    #[test]
+    fn two_whole_cube_faces_cross_at_the_centre() {
+        let (lines, points, sides, top, truth) = square_scene(1.0, 1.0);
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!((centre.unwrap().centre - truth).norm() < 1e-9);
+    }
+
+    #[test]
+    fn cube_faces_of_very_different_lengths_give_no_centre() {
+        // Face 1 over 60 % only: more often a spurious line; the corners must decide.
+        let (lines, points, sides, top, _) = square_scene(1.0, 0.6);
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!(centre.is_none(), "lengths {lengths:?}");
+    }
+
+    #[test]
+    fn a_completed_square_must_hold_the_top_face() {
+        // The top face reaches 10 mm beyond the square that face 0 alone would give.
+        let (lines, points, sides, mut top, _) = square_scene(1.0, 0.8);
+        let [n0, n1] = lines.normals();
+        for p in top.iter_mut() {
+            *p += (n0 + n1) * 0.02;
+        }
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!(centre.is_none());
     }
 }
