@@ -86,6 +86,55 @@ impl GrayImage {
         Some(top + (bottom - top) * fy)
     }
 
+    /// Bilinear samples at `(x + i, y + j)` for `i, j` in `-h..=h`, row by row, into `out`, or
+    /// `None` (with `out` cleared) when any falls outside: the same values as
+    /// [`Self::sample_bilinear`] at each, but the interpolation weights, shared by the whole
+    /// patch, are computed once.
+    pub fn sample_patch_bilinear(
+        &self,
+        x: f64,
+        y: f64,
+        h: usize,
+        out: &mut Vec<f32>,
+    ) -> Option<()> {
+        out.clear();
+        let (w, ht) = (self.width, self.height);
+        let hf = h as f64;
+        // Interior: every sample's cell and its right and lower neighbours inside the image.
+        let (x_lo, y_lo) = (x - hf, y - hf);
+        if !(x_lo >= 0.0 && y_lo >= 0.0 && x + hf < (w as f64 - 1.0) && y + hf < (ht as f64 - 1.0))
+        {
+            for j in -(h as i64)..=h as i64 {
+                for i in -(h as i64)..=h as i64 {
+                    match self.sample_bilinear(x + i as f64, y + j as f64) {
+                        Some(v) => out.push(v),
+                        None => {
+                            out.clear();
+                            return None;
+                        }
+                    }
+                }
+            }
+            return Some(());
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        for j in 0..=2 * h {
+            let row = (y0 + j - h) * w + x0 - h;
+            let (top, bottom) = (
+                self.data.get(row..row + 2 * h + 2)?,
+                self.data.get(row + w..row + w + 2 * h + 2)?,
+            );
+            for i in 0..=2 * h {
+                let t = top[i] + (top[i + 1] - top[i]) * fx;
+                let b = bottom[i] + (bottom[i + 1] - bottom[i]) * fx;
+                out.push(t + (b - t) * fy);
+            }
+        }
+        Some(())
+    }
+
     /// Bilinear sample and its gradient `(value, d/dx, d/dy)` at image coordinates. The
     /// gradient is `I(x + 1/2, y) - I(x - 1/2, y)` (and the same in y) of the bilinear
     /// interpolant `I`: the interpolant's own slope at the middle of each pixel cell, linearly
@@ -329,6 +378,45 @@ impl DisparityMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sampled_patch_equals_its_samples_one_by_one() {
+        let img = GrayImage {
+            width: 17,
+            height: 13,
+            data: (0..17 * 13)
+                .map(|k| ((k * 37) % 101) as f32 / 101.0)
+                .collect(),
+        };
+        let mut out = Vec::new();
+        // Interior, touching the borders (the per-sample path), and outside.
+        for &(x, y) in &[
+            (8.3, 6.7),
+            (3.0, 3.0),
+            (2.5, 9.1),
+            (13.99, 9.5),
+            (14.2, 6.0),
+            (1.0, 1.0),
+        ] {
+            let got = img.sample_patch_bilinear(x, y, 2, &mut out);
+            let mut want = Vec::new();
+            let all = (-2..=2).all(|j| {
+                (-2..=2).all(|i| {
+                    img.sample_bilinear(x + i as f64, y + j as f64)
+                        .map(|v| want.push(v))
+                        .is_some()
+                })
+            });
+            assert_eq!(got.is_some(), all, "at ({x}, {y})");
+            if all {
+                for (a, b) in out.iter().zip(&want) {
+                    assert!((a - b).abs() < 1e-6, "at ({x}, {y}): {a} against {b}");
+                }
+            } else {
+                assert!(out.is_empty());
+            }
+        }
+    }
 
     #[test]
     fn all_depths_and_layouts_load_to_the_same_grey() {

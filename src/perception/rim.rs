@@ -45,13 +45,7 @@ impl Default for RimConfig {
 }
 
 fn patch(image: &GrayImage, uv: &Point2<f64>, h: i32, out: &mut Vec<f32>) -> Option<()> {
-    out.clear();
-    for j in -h..=h {
-        for i in -h..=h {
-            out.push(image.sample_bilinear(uv.x + i as f64, uv.y + j as f64)?);
-        }
-    }
-    Some(())
+    image.sample_patch_bilinear(uv.x, uv.y, usize::try_from(h).ok()?, out)
 }
 
 /// Two grey levels of standard deviation at least: a flat patch says nothing.
@@ -80,35 +74,49 @@ pub fn sweep_rim(
     for k in 0..config.rays {
         let a = k as f64 / config.rays as f64 * std::f64::consts::TAU;
         let dir = Vector2::new(a.cos(), a.sin());
-        let scores: Vec<Option<f32>> = (0..=steps)
-            .map(|s| {
-                let rho = rho_range_m[0] + s as f64 * config.step_m;
-                let q = centre + dir * rho;
-                let p_in_left = left_from_support * Point3::new(q.x, q.y, top_m);
-                let uv_l = rig.left.project(&p_in_left)?;
-                let uv_r = rig.right.project(&(rig.right_from_left * p_in_left))?;
-                patch(left, &uv_l, config.half_patch_px, &mut pl)?;
-                patch(right, &uv_r, config.half_patch_px, &mut pr)?;
-                zncc(&pl, &pr)
-            })
-            .collect();
-        // Outward, the first fall below the middle of the two levels (a measured score: flat
-        // patches say nothing and are skipped) after `min_inside_steps` agreeing ones, and not
-        // recovering to agreement in the next `min_outside_steps` measured steps.
+        let score = |s: usize, pl: &mut Vec<f32>, pr: &mut Vec<f32>| {
+            let rho = rho_range_m[0] + s as f64 * config.step_m;
+            let q = centre + dir * rho;
+            let p_in_left = left_from_support * Point3::new(q.x, q.y, top_m);
+            let uv_l = rig.left.project(&p_in_left)?;
+            let uv_r = rig.right.project(&(rig.right_from_left * p_in_left))?;
+            patch(left, &uv_l, config.half_patch_px, pl)?;
+            patch(right, &uv_r, config.half_patch_px, pr)?;
+            zncc(pl, pr)
+        };
+        // The measured steps (flat patches say nothing and are skipped), scored outward only as
+        // far as the test below reads: beyond the rim nothing more is needed.
+        let mut measured: Vec<(usize, f32)> = Vec::new();
+        let mut next_step = 0usize;
+        let mut measure_next = |measured: &mut Vec<(usize, f32)>| {
+            while next_step <= steps {
+                let s = next_step;
+                next_step += 1;
+                if let Some(z) = score(s, &mut pl, &mut pr) {
+                    measured.push((s, z));
+                    return true;
+                }
+            }
+            false
+        };
+        // Outward, the first fall below the middle of the two levels after `min_inside_steps`
+        // agreeing ones, and not recovering to agreement in the next `min_outside_steps`
+        // measured steps.
         let mid = 0.5 * (config.high_zncc + config.low_zncc);
-        let measured: Vec<(usize, f32)> = scores
-            .iter()
-            .enumerate()
-            .filter_map(|(i, z)| z.map(|z| (i, z)))
-            .collect();
         let mut found = None;
         let mut agreeing = 0;
-        for (m, &(i, z)) in measured.iter().enumerate() {
+        let mut m = 0;
+        while m < measured.len() || measure_next(&mut measured) {
+            let (i, z) = measured[m];
             if z >= config.high_zncc {
                 agreeing += 1;
+                m += 1;
                 continue;
             }
             if z < mid && agreeing >= config.min_inside_steps {
+                while measured.len() < m + 1 + config.min_outside_steps
+                    && measure_next(&mut measured)
+                {}
                 let after =
                     &measured[m + 1..(m + 1 + config.min_outside_steps).min(measured.len())];
                 if after.len() == config.min_outside_steps
@@ -118,6 +126,7 @@ pub fn sweep_rim(
                 }
                 break;
             }
+            m += 1;
         }
         if let Some((i, z, (i_prev, z_prev))) = found {
             // Linear interpolation of the crossing between the last measured step before it and it.

@@ -220,30 +220,11 @@ impl Sampler<'_> {
         h: i64,
         out: &mut Vec<f32>,
     ) -> Option<()> {
-        self.warped_patch(image, side, along, across, [0.0, 0.0], h, out)
-    }
-
-    /// As [`Sampler::patch`], with the along-line position of offset `(i, j)` moved by
-    /// `gradient[0] i + gradient[1] j`.
-    #[allow(clippy::too_many_arguments)]
-    fn warped_patch(
-        &self,
-        image: &GrayImage,
-        side: Side,
-        along: f64,
-        across: f64,
-        gradient: [f64; 2],
-        h: i64,
-        out: &mut Vec<f32>,
-    ) -> Option<()> {
         out.clear();
         for j in -h..=h {
             for i in -h..=h {
-                let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
-                let src = self.source(
-                    side,
-                    &self.rect_point(along + i as f64 + shift, across + j as f64),
-                )?;
+                let src =
+                    self.source(side, &self.rect_point(along + i as f64, across + j as f64))?;
                 out.push(image.sample_bilinear(src.x, src.y)?);
             }
         }
@@ -252,9 +233,11 @@ impl Sampler<'_> {
 }
 
 impl Sampler<'_> {
-    /// As [`Sampler::warped_patch`] on the right image, with each sample's derivative along the
-    /// line (per rectified pixel of `along`) in `derivative`: the image gradient at the source
-    /// point times the map's derivative there.
+    /// Samples the right image at the rectified positions `(along + i + shift, across + j)`,
+    /// `shift = gradient[0] i + gradient[1] j`, for the patch offsets (`None` when any sample
+    /// falls outside), with each sample's derivative along the line (per rectified pixel of
+    /// `along`) in `derivative`: the image gradient at the source point times the map's
+    /// derivative there.
     #[allow(clippy::too_many_arguments)]
     fn warped_patch_with_derivative(
         &self,
@@ -424,10 +407,22 @@ impl PatchFit<'_> {
     /// (its gradient terms weakly determined on little texture) oscillated or crept past the
     /// iteration cap on a fifth of the matches of rendered scenes, which were refused.
     /// Converged when the shift step falls below [`SHIFT_TOLERANCE_SIGMAS`] of the shift's
-    /// standard deviation; each iteration samples the patch once.
-    fn solve(&self, start: Solution, with_gradient: bool) -> Result<Solution, RefineFailure> {
+    /// standard deviation; each iteration samples the patch once. Returns the solution and the
+    /// right patch sampled there (warped by its disparity gradient), kept from the last
+    /// iteration.
+    ///
+    /// Returning before that last step (it moves the shift by under the tolerance) would save
+    /// one patch more, but it was tried for the cross-check's patch and changed which matches
+    /// pass: the planar p95 of development scenes went from 2.10 to 2.51 mm.
+    fn solve(
+        &self,
+        start: Solution,
+        with_gradient: bool,
+    ) -> Result<(Solution, Vec<f32>), RefineFailure> {
         let n = if with_gradient { 5 } else { 3 };
-        let (mut right_patch, mut derivative) = (Vec::new(), Vec::new());
+        // The patch at the current solution, and the one at the step tried.
+        let (mut right_patch, mut trial_patch, mut derivative) =
+            (Vec::new(), Vec::new(), Vec::new());
         let mut current = start;
         let mut at = self
             .linearise(&current, n, &mut right_patch, &mut derivative)
@@ -480,7 +475,7 @@ impl PatchFit<'_> {
             // it made small says the cost's minimum along the step is within the tolerance.
             let converged = step_delta.abs() < tolerance;
             let next = (candidate.delta.abs() <= self.config.search_px as f64 + 1.0)
-                .then(|| self.linearise(&candidate, n, &mut right_patch, &mut derivative))
+                .then(|| self.linearise(&candidate, n, &mut trial_patch, &mut derivative))
                 .flatten();
             match next {
                 Some(next) if next.cost <= at.cost => {
@@ -489,8 +484,9 @@ impl PatchFit<'_> {
                         ..candidate
                     };
                     at = next;
+                    std::mem::swap(&mut right_patch, &mut trial_patch);
                     if converged {
-                        return Ok(current);
+                        return Ok((current, right_patch));
                     }
                     lambda *= 0.1;
                     if lambda < 1e-6 {
@@ -500,7 +496,7 @@ impl PatchFit<'_> {
                 _ => {
                     // At the minimum a step can fail to lower the cost by rounding alone.
                     if converged {
-                        return Ok(current);
+                        return Ok((current, right_patch));
                     }
                     lambda = if lambda == 0.0 { 1e-3 } else { lambda * 10.0 };
                 }
@@ -637,7 +633,6 @@ impl<'a> Problem<'a> {
         sampler
             .patch(left_image, Side::Left, al, cl, h, &mut left_patch)
             .ok_or(RefineFailure::OutsideImage)?;
-        let mut right_patch = Vec::new();
         let problem = PatchFit {
             sampler,
             right_image,
@@ -648,7 +643,7 @@ impl<'a> Problem<'a> {
             config,
         };
         let delta0 = integer_search(sampler, right_image, &left_patch, ar, cl, h, config)?;
-        let solution = match start {
+        let (solution, right_patch) = match start {
             Start::Near(near) if (near.delta - delta0).abs() <= 1.0 => {
                 problem.solve(near, config.disparity_gradient)?
             }
@@ -667,20 +662,9 @@ impl<'a> Problem<'a> {
             delta,
             a,
             b,
-            gradient,
             gradient_energy,
+            ..
         } = solution;
-        sampler
-            .warped_patch(
-                right_image,
-                Side::Right,
-                ar + delta,
-                cl,
-                gradient,
-                h,
-                &mut right_patch,
-            )
-            .ok_or(RefineFailure::OutsideImage)?;
         let score = zncc(&left_patch, &right_patch).ok_or(RefineFailure::Textureless)?;
         if score < config.min_zncc {
             return Err(RefineFailure::LowCorrelation);
@@ -730,19 +714,40 @@ fn integer_search(
     h: i64,
     config: &RefineConfig,
 ) -> Result<f64, RefineFailure> {
-    let mut right_patch = Vec::new();
+    // The patches at consecutive shifts share all but one column: the right image is sampled
+    // once over the whole range (`2 h + 1 + 2 search` columns) and each patch read from it.
+    let search = i64::from(config.search_px.max(0));
+    let side = 2 * h + 1;
+    let columns = side + 2 * search;
+    let mut strip: Vec<Option<f32>> = Vec::with_capacity((columns * side).max(0) as usize);
+    for j in -h..=h {
+        for m in -(h + search)..=(h + search) {
+            strip.push(
+                sampler
+                    .source(
+                        Side::Right,
+                        &sampler.rect_point(ar + m as f64, cl + j as f64),
+                    )
+                    .and_then(|src| right_image.sample_bilinear(src.x, src.y)),
+            );
+        }
+    }
+    let mut right_patch = Vec::with_capacity((side * side) as usize);
     let mut scores = Vec::new();
-    for k in -config.search_px..=config.search_px {
-        let ok = sampler.patch(
-            right_image,
-            Side::Right,
-            ar + k as f64,
-            cl,
-            h,
-            &mut right_patch,
-        );
-        let score = ok.and_then(|_| zncc(left_patch, &right_patch));
-        scores.push(score);
+    for k in -search..=search {
+        right_patch.clear();
+        let first = (k + search) as usize;
+        let whole = (0..side as usize).all(|row| {
+            let start = row * columns as usize + first;
+            strip[start..start + side as usize].iter().all(|v| match v {
+                Some(v) => {
+                    right_patch.push(*v);
+                    true
+                }
+                None => false,
+            })
+        });
+        scores.push(whole.then(|| zncc(left_patch, &right_patch)).flatten());
     }
     if scores.iter().all(Option::is_none) {
         return Err(if scores.is_empty() {
