@@ -125,6 +125,11 @@ pub struct LocateConfig {
     pub min_points: usize,
     /// A fit with fewer inliers is rejected.
     pub min_inliers: usize,
+    /// The highest level of an object's points is its top face when it holds at least this
+    /// many (a one-parameter fit; a higher level needs `min_inliers` to displace a denser one
+    /// below it). On development scenes, 3 instead of `min_inliers` (6) located 3 more objects
+    /// of 260 (0.8, 1.4 and 3.6 mm off) and changed no other.
+    pub min_top_points: usize,
     pub max_reprojection_px: f64,
     pub min_parallax_deg: f64,
     /// Points and objects outside this depth range (left optical axis) are refused, metres.
@@ -188,6 +193,7 @@ impl Default for LocateConfig {
             max_table_keypoints_per_strip: 20,
             min_points: 8,
             min_inliers: 6,
+            min_top_points: 3,
             max_reprojection_px: 1.0,
             min_parallax_deg: 0.5,
             depth_range_m: [0.1, 2.0],
@@ -1182,12 +1188,12 @@ fn top_level(
     // have heavier tails than the Gaussian the threshold assumes (p90 near 0.24 px against
     // 0.16 px for the model's sigma), and on rendered scenes such points sit within a
     // millimetre or two of faces whose level is right to a few tenths.
-    if c.inliers.len() < config.min_inliers {
+    if c.inliers.len() < config.min_top_points.max(1) {
         return Err(format!(
             "no top face: the best level ({:.1} mm) holds {} points, at least {} needed",
             c.model * 1e3,
             c.inliers.len(),
-            config.min_inliers
+            config.min_top_points.max(1)
         ));
     }
     let above = heights
