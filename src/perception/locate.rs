@@ -2038,6 +2038,37 @@ mod tests {
         (lines, points, sides, top, centre)
     }
 
+    /// Side points one every 5 mm from 5 to 30 mm (no level among them) and three top-face
+    /// points near 40 mm, each with a 0.1 mm sigma.
+    fn sparse_top() -> Vec<SupportPoint> {
+        [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 40.1, 39.9]
+            .iter()
+            .enumerate()
+            .map(|(k, z_mm)| SupportPoint {
+                p: Point3::new(0.001 * k as f64, 0.0, z_mm * 1e-3),
+                cov_m2: Matrix3::identity() * 1e-8,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_top_face_of_min_top_points_is_a_top_face() {
+        let config = LocateConfig {
+            min_top_points: 3,
+            ..LocateConfig::default()
+        };
+        let (top_m, var, inliers, _) = top_level(&sparse_top(), &config).unwrap();
+        assert!((top_m - 0.040).abs() < 1e-4, "level {top_m}");
+        assert_eq!(inliers.len(), 3);
+        assert!(var > 0.0 && var.sqrt() < 2e-4);
+        let stricter = LocateConfig {
+            min_top_points: 4,
+            ..LocateConfig::default()
+        };
+        let err = top_level(&sparse_top(), &stricter).unwrap_err();
+        assert!(err.contains("holds 3 points, at least 4"), "{err}");
+    }
+
     #[test]
     fn a_cube_face_seen_in_part_does_not_move_the_centre() {
         // Face 1 seen over 80 % of its length: within the 25 % mismatch.
