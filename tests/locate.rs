@@ -623,3 +623,44 @@ fn a_box_of_class_cone_is_never_located_as_a_cylinder() {
         "{tried} cylinders, none refused as no cone"
     );
 }
+
+/// A cube or square column stands at least as tall as its side. The detector boxes flat boxes
+/// (the distractors, 8-20 mm tall) as cubes, and their two faces and top fit a cube's model:
+/// a box of class cube on an object much lower than its side is refused with the heights,
+/// never located. With the check off (`min_cube_height_to_side = 0`) the same boxes are
+/// located, so it is the check that refuses them.
+#[test]
+fn a_box_of_class_cube_on_a_flat_box_is_refused() {
+    let mut config =
+        SceneConfig::read(&root().join("config/scenes/tabletop_visible.toml")).unwrap();
+    config.objects.cube.side_m = stereograsp::sim::config::Range::new(0.04, 0.06);
+    config.objects.cube.height_m = Some(stereograsp::sim::config::Range::new(0.01, 0.02));
+    let renderer = Renderer::new(&config).unwrap();
+    let unchecked = LocateConfig {
+        min_cube_height_to_side: 0.0,
+        ..LocateConfig::default()
+    };
+    let (mut flat, mut refused, mut located_unchecked) = (0, 0, 0);
+    for seed in 8_850_000..8_850_012u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let out = locate(&scene, &pairs, &LocateConfig::default());
+        let without = locate(&scene, &pairs, &unchecked);
+        for (k, o) in out.iter().enumerate() {
+            if pairs[k].class_name != "cube" {
+                continue;
+            }
+            flat += 1;
+            assert_ne!(o.status, Status::Located, "seed {seed}: {o:?}");
+            let reason = o.reason.as_deref().unwrap();
+            refused += usize::from(reason.contains("min_cube_height_to_side"));
+            located_unchecked += usize::from(without[k].status == Status::Located);
+        }
+    }
+    assert!(flat >= 12, "only {flat} flat boxes in 12 scenes");
+    assert!(
+        located_unchecked > 0 && refused >= located_unchecked,
+        "{flat} flat boxes: {refused} refused for their height, {located_unchecked} located without the check"
+    );
+}

@@ -121,6 +121,12 @@ impl LocateFileConfig {
                 l.grasp_height_fraction
             );
         }
+        if !(0.0..=1.0).contains(&l.min_cube_height_to_side) {
+            anyhow::bail!(
+                "min_cube_height_to_side must be in [0, 1] (0: no check), found {}",
+                l.min_cube_height_to_side
+            );
+        }
         let r = &l.rim;
         if !(r.step_m >= 1e-5 && r.rays >= 3 && r.rays <= 3600 && r.half_patch_px >= 1) {
             anyhow::bail!(

@@ -34,7 +34,8 @@
 //!      than the other (seen in part), the footprint is completed as a square from the longer
 //!      face, on the top face's side; when the two disagree by more than `max_face_mismatch`, or
 //!      only one face is seen, from a face with a corner at each end. The square is checked
-//!      against the top face's points.
+//!      against the top face's points. A cube or square column is at least as tall as its side:
+//!      a lower one (a flat box boxed as a cube) is refused (`min_cube_height_to_side`).
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
@@ -155,6 +156,11 @@ pub struct LocateConfig {
     /// is then taken as seen in part, and the longer gives the centre); beyond it, only the
     /// corners place the faces.
     pub max_face_mismatch: f64,
+    /// A cube or square column stands at least as tall as its side: a box of class cube whose
+    /// top face is lower than this share of its longer face is refused (a flat box the
+    /// detector calls a cube). The share leaves room for the measured side's error; 0 turns
+    /// the check off.
+    pub min_cube_height_to_side: f64,
     pub ransac: RansacConfig,
     pub segment: HsvSegmentConfig,
     /// The plane sweep that finds a cylinder's top rim ([`sweep_rim`]).
@@ -206,6 +212,7 @@ impl Default for LocateConfig {
             grasp_height_fraction: 0.5,
             max_corner_epipolar_px: 3.0,
             max_face_mismatch: 0.25,
+            min_cube_height_to_side: 0.8,
             ransac: RansacConfig {
                 inlier_threshold: 1e-3,
                 confidence: 0.999,
@@ -1745,6 +1752,18 @@ fn fit_cube(
         }
     };
     let [len0, len1] = centre.lengths_m;
+    let side_m = len0.max(len1);
+    if top_m < config.min_cube_height_to_side * side_m {
+        return Err(FailureReason::FitRejected {
+            model: "cube",
+            detail: format!(
+                "{:.1} mm tall on a side of {:.1} mm: a cube or square column is at least {} times as tall as its side (min_cube_height_to_side)",
+                top_m * 1e3,
+                side_m * 1e3,
+                config.min_cube_height_to_side
+            ),
+        });
+    }
     let fh = config.grasp_height_fraction;
     let mut c3 = Matrix3::zeros();
     c3.fixed_view_mut::<2, 2>(0, 0)
