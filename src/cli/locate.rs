@@ -121,6 +121,14 @@ impl LocateFileConfig {
                 l.grasp_height_fraction
             );
         }
+        if !(l.box_edge_sigma_px >= 0.0 && l.apex_margin_px >= 0.0 && l.max_apex_change > 0.0) {
+            anyhow::bail!(
+                "box_edge_sigma_px and apex_margin_px must be >= 0 and max_apex_change > 0, found {}, {} and {}",
+                l.box_edge_sigma_px,
+                l.apex_margin_px,
+                l.max_apex_change
+            );
+        }
         if !(0.0..=1.0).contains(&l.min_cube_height_to_side) {
             anyhow::bail!(
                 "min_cube_height_to_side must be in [0, 1] (0: no check), found {}",

@@ -24,6 +24,9 @@
 //!      whose points show no cone is refused, not located as a cylinder: that is also a cone
 //!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
 //!      not have. The detector boxes some cylinders as cones; they are refused with them.
+//!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
+//!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
+//!      the edge is its image coordinate, a measurement of its height.
 //!    - cubes: the top face's height, an HSV segmentation of the box in both images
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
 //!      triangulated, classified as top or bottom corners and moved onto their plane (the left
@@ -69,7 +72,7 @@ use super::segment::{segment_in_box, HsvSegmentConfig};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
     Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
-    PlanePoint, SupportPoint, WlsSolution,
+    PlanePoint, SupportPoint, UprightCone, WlsSolution,
 };
 use crate::geometry::ransac::{least_squares, ransac, Consensus, Estimator, RansacConfig};
 use crate::geometry::rectify::RectifyError;
@@ -161,6 +164,14 @@ pub struct LocateConfig {
     /// detector calls a cube). The share leaves room for the measured side's error; 0 turns
     /// the check off.
     pub min_cube_height_to_side: f64,
+    /// Standard deviation of a box edge, pixels: the shipped detector's edges are 0.75 px off
+    /// at the median and 3.3 px at p95 on held-out scenes (models/README.md). A cone's apex is
+    /// measured by the box edges it defines (0 turns that off).
+    pub box_edge_sigma_px: f64,
+    /// The apex defines a box edge when it projects this far beyond the base circle, pixels.
+    pub apex_margin_px: f64,
+    /// A box edge that moves the fitted apex by more than this share of its height is not used.
+    pub max_apex_change: f64,
     pub ransac: RansacConfig,
     pub segment: HsvSegmentConfig,
     /// The plane sweep that finds a cylinder's top rim ([`sweep_rim`]).
@@ -213,6 +224,9 @@ impl Default for LocateConfig {
             max_corner_epipolar_px: 3.0,
             max_face_mismatch: 0.25,
             min_cube_height_to_side: 0.8,
+            box_edge_sigma_px: 1.5,
+            apex_margin_px: 3.0,
+            max_apex_change: 0.25,
             ransac: RansacConfig {
                 inlier_threshold: 1e-3,
                 confidence: 0.999,
@@ -989,7 +1003,7 @@ fn locate_one(
     }
     let data: Vec<SupportPoint> = above.iter().map(|(s, _)| *s).collect();
     let result = match pair.class_name.as_str() {
-        "cylinder" | "cone" => fit_round(images, rig, plane, &data, &pair.class_name, config),
+        "cylinder" | "cone" => fit_round(images, rig, pair, plane, &data, config),
         "cube" => fit_cube(images, rig, pair, &data, plane, config),
         other => Err(FailureReason::UnsupportedClass {
             class: other.to_string(),
@@ -1228,11 +1242,12 @@ fn top_level(
 fn fit_round(
     images: &StereoImages,
     rig: &StereoRig,
+    pair: &StereoPair,
     plane: &SupportPlane,
     data: &[SupportPoint],
-    class: &str,
     config: &LocateConfig,
 ) -> Result<ShapeResult, FailureReason> {
+    let class = pair.class_name.as_str();
     let planar_t = threshold(config, data.iter().map(planar_sigma));
     let mut cone_detail = String::from("cone model off");
     if config.cone_model {
@@ -1242,9 +1257,12 @@ fn fit_round(
             None => cone_detail = "no cone consensus".to_string(),
             Some(c) => {
                 let inliers: Vec<SupportPoint> = c.inliers.iter().map(|&i| data[i]).collect();
-                if let Some((cone, sol)) = fit.refine_with_covariance(&c.model, &inliers) {
+                if let Some((fitted, sol)) = fit.refine_with_covariance(&c.model, &inliers) {
                     let factor = variance_factor(sol.chi2, sol.dof);
-                    let cov = &sol.covariance * factor;
+                    let fitted_cov =
+                        nalgebra::Matrix4::from_fn(|a, b| sol.covariance[(a, b)] * factor);
+                    let (cone, cov) =
+                        apex_from_boxes(rig, pair, plane, &fitted, &fitted_cov, config);
                     let slope_sigma = cov[(3, 3)].max(0.0).sqrt();
                     let is_cone = cone.slope < -config.min_cone_slope
                         && -cone.slope > config.cone_slope_sigmas * slope_sigma
@@ -1275,7 +1293,7 @@ fn fit_round(
                             -f / k,
                             f * r0 / (k * k),
                         );
-                        let cov4 = nalgebra::Matrix4::from_fn(|a, b| cov[(a, b)]);
+                        let cov4 = cov;
                         let rms_m = (inliers
                             .iter()
                             .map(|p| fit.residual(&cone, p).powi(2))
@@ -1320,6 +1338,118 @@ fn fit_round(
         },
         other => other,
     })
+}
+
+/// The cone's apex measured by its boxes, and the cone and covariance `[cx, cy, r0, k]` updated
+/// with it. The side points rarely reach the apex, whose height is extrapolated from the slope
+/// (a 0.01 slope error moves a 35 mm cone's apex by 9 mm). But the projected cone is the hull of
+/// its base circle and its apex, and where the apex is its extreme in a box edge's direction (in
+/// either image, beyond the base circle's projection by `apex_margin_px`), that edge is the
+/// apex's image coordinate: the height on the axis that projects onto the edge is a measurement
+/// of the apex height with the edge's standard deviation (`box_edge_sigma_px`). Each is added to
+/// the fit as a Kalman update (the apex `-r0 / k` linearised), unless it moves the apex by more
+/// than `max_apex_change` of its height (a box edge on something else). A gate in standard
+/// deviations of the fit's apex refused the edges exactly where they were needed: the fit's
+/// own apex variance is too small where the slope is extrapolated far.
+fn apex_from_boxes(
+    rig: &StereoRig,
+    pair: &StereoPair,
+    plane: &SupportPlane,
+    cone: &UprightCone,
+    cov: &nalgebra::Matrix4<f64>,
+    config: &LocateConfig,
+) -> (UprightCone, nalgebra::Matrix4<f64>) {
+    let (mut cone, mut cov) = (*cone, *cov);
+    let Some(apex_fit) = cone.apex_height_m() else {
+        return (cone, cov);
+    };
+    if !(config.box_edge_sigma_px > 0.0) {
+        return (cone, cov);
+    }
+    let base = circle_points(&cone.centre, cone.base_radius_m, 0.0);
+    let sides = [
+        (pair.box_left_px, &rig.left, Isometry3::identity()),
+        (pair.box_right_px, &rig.right, rig.right_from_left),
+    ];
+    let centre = cone.centre;
+    let mut measurements: Vec<(f64, f64)> = Vec::new();
+    for (b, camera, from_left) in sides {
+        let project =
+            |p: &Point3<f64>| camera.project(&(from_left * (plane.left_from_support * p)));
+        let Some(base_px) = base.iter().map(project).collect::<Option<Vec<_>>>() else {
+            continue;
+        };
+        // Edge k: the coordinate that grows outward (-u, -v, u, v) and the box's edge in it.
+        let edges = [
+            (0usize, -1.0, -b[0]),
+            (1, -1.0, -b[1]),
+            (0, 1.0, b[2]),
+            (1, 1.0, b[3]),
+        ];
+        for (axis, sign, edge) in edges {
+            let outward = |px: &Point2<f64>| sign * px[axis];
+            let base_extreme = base_px
+                .iter()
+                .map(outward)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let at = |h: f64| project(&Point3::new(centre.x, centre.y, h)).map(|px| outward(&px));
+            let Some(a) = at(apex_fit) else { continue };
+            if !(a > base_extreme + config.apex_margin_px) {
+                continue;
+            }
+            // Newton on the height: the apex's coordinate onto the edge.
+            let (mut h, mut slope) = (apex_fit, 0.0);
+            let mut converged = false;
+            for _ in 0..8 {
+                let d = 1e-4;
+                let (Some(c), Some(hi), Some(lo)) = (at(h), at(h + d), at(h - d)) else {
+                    break;
+                };
+                slope = (hi - lo) / (2.0 * d);
+                if !(slope.abs() > 1.0) {
+                    break;
+                }
+                let step = (edge - c) / slope;
+                h += step;
+                if step.abs() < 1e-7 {
+                    converged = true;
+                    break;
+                }
+            }
+            // Still the extreme there, and on the visible side of the base.
+            let still = at(h).is_some_and(|c| c > base_extreme + config.apex_margin_px);
+            if converged && still && h > 0.0 {
+                let sd = config.box_edge_sigma_px / slope.abs();
+                measurements.push((h, sd * sd));
+            }
+        }
+    }
+    for (h, var) in measurements {
+        let (r0, k) = (cone.base_radius_m, cone.slope);
+        let Some(apex) = cone.apex_height_m() else {
+            break;
+        };
+        let jac = nalgebra::RowVector4::new(0.0, 0.0, -1.0 / k, r0 / (k * k));
+        let s = (jac * cov * jac.transpose())[(0, 0)] + var;
+        let innovation = h - apex;
+        if !(s > 0.0) || !(innovation.abs() <= config.max_apex_change * apex) {
+            continue;
+        }
+        let gain = cov * jac.transpose() / s;
+        let x = nalgebra::Vector4::new(cone.centre.x, cone.centre.y, r0, k) + gain * innovation;
+        let updated = UprightCone {
+            centre: Point2::new(x[0], x[1]),
+            base_radius_m: x[2],
+            slope: x[3],
+        };
+        if !(updated.slope < 0.0 && updated.base_radius_m > 0.0) {
+            continue;
+        }
+        cone = updated;
+        cov = (nalgebra::Matrix4::identity() - gain * jac) * cov;
+        cov = 0.5 * (cov + cov.transpose());
+    }
+    (cone, cov)
 }
 
 fn fit_cylinder(
@@ -2009,6 +2139,154 @@ struct FaceCentre {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    /// A cone of base radius 35 mm and height 100 mm on a table 0.6 m ahead of the rig's left
+    /// camera, seen from `tilt_deg` above the table (90: straight down onto the apex). Returns
+    /// the rig, the support plane and the exact boxes of the cone's projection in both images.
+    fn cone_scene(tilt_deg: f64) -> (StereoRig, SupportPlane, StereoPair, UprightCone) {
+        let rig = crate::geometry::test_rigs::imperfect_converging_rig(0.0);
+        let t = tilt_deg.to_radians();
+        // Support z (up) points back at the camera; the support origin is on the optical axis.
+        let z = Vector3::new(0.0, -t.cos(), -t.sin());
+        let x = Vector3::x();
+        let y = z.cross(&x);
+        let left_from_support = Isometry3::from_parts(
+            Translation3::new(0.05, 0.0, 0.6),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                Matrix3::from_columns(&[x, y, z]),
+            )),
+        );
+        let plane = SupportPlane {
+            normal_in_left: [z.x, z.y, z.z],
+            offset_m: z.dot(&left_from_support.translation.vector),
+            source: "given",
+            points: 0,
+            inliers: 0,
+            rms_m: 0.0,
+            left_from_support,
+        };
+        let truth = UprightCone {
+            centre: Point2::origin(),
+            base_radius_m: 0.035,
+            slope: -0.35,
+        };
+        let mut hull: Vec<Point3<f64>> = (0..720)
+            .map(|i| {
+                let a = f64::from(i) / 720.0 * std::f64::consts::TAU;
+                Point3::new(0.035 * a.cos(), 0.035 * a.sin(), 0.0)
+            })
+            .collect();
+        hull.push(Point3::new(0.0, 0.0, 0.1));
+        let extent = |camera: &crate::geometry::PinholeCamera, from_left: Isometry3<f64>| {
+            hull.iter().fold(
+                [
+                    f64::INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NEG_INFINITY,
+                ],
+                |e, p| {
+                    let px = camera
+                        .project(&(from_left * (left_from_support * p)))
+                        .unwrap();
+                    [
+                        e[0].min(px.x),
+                        e[1].min(px.y),
+                        e[2].max(px.x),
+                        e[3].max(px.y),
+                    ]
+                },
+            )
+        };
+        let pair = StereoPair {
+            class_name: "cone".to_string(),
+            class_id: 1,
+            left_index: 0,
+            right_index: 0,
+            box_left_px: extent(&rig.left, Isometry3::identity()),
+            box_right_px: extent(&rig.right, rig.right_from_left),
+            confidence_left: 1.0,
+            confidence_right: 1.0,
+            epipolar_px: 0.0,
+            centre_depth_m: 0.6,
+        };
+        (rig, plane, pair, truth)
+    }
+
+    /// The fit's cone with the slope off so that its apex is 10 mm low, and a slope standard
+    /// deviation that puts the apex 5 mm either way.
+    fn cone_fit_10mm_low() -> (UprightCone, nalgebra::Matrix4<f64>) {
+        let cone = UprightCone {
+            centre: Point2::origin(),
+            base_radius_m: 0.035,
+            slope: -0.035 / 0.09,
+        };
+        let apex_per_slope = cone.base_radius_m / (cone.slope * cone.slope);
+        let sd_k = 0.005 / apex_per_slope;
+        let cov = nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(
+            1e-8,
+            1e-8,
+            1e-8,
+            sd_k * sd_k,
+        ));
+        (cone, cov)
+    }
+
+    fn apex_sd(cone: &UprightCone, cov: &nalgebra::Matrix4<f64>) -> f64 {
+        let (r0, k) = (cone.base_radius_m, cone.slope);
+        let jac = nalgebra::RowVector4::new(0.0, 0.0, -1.0 / k, r0 / (k * k));
+        (jac * cov * jac.transpose())[(0, 0)].sqrt()
+    }
+
+    #[test]
+    fn the_box_edges_the_apex_defines_correct_an_extrapolated_apex() {
+        let (rig, plane, pair, truth) = cone_scene(45.0);
+        let (fitted, cov) = cone_fit_10mm_low();
+        let config = LocateConfig::default();
+        let (cone, cov_after) = apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &config);
+        let apex = cone.apex_height_m().unwrap();
+        let sd = apex_sd(&cone, &cov_after);
+        // Exact boxes: the apex is back within 3 of its (box-edge) standard deviations, which is
+        // well below the fit's 5 mm.
+        assert!(
+            (apex - truth.apex_height_m().unwrap()).abs() < 3.0 * sd,
+            "apex {apex} +- {sd}"
+        );
+        assert!(sd < 0.5 * apex_sd(&fitted, &cov), "sd {sd}");
+    }
+
+    #[test]
+    fn an_apex_inside_the_base_projection_leaves_the_fit_alone() {
+        let (rig, plane, pair, _) = cone_scene(90.0);
+        let (fitted, cov) = cone_fit_10mm_low();
+        let (cone, cov_after) =
+            apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &LocateConfig::default());
+        assert_eq!(
+            (cone.base_radius_m, cone.slope),
+            (fitted.base_radius_m, fitted.slope)
+        );
+        assert_eq!(cov_after, cov);
+    }
+
+    #[test]
+    fn a_box_edge_far_from_the_fitted_apex_is_not_used() {
+        let (rig, plane, mut pair, _) = cone_scene(45.0);
+        // Both boxes 60 px taller at the top: an apex 40 % above the fit's.
+        pair.box_left_px[1] -= 60.0;
+        pair.box_right_px[1] -= 60.0;
+        let (fitted, cov) = cone_fit_10mm_low();
+        let config = LocateConfig::default();
+        let (cone, _) = apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &config);
+        let apex = cone.apex_height_m().unwrap();
+        assert!(apex < 0.095, "apex {apex}: pulled up by a box edge far off");
+        // Without the gate the same edges do pull it up.
+        let ungated = LocateConfig {
+            max_apex_change: 10.0,
+            ..config
+        };
+        let (cone, _) = apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &ungated);
+        assert!(cone.apex_height_m().unwrap() > 0.11);
+    }
 
     /// A square footprint of side 40 mm, centre (0.1, 0.05) m, turned 0.3 rad: face 0 seen from
     /// its corner over `seen0` of its length, face 1 over `seen1`, points every 2 mm; the top face
