@@ -1261,8 +1261,14 @@ fn fit_round(
                     let factor = variance_factor(sol.chi2, sol.dof);
                     let fitted_cov =
                         nalgebra::Matrix4::from_fn(|a, b| sol.covariance[(a, b)] * factor);
-                    let (cone, cov) =
-                        apex_from_boxes(rig, pair, plane, &fitted, &fitted_cov, config);
+                    // A box of class cone ends at the apex; a cylinder's box (its points may
+                    // still show a cone) ends at the top rim, and its edges say nothing of an
+                    // apex: on the 300-scene run they pulled two such cones off their boxes.
+                    let (cone, cov) = if class == "cone" {
+                        apex_from_boxes(rig, pair, plane, &fitted, &fitted_cov, config)
+                    } else {
+                        (fitted, fitted_cov)
+                    };
                     let slope_sigma = cov[(3, 3)].max(0.0).sqrt();
                     let is_cone = cone.slope < -config.min_cone_slope
                         && -cone.slope > config.cone_slope_sigmas * slope_sigma
@@ -1348,7 +1354,8 @@ fn fit_round(
 /// apex's image coordinate: the height on the axis that projects onto the edge is a measurement
 /// of the apex height with the edge's standard deviation (`box_edge_sigma_px`). Each is added to
 /// the fit as a Kalman update (the apex `-r0 / k` linearised), unless it moves the apex by more
-/// than `max_apex_change` of its height (a box edge on something else). A gate in standard
+/// than `max_apex_change` of its height (a box edge on something else). Only boxes of class cone
+/// are used: a cylinder's box ends at its rim. A gate in standard
 /// deviations of the fit's apex refused the edges exactly where they were needed: the fit's
 /// own apex variance is too small where the slope is extrapolated far.
 fn apex_from_boxes(
