@@ -1404,29 +1404,30 @@ fn apex_from_boxes(
             if !(a > base_extreme + config.apex_margin_px) {
                 continue;
             }
-            // Newton on the height: the apex's coordinate onto the edge.
-            let (mut h, mut slope) = (apex_fit, 0.0);
+            // Newton on the height, until the apex's coordinate is the edge's (px_per_m: how
+            // fast the projected apex moves along the coordinate as it rises).
+            let (mut h, mut px_per_m) = (apex_fit, 0.0);
             let mut converged = false;
             for _ in 0..8 {
                 let d = 1e-4;
                 let (Some(c), Some(hi), Some(lo)) = (at(h), at(h + d), at(h - d)) else {
                     break;
                 };
-                slope = (hi - lo) / (2.0 * d);
-                if !(slope.abs() > 1.0) {
+                px_per_m = (hi - lo) / (2.0 * d);
+                if !(px_per_m.abs() > 1.0) {
                     break;
                 }
-                let step = (edge - c) / slope;
+                let step = (edge - c) / px_per_m;
                 h += step;
                 if step.abs() < 1e-7 {
                     converged = true;
                     break;
                 }
             }
-            // Still the extreme there, and on the visible side of the base.
+            // The apex must still be the extreme at the height found.
             let still = at(h).is_some_and(|c| c > base_extreme + config.apex_margin_px);
             if converged && still && h > 0.0 {
-                let sd = config.box_edge_sigma_px / slope.abs();
+                let sd = config.box_edge_sigma_px / px_per_m.abs();
                 measurements.push((h, sd * sd));
             }
         }
