@@ -1261,26 +1261,28 @@ fn fit_round(
                     let factor = variance_factor(sol.chi2, sol.dof);
                     let fitted_cov =
                         nalgebra::Matrix4::from_fn(|a, b| sol.covariance[(a, b)] * factor);
-                    // A box of class cone ends at the apex; a cylinder's box (its points may
-                    // still show a cone) ends at the top rim, and its edges say nothing of an
-                    // apex: on the 300-scene run they pulled two such cones off their boxes.
-                    let (cone, cov) = if class == "cone" {
-                        apex_from_boxes(rig, pair, plane, &fitted, &fitted_cov, config)
-                    } else {
-                        (fitted, fitted_cov)
-                    };
-                    let slope_sigma = cov[(3, 3)].max(0.0).sqrt();
-                    let is_cone = cone.slope < -config.min_cone_slope
-                        && -cone.slope > config.cone_slope_sigmas * slope_sigma
+                    // Whether the points show a cone is the fit's own answer: the box edges
+                    // below say where the apex is if this is a cone, not whether it is one.
+                    let slope_sigma = fitted_cov[(3, 3)].max(0.0).sqrt();
+                    let is_cone = fitted.slope < -config.min_cone_slope
+                        && -fitted.slope > config.cone_slope_sigmas * slope_sigma
                         && inliers.len() >= config.min_inliers
                         && 2 * inliers.len() >= data.len();
                     cone_detail = format!(
                         "slope {:.3} +- {:.3}, {} of {} points",
-                        cone.slope,
+                        fitted.slope,
                         slope_sigma,
                         inliers.len(),
                         data.len()
                     );
+                    // A box of class cone ends at the apex; a cylinder's box (its points may
+                    // still show a cone) ends at the top rim, and its edges say nothing of an
+                    // apex: on the 300-scene run they pulled two such cones off their boxes.
+                    let (cone, cov) = if is_cone && class == "cone" {
+                        apex_from_boxes(rig, pair, plane, &fitted, &fitted_cov, config)
+                    } else {
+                        (fitted, fitted_cov)
+                    };
                     if let (true, Some(apex)) = (is_cone, cone.apex_height_m()) {
                         let f = config.grasp_height_fraction;
                         // grasp = (cx, cy, f * apex), apex = -r0 / k.
