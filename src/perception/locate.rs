@@ -1439,7 +1439,7 @@ fn apex_from_boxes(
         let Some(apex) = cone.apex_height_m() else {
             break;
         };
-        let jac = nalgebra::RowVector4::new(0.0, 0.0, -1.0 / k, r0 / (k * k));
+        let jac = apex_gradient(&cone);
         let s = (jac * cov * jac.transpose())[(0, 0)] + var;
         let innovation = h - apex;
         if !(s > 0.0) || !(innovation.abs() <= config.max_apex_change * apex) {
@@ -1460,6 +1460,12 @@ fn apex_from_boxes(
         cov = 0.5 * (cov + cov.transpose());
     }
     (cone, cov)
+}
+
+/// The apex height `-r0 / k` differentiated by the cone's parameters `[cx, cy, r0, k]`.
+fn apex_gradient(cone: &UprightCone) -> nalgebra::RowVector4<f64> {
+    let (r0, k) = (cone.base_radius_m, cone.slope);
+    nalgebra::RowVector4::new(0.0, 0.0, -1.0 / k, r0 / (k * k))
 }
 
 fn fit_cylinder(
@@ -2243,8 +2249,7 @@ mod tests {
     }
 
     fn apex_sd(cone: &UprightCone, cov: &nalgebra::Matrix4<f64>) -> f64 {
-        let (r0, k) = (cone.base_radius_m, cone.slope);
-        let jac = nalgebra::RowVector4::new(0.0, 0.0, -1.0 / k, r0 / (k * k));
+        let jac = apex_gradient(cone);
         (jac * cov * jac.transpose())[(0, 0)].sqrt()
     }
 
