@@ -7,6 +7,9 @@
 //!   NMS, median of repeated runs, and the preprocessing alone; with and without the mirror pass
 //!   (`flip_test`, merge-NMS on). `DETECT_BENCH_MODELS` (paths separated as in `PATH`) adds the
 //!   same rows for other models, in the same process, to compare a candidate with the shipped one;
+//! * `stereo_pair`: both images of a rendered pair, one after the other with two intra-op
+//!   threads (spinning, and not), and at once with one detector per view on one thread each
+//!   (`detect_stereo`, as the localisation chain does);
 //! * `whole_to_part`: a 4096x3072 frame (the USV camera's size) holding a rendered scene shrunk
 //!   to a corner, detected on the whole frame and then in 640-px tiles;
 //! * `pairing`: left-right pairing of the detections of a rendered pair.
@@ -16,8 +19,8 @@ use image::RgbImage;
 use serde_json::json;
 use stereograsp::perception::detect::onnx::{OnnxConfig, YoloDetector};
 use stereograsp::perception::detect::{
-    detect_whole_to_part, pair_stereo_detections, tiling, Detector, DetectorConfig, Letterbox,
-    PairingConfig, TilingConfig,
+    detect_stereo, detect_whole_to_part, pair_stereo_detections, tiling, Detector, DetectorConfig,
+    Letterbox, PairingConfig, TilingConfig,
 };
 use stereograsp::sim::config::SceneConfig;
 use stereograsp::sim::render::render_scene;
@@ -82,6 +85,65 @@ fn main() {
             })
         );
     }
+
+    // --- a stereo pair: both views one after the other, or at once -------------------------
+    // One detector on both threads for left then right, against one detector per view on one
+    // thread each, running at the same time (`detect_stereo`, the localisation chain's way
+    // with `parallel_views`); interleaved, so that both see the same machine.
+    // Two threads without spinning as well: the chain turns spinning off (the localisation
+    // after detection shares the cores), which one thread per view does not need.
+    let shipped = |threads: usize, spinning: bool| {
+        YoloDetector::load(
+            &model,
+            DetectorConfig {
+                intra_threads: threads,
+                merge_iou: 0.6,
+                spinning,
+                ..DetectorConfig::default()
+            },
+            &OnnxConfig::default(),
+        )
+        .unwrap()
+    };
+    let (mut spinning, mut still) = (shipped(2, true), shipped(2, false));
+    let (mut left_view, mut right_view) = (shipped(1, false), shipped(1, false));
+    let (l, r) = (&scene.left.image, &scene.right.image);
+    // Warm-up.
+    detect_stereo(&mut spinning, None, l, r).unwrap();
+    detect_stereo(&mut still, None, l, r).unwrap();
+    detect_stereo(&mut left_view, Some(&mut right_view), l, r).unwrap();
+    let (mut sequential, mut sequential_still, mut parallel) = (Vec::new(), Vec::new(), Vec::new());
+    let mut same = true;
+    for _ in 0..reps {
+        let mut one = (Vec::new(), Vec::new());
+        sequential.push(median_ms(1, || {
+            one = detect_stereo(&mut spinning, None, l, r).unwrap();
+        }));
+        sequential_still.push(median_ms(1, || {
+            detect_stereo(&mut still, None, l, r).unwrap();
+        }));
+        let mut two = (Vec::new(), Vec::new());
+        parallel.push(median_ms(1, || {
+            two = detect_stereo(&mut left_view, Some(&mut right_view), l, r).unwrap();
+        }));
+        same &= one == two;
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!(
+        "{}",
+        json!({
+            "row": "stereo_pair",
+            "image_px": [1280, 720],
+            "sequential_two_threads_ms": median(sequential),
+            "sequential_two_threads_not_spinning_ms": median(sequential_still),
+            "parallel_one_thread_each_ms": median(parallel),
+            "same_detections": same,
+            "reps": reps,
+        })
+    );
 
     // --- whole-to-part on 4096x3072 ------------------------------------------------------
     let mut detector =

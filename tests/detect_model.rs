@@ -380,3 +380,41 @@ fn experiment_detect_reports_its_settings_and_no_mirror_turns_the_mirror_off() {
         "the mirror pass changed nothing on scene {seed}: {edge_medians:?}"
     );
 }
+
+/// The localisation chain detects both views at once, one single-threaded detector per view
+/// without spinning (`parallel_views`): the boxes must be those of one detector on both threads
+/// taking the views in turn, on every scene.
+#[test]
+fn both_views_at_once_give_the_boxes_of_one_view_after_the_other() {
+    use stereograsp::perception::detect::detect_stereo;
+    let renderer = tabletop_renderer();
+    let shipped = DetectorConfig {
+        flip_test: false,
+        ..shipped_detector_config()
+    };
+    let mut both = shipped_model(DetectorConfig {
+        intra_threads: 2,
+        spinning: true,
+        ..shipped.clone()
+    });
+    let per_view = DetectorConfig {
+        intra_threads: 1,
+        spinning: false,
+        ..shipped
+    };
+    let (mut left, mut right) = (
+        shipped_model(per_view.clone()),
+        shipped_model(per_view.clone()),
+    );
+    let mut boxes = 0;
+    for seed in 9_300_000..9_300_003 {
+        let scene = renderer.render(seed).unwrap();
+        let (l, r) = (&scene.left.image, &scene.right.image);
+        let in_turn = detect_stereo(&mut both, None, l, r).unwrap();
+        let at_once = detect_stereo(&mut left, Some(&mut right), l, r).unwrap();
+        assert_eq!(in_turn, at_once, "scene {seed}");
+        boxes += in_turn.0.len() + in_turn.1.len();
+    }
+    // Something to compare: the scenes hold three to six objects each.
+    assert!(boxes >= 12, "{boxes} boxes in three pairs");
+}

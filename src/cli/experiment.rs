@@ -244,11 +244,18 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
             |done, _| bar.set_position(done as u64),
         )?
     } else {
-        let mut loaded = file.load_detector(args.threads)?;
-        let pairing = loaded.config.pairing.clone();
+        let mut detector = file.load_detector(args.threads)?;
+        let pairing = detector.pairing().clone();
         evaluate(
             &renderer,
-            &mut BoxSource::Detector(loaded.object.as_mut(), pairing),
+            &mut BoxSource::Detector {
+                left: detector.left.object.as_mut(),
+                right: match detector.right.as_mut() {
+                    Some(d) => Some(d.object.as_mut()),
+                    None => None,
+                },
+                pairing,
+            },
             &variants,
             &config,
             |done, _| bar.set_position(done as u64),

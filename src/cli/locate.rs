@@ -14,11 +14,45 @@ use nalgebra::{Isometry3, Point2, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
 use stereograsp::io::calib::{read_rig, ReadOptions};
-use stereograsp::perception::detect::pair_stereo_detections;
+use stereograsp::perception::detect::{pair_stereo_detections, Detection};
 use stereograsp::perception::image::{load_dynamic, GrayImage};
 use stereograsp::perception::locate::{
     locate_objects, Localisation, LocateConfig, Status, StereoImages, SupportPrior,
 };
+
+/// The chain's detector: one for each view when they run at once, else one for both.
+pub struct StereoDetector {
+    pub left: super::detect::Loaded,
+    pub right: Option<super::detect::Loaded>,
+}
+
+impl StereoDetector {
+    /// Detections in the left and the right image.
+    pub fn detect(
+        &mut self,
+        left: &RgbImage,
+        right: &RgbImage,
+    ) -> anyhow::Result<(Vec<Detection>, Vec<Detection>)> {
+        let Some(twin) = self.right.as_mut() else {
+            return Ok((self.left.detect(left)?, self.left.detect(right)?));
+        };
+        let mine = &mut self.left;
+        let (found_left, found_right) = std::thread::scope(|scope| {
+            let other = scope.spawn(|| twin.detect(right));
+            let found = mine.detect(left);
+            let theirs = other
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            (found, theirs)
+        });
+        Ok((found_left?, found_right?))
+    }
+
+    /// The pairing settings of the detector config.
+    pub fn pairing(&self) -> &stereograsp::perception::detect::PairingConfig {
+        &self.left.config.pairing
+    }
+}
 
 /// The shipped localisation config.
 pub const DEFAULT_CONFIG: &str = "config/locate.toml";
@@ -33,6 +67,12 @@ pub struct LocateFileConfig {
     /// Run the detector's mirror pass (twice the detection time); `false` overrides the
     /// detector config's `flip_test` for the localisation chain.
     pub mirror_pass: bool,
+    /// Detect in the two images at once, one detector per view with half the ONNX Runtime
+    /// threads each: on 2 cores a pair takes 68 ms so, 89 ms one image after the other on
+    /// both threads spinning and 110 ms not spinning, as the chain must (`benches/detect.rs`,
+    /// row `stereo_pair`; the same detections). With a single thread in all, one after the
+    /// other.
+    pub parallel_views: bool,
     pub locate: LocateConfig,
 }
 
@@ -41,6 +81,7 @@ impl Default for LocateFileConfig {
         Self {
             detect_config: PathBuf::from("detect.toml"),
             mirror_pass: false,
+            parallel_views: true,
             locate: LocateConfig::default(),
         }
     }
@@ -66,17 +107,35 @@ impl LocateFileConfig {
     }
 
     /// The chain's detector: the detector config this file names, with the mirror pass as
-    /// this file says, and `threads` ONNX Runtime threads when given.
-    pub fn load_detector(&self, threads: Option<usize>) -> anyhow::Result<super::detect::Loaded> {
+    /// this file says, without spinning threads (`DetectorConfig::spinning`), and `threads`
+    /// ONNX Runtime threads in all when given (else the detector config's; 0: one per core),
+    /// split between the two views when `parallel_views` is on.
+    pub fn load_detector(&self, threads: Option<usize>) -> anyhow::Result<StereoDetector> {
         let mut detect = super::detect::DetectFileConfig::read(&self.detect_config)?;
         if !self.mirror_pass {
             detect.detector.flip_test = false;
         }
+        // The localisation after detection runs on the same cores: no thread may spin there.
+        detect.detector.spinning = false;
         let model = detect
             .model
             .clone()
             .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", self.detect_config.display()))?;
-        super::detect::load_with(detect, &model, threads)
+        let total = match threads.unwrap_or(detect.detector.intra_threads) {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        };
+        if !self.parallel_views || total < 2 {
+            return Ok(StereoDetector {
+                left: super::detect::load_with(detect, &model, threads)?,
+                right: None,
+            });
+        }
+        let per_view = Some(total / 2);
+        Ok(StereoDetector {
+            left: super::detect::load_with(detect.clone(), &model, per_view)?,
+            right: Some(super::detect::load_with(detect, &model, per_view)?),
+        })
     }
 
     fn validate(&self) -> anyhow::Result<()> {
@@ -266,12 +325,11 @@ pub fn run(args: LocateArgs) -> anyhow::Result<()> {
         GrayImage::from_dynamic(&right_dyn),
     );
 
-    let mut loaded = file.load_detector(args.threads)?;
+    let mut detector = file.load_detector(args.threads)?;
     let t0 = Instant::now();
-    let found_left = loaded.detect(&left_rgb)?;
-    let found_right = loaded.detect(&right_rgb)?;
+    let (found_left, found_right) = detector.detect(&left_rgb, &right_rgb)?;
     let detection_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let pairing = pair_stereo_detections(&rig, &found_left, &found_right, &loaded.config.pairing);
+    let pairing = pair_stereo_detections(&rig, &found_left, &found_right, detector.pairing());
     let images = StereoImages {
         left: &left,
         right: &right,

@@ -24,7 +24,7 @@ use crate::experiment::plot::{histogram_svg, scatter_log_y_svg, Group, PlotError
 use crate::geometry::rectify::RectifyError;
 use crate::io::truth::{ObjectClass, TruthObject};
 use crate::perception::detect::pairing::{pair_stereo_detections, PairingConfig, StereoPair};
-use crate::perception::detect::{iou, DetectError, Detection, Detector};
+use crate::perception::detect::{detect_stereo, iou, DetectError, Detection, Detector};
 use crate::perception::features::pipeline::MatcherKind;
 use crate::perception::image::GrayImage;
 use crate::perception::locate::{
@@ -35,8 +35,13 @@ use crate::sim::{Renderer, SimError};
 
 /// Where the boxes come from.
 pub enum BoxSource<'a> {
-    /// The detector (both images), then [`pair_stereo_detections`].
-    Detector(&'a mut dyn Detector, PairingConfig),
+    /// The detector (both images), then [`pair_stereo_detections`]. With a second detector
+    /// the right image is detected on its own thread at the same time ([`detect_stereo`]).
+    Detector {
+        left: &'a mut dyn Detector,
+        right: Option<&'a mut dyn Detector>,
+        pairing: PairingConfig,
+    },
     /// The truth boxes of the graspable objects, paired by identity: isolates localisation.
     Truth,
 }
@@ -349,10 +354,21 @@ pub fn evaluate(
             .collect();
         let (pairs, unpaired) = match boxes {
             BoxSource::Truth => (truth_pairs(&truth), Vec::new()),
-            BoxSource::Detector(detector, pairing) => {
+            BoxSource::Detector {
+                left: detector,
+                right: twin,
+                pairing,
+            } => {
                 let t0 = Instant::now();
-                let dl: Vec<Detection> = detector.detect(&scene.left.image)?;
-                let dr: Vec<Detection> = detector.detect(&scene.right.image)?;
+                let (dl, dr): (Vec<Detection>, Vec<Detection>) = detect_stereo(
+                    &mut **detector,
+                    match twin {
+                        Some(t) => Some(&mut **t),
+                        None => None,
+                    },
+                    &scene.left.image,
+                    &scene.right.image,
+                )?;
                 detection_s += t0.elapsed().as_secs_f64();
                 let t1 = Instant::now();
                 let p = pair_stereo_detections(&scene.rig, &dl, &dr, pairing);
@@ -583,7 +599,7 @@ pub fn evaluate(
         config: Some(config.clone()),
         boxes: match boxes {
             BoxSource::Truth => "truth".to_string(),
-            BoxSource::Detector(..) => "detector".to_string(),
+            BoxSource::Detector { .. } => "detector".to_string(),
         },
         scenes: config.scenes,
         detection_ms: detection_s * 1e3 / n,

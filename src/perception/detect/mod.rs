@@ -85,6 +85,13 @@ pub struct DetectorConfig {
     pub max_detections: usize,
     /// ONNX Runtime intra-op threads (0: ONNX Runtime's default, one per core).
     pub intra_threads: usize,
+    /// Let ONNX Runtime's intra-op threads spin, waiting for work, between and after the
+    /// graph's operators (ONNX Runtime's own default). Faster inference (the shipped model on
+    /// 2 cores, 2 threads: 38-41 ms per image spinning, 54 ms not, `benches/detect.rs`), but the
+    /// spinning threads hold the cores after it: the localisation chain, whose work after
+    /// detection runs on the same cores, turns it off (`experiment locate`, 12 scenes: features
+    /// 45-57 ms per pair after spinning detection, 31-38 ms otherwise).
+    pub spinning: bool,
 }
 
 impl Default for DetectorConfig {
@@ -97,6 +104,7 @@ impl Default for DetectorConfig {
             class_filter: Vec::new(),
             max_detections: 100,
             intra_threads: 0,
+            spinning: true,
         }
     }
 }
@@ -152,13 +160,41 @@ pub enum DetectError {
     EmptyImage { width: u32, height: u32 },
 }
 
-/// Something that finds objects in an RGB image.
-pub trait Detector {
+/// Something that finds objects in an RGB image. `Send`, so that the two views of a stereo
+/// pair can be detected on two threads ([`detect_stereo`]).
+pub trait Detector: Send {
     /// The class names, indexed by `Detection::class_id`.
     fn class_names(&self) -> &[String];
 
     /// Detections in `image`, strongest first, after thresholds and NMS.
     fn detect(&mut self, image: &RgbImage) -> Result<Vec<Detection>, DetectError>;
+}
+
+/// Detects in both images of a stereo pair. With a detector for each view, the two run at once
+/// on two threads: on few cores one inference with half the threads each is faster than two
+/// with all of them one after the other (the shipped model on 2 cores: 64 ms per image on one
+/// thread, 38 ms on two, `benches/detect.rs`). With one detector, left then right.
+pub fn detect_stereo(
+    left_detector: &mut dyn Detector,
+    right_detector: Option<&mut dyn Detector>,
+    left: &RgbImage,
+    right: &RgbImage,
+) -> Result<(Vec<Detection>, Vec<Detection>), DetectError> {
+    match right_detector {
+        None => Ok((left_detector.detect(left)?, left_detector.detect(right)?)),
+        Some(right_detector) => {
+            let (found_left, found_right) = std::thread::scope(|scope| {
+                let other = scope.spawn(|| right_detector.detect(right));
+                let mine = left_detector.detect(left);
+                // A panic on the other thread is re-raised here as it would have been in line.
+                let theirs = other
+                    .join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+                (mine, theirs)
+            });
+            Ok((found_left?, found_right?))
+        }
+    }
 }
 
 /// Runs `object` on the image, then, when given, `region` on each object's crop (the box grown

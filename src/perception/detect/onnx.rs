@@ -188,6 +188,8 @@ impl YoloDetector {
         let mut builder = Session::builder(&environment)
             .map_err(|e| model_err(e.to_string()))?
             .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| model_err(e.to_string()))?
+            .with_intra_op_spinning(config.spinning)
             .map_err(|e| model_err(e.to_string()))?;
         if config.intra_threads > 0 {
             builder = builder
