@@ -2,7 +2,8 @@
 //! Without `--bench` (as `cargo test --all-targets` runs it) it does one quick pass.
 //!
 //! Rows:
-//! * `latency`: the shipped model (models/shapes_yolov8n.onnx) on a rendered 1280x720 tabletop
+//! * `latency`: the shipped model (models/shapes_yolov8n.onnx) and its int8 quantisation
+//!   (models/shapes_yolov8n_int8.onnx, the localisation chain's) on a rendered 1280x720 tabletop
 //!   view at its input size, with 1 and 2 intra-op threads: letterbox + inference + decoding +
 //!   NMS, median of repeated runs, and the preprocessing alone; with and without the mirror pass
 //!   (`flip_test`, merge-NMS on). `DETECT_BENCH_MODELS` (paths separated as in `PATH`) adds the
@@ -32,7 +33,11 @@ fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let reps = if full { 31 } else { 1 };
     let model = root().join("models/shapes_yolov8n.onnx");
-    let mut models = vec![model.clone()];
+    // The shipped model and its int8 quantisation (the localisation chain's).
+    let mut models = vec![
+        model.clone(),
+        root().join("models/shapes_yolov8n_int8.onnx"),
+    ];
     if let Some(extra) = std::env::var_os("DETECT_BENCH_MODELS") {
         models.extend(std::env::split_paths(&extra).filter(|p| !p.as_os_str().is_empty()));
     }
@@ -92,58 +97,62 @@ fn main() {
     // with `parallel_views`); interleaved, so that both see the same machine.
     // Two threads without spinning as well: the chain turns spinning off (the localisation
     // after detection shares the cores), which one thread per view does not need.
-    let shipped = |threads: usize, spinning: bool| {
-        YoloDetector::load(
-            &model,
-            DetectorConfig {
-                intra_threads: threads,
-                merge_iou: 0.6,
-                spinning,
-                ..DetectorConfig::default()
-            },
-            &OnnxConfig::default(),
-        )
-        .unwrap()
-    };
-    let (mut spinning, mut still) = (shipped(2, true), shipped(2, false));
-    let (mut left_view, mut right_view) = (shipped(1, false), shipped(1, false));
-    let (l, r) = (&scene.left.image, &scene.right.image);
-    // Warm-up.
-    detect_stereo(&mut spinning, None, l, r).unwrap();
-    detect_stereo(&mut still, None, l, r).unwrap();
-    detect_stereo(&mut left_view, Some(&mut right_view), l, r).unwrap();
-    let (mut sequential, mut sequential_still, mut parallel) = (Vec::new(), Vec::new(), Vec::new());
-    let mut same = true;
-    for _ in 0..reps {
-        let mut one = (Vec::new(), Vec::new());
-        sequential.push(median_ms(1, || {
-            one = detect_stereo(&mut spinning, None, l, r).unwrap();
-        }));
-        sequential_still.push(median_ms(1, || {
-            detect_stereo(&mut still, None, l, r).unwrap();
-        }));
-        let mut two = (Vec::new(), Vec::new());
-        parallel.push(median_ms(1, || {
-            two = detect_stereo(&mut left_view, Some(&mut right_view), l, r).unwrap();
-        }));
-        same &= one == two;
+    for pair_model in &models {
+        let shipped = |threads: usize, spinning: bool| {
+            YoloDetector::load(
+                pair_model,
+                DetectorConfig {
+                    intra_threads: threads,
+                    merge_iou: 0.6,
+                    spinning,
+                    ..DetectorConfig::default()
+                },
+                &OnnxConfig::default(),
+            )
+            .unwrap()
+        };
+        let (mut spinning, mut still) = (shipped(2, true), shipped(2, false));
+        let (mut left_view, mut right_view) = (shipped(1, false), shipped(1, false));
+        let (l, r) = (&scene.left.image, &scene.right.image);
+        // Warm-up.
+        detect_stereo(&mut spinning, None, l, r).unwrap();
+        detect_stereo(&mut still, None, l, r).unwrap();
+        detect_stereo(&mut left_view, Some(&mut right_view), l, r).unwrap();
+        let (mut sequential, mut sequential_still, mut parallel) =
+            (Vec::new(), Vec::new(), Vec::new());
+        let mut same = true;
+        for _ in 0..reps {
+            let mut one = (Vec::new(), Vec::new());
+            sequential.push(median_ms(1, || {
+                one = detect_stereo(&mut spinning, None, l, r).unwrap();
+            }));
+            sequential_still.push(median_ms(1, || {
+                detect_stereo(&mut still, None, l, r).unwrap();
+            }));
+            let mut two = (Vec::new(), Vec::new());
+            parallel.push(median_ms(1, || {
+                two = detect_stereo(&mut left_view, Some(&mut right_view), l, r).unwrap();
+            }));
+            same &= one == two;
+        }
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        println!(
+            "{}",
+            json!({
+                "row": "stereo_pair",
+                "model": pair_model.strip_prefix(root()).unwrap_or(pair_model).display().to_string(),
+                "image_px": [1280, 720],
+                "sequential_two_threads_ms": median(sequential),
+                "sequential_two_threads_not_spinning_ms": median(sequential_still),
+                "parallel_one_thread_each_ms": median(parallel),
+                "same_detections": same,
+                "reps": reps,
+            })
+        );
     }
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    println!(
-        "{}",
-        json!({
-            "row": "stereo_pair",
-            "image_px": [1280, 720],
-            "sequential_two_threads_ms": median(sequential),
-            "sequential_two_threads_not_spinning_ms": median(sequential_still),
-            "parallel_one_thread_each_ms": median(parallel),
-            "same_detections": same,
-            "reps": reps,
-        })
-    );
 
     // --- whole-to-part on 4096x3072 ------------------------------------------------------
     let mut detector =

@@ -44,30 +44,60 @@ fn shipped_detector_config() -> DetectorConfig {
 
 #[test]
 fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
-    let renderer = tabletop_renderer();
     let shipped = shipped_detector_config();
-    let mut detector = shipped_model(DetectorConfig {
+    let detector = shipped_model(DetectorConfig {
         // Everything down to 0.001 for the AP curve, as `experiment detect` runs it.
         confidence_threshold: 0.001,
         max_detections: 300,
         ..shipped.clone()
     });
+    finds_the_objects_of_fresh_scenes(detector, &shipped, &SHIPPED_300);
+}
+
+/// The localisation chain's int8 model (config/detect_int8.toml: no mirror pass), against its
+/// own held-out figures.
+#[test]
+fn int8_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
+    let text = std::fs::read_to_string(root().join("config/detect_int8.toml")).unwrap();
+    let value: toml::Value = toml::from_str(&text).unwrap();
+    let int8: DetectorConfig = value["detector"].clone().try_into().unwrap();
+    let detector = YoloDetector::load(
+        &root().join("models/shapes_yolov8n_int8.onnx"),
+        DetectorConfig {
+            confidence_threshold: 0.001,
+            max_detections: 300,
+            ..int8.clone()
+        },
+        &OnnxConfig::default(),
+    )
+    .unwrap();
+    finds_the_objects_of_fresh_scenes(detector, &int8, &INT8_300);
+}
+
+/// `detector` (at threshold 0.001) on 20 fresh scenes, at `operating`'s threshold, against the
+/// figures of its 300 held-out scenes.
+fn finds_the_objects_of_fresh_scenes(
+    mut detector: YoloDetector,
+    operating: &DetectorConfig,
+    figures: &Figures300,
+) {
+    let renderer = tabletop_renderer();
     let config = DetectionEvalConfig {
         scenes: 20,
         seed: 9_200_000,
-        operating_confidence: shipped.confidence_threshold,
+        operating_confidence: operating.confidence_threshold,
         ..DetectionEvalConfig::default()
     };
     let report = evaluate(&mut detector, &renderer, &config, |_, _| {}).unwrap();
     println!("{}", stereograsp::experiment::detection::markdown(&report));
     assert!(report.objects >= 120, "{} objects", report.objects);
-    // Recall: the evaluation measured RECALL_300 on 300 scenes. Here about 160 objects are
+    // Recall: the evaluation measured `figures.recall` on 300 scenes. Here about 160 objects are
     // counted, but each scene's two views see the same objects, so the misses come in
     // correlated pairs: take half the count as the number of independent trials. A recall that
-    // good then falls below RECALL_300 - 3 sqrt(r (1 - r) / n) with probability < 0.2 % (the
+    // good then falls below that - 3 sqrt(r (1 - r) / n) with probability < 0.2 % (the
     // 1 / n covers the count's rounding).
     let n = report.objects as f64 / 2.0;
-    let r = RECALL_300;
+    let r = figures.recall;
     let min_recall = r - 3.0 * (r * (1.0 - r) / n).sqrt() - 1.0 / n;
     assert!(
         report.recall >= min_recall,
@@ -78,7 +108,7 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     // Precision is a share of the detections (halved the same way).
     let detections = (report.found + report.false_positives) as f64;
     let nd = detections / 2.0;
-    let p = PRECISION_300;
+    let p = figures.precision;
     let min_precision = p - 3.0 * (p * (1.0 - p) / nd).sqrt() - 1.0 / nd;
     assert!(
         report.precision >= min_precision,
@@ -87,7 +117,7 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     );
     // Wrong-class detections (cones taken for cylinders and back: the model's weak point) as a
     // share of the detections, bounded the same way.
-    let w = WRONG_CLASS_SHARE_300;
+    let w = figures.wrong_class_share;
     let max_wrong = w + 3.0 * (w * (1.0 - w) / nd).sqrt() + 1.0 / nd;
     assert!(
         report.wrong_class as f64 / detections <= max_wrong,
@@ -100,12 +130,12 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     let e = &report.unoccluded_edge_errors;
     assert!(e.boxes >= 20, "{} unoccluded boxes", e.boxes);
     assert!(
-        e.median_px <= MEDIAN_EDGE_300_PX + 0.5,
+        e.median_px <= figures.median_edge_px + 0.5,
         "median edge error {:.2} px",
         e.median_px
     );
     assert!(
-        e.p95_px <= P95_EDGE_300_PX + 1.0,
+        e.p95_px <= figures.p95_edge_px + 1.0,
         "p95 edge error {:.2} px",
         e.p95_px
     );
@@ -178,13 +208,35 @@ fn shipped_detections_are_the_low_threshold_run_cut_at_the_threshold() {
     }
 }
 
-// Figures of `stereograsp experiment detect --scenes 300 --seed 7000000` (models/README.md).
-const RECALL_300: f64 = 0.976;
-const PRECISION_300: f64 = 0.830;
-/// 289 wrong-class detections of 3077 at the operating threshold.
-const WRONG_CLASS_SHARE_300: f64 = 0.0939;
-const MEDIAN_EDGE_300_PX: f64 = 0.63;
-const P95_EDGE_300_PX: f64 = 2.87;
+/// A model's figures on the 300 held-out scenes at its operating threshold (models/README.md).
+struct Figures300 {
+    recall: f64,
+    precision: f64,
+    /// Wrong-class detections as a share of the detections.
+    wrong_class_share: f64,
+    median_edge_px: f64,
+    p95_edge_px: f64,
+}
+
+/// `stereograsp experiment detect --scenes 300 --seed 7000000`: 289 wrong-class detections of
+/// 3077.
+const SHIPPED_300: Figures300 = Figures300 {
+    recall: 0.976,
+    precision: 0.830,
+    wrong_class_share: 0.0939,
+    median_edge_px: 0.63,
+    p95_edge_px: 2.87,
+};
+
+/// `stereograsp experiment detect --scenes 300 --seed 7000000 --config config/detect_int8.toml`:
+/// 205 wrong-class detections of 2920.
+const INT8_300: Figures300 = Figures300 {
+    recall: 0.959,
+    precision: 0.860,
+    wrong_class_share: 0.0702,
+    median_edge_px: 0.77,
+    p95_edge_px: 3.45,
+};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stereograsp"))

@@ -17,9 +17,11 @@
 #      stage 7 at 640 px from stage 6's best weights on stage 6's scenes (5 epochs, 1 warm-up
 #      epoch), exported at 384 x 640: the shipped model;
 #      each stage is resumable: rerun after an interruption;
-#   4. the validation (300 scenes, seeds 6 000 000 +: they chose the threshold) and held-out
+#   4. the localisation chain's int8 model, the shipped model quantised
+#      (tools/quantize_model.py), and its held-out evaluation;
+#   5. the validation (300 scenes, seeds 6 000 000 +: they chose the threshold) and held-out
 #      (300 scenes, seeds 7 000 000 +) evaluations on freshly rendered tabletop scenes.
-# Settings (environment): SEED, SCENES, MODEL_OUT, BIN, VENV.
+# Settings (environment): SEED, SCENES, MODEL_OUT, INT8_OUT, BIN, VENV.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -27,6 +29,7 @@ BIN="${BIN:-target/release/stereograsp}"
 SEED="${SEED:-1}"
 SCENES="${SCENES:-650}"
 MODEL_OUT="${MODEL_OUT:-models/shapes_yolov8n.onnx}"
+INT8_OUT="${INT8_OUT:-models/shapes_yolov8n_int8.onnx}"
 VENV="${VENV:-.deps/train-venv}"
 DATA="out/dataset/synth_s${SEED}_n${SCENES}"
 RUN1="out/train/shapes_v8n_s${SEED}"
@@ -122,7 +125,19 @@ RUN7="out/train/shapes_v8n_s${SEED}_640_s7"
 "$VENV/bin/python" tools/train_detector.py --data "$DATA6/data.yaml" --epochs 5 \
     --warmup-epochs 1 --imgsz 640 --export-hw 384x640 --init "$RUN6/weights/best.pt" \
     --run "$RUN7" --out "$MODEL_OUT"
+# The localisation chain's int8 model: stage 7 statically quantised (tools/quantize_model.py),
+# calibrated on both views of 30 tabletop scenes of data-set seed 5 (scene seeds 5 000 000 +,
+# stage 5's training seeds).
+for i in $(seq 0 29); do
+    [ -f "out/quant_calib/s$i/right.png" ] || "$BIN" render --scene config/scenes/tabletop.toml \
+        --seed $((5000000 + i)) --out "out/quant_calib/s$i" >/dev/null
+done
+"$VENV/bin/python" tools/quantize_model.py --model "$MODEL_OUT" \
+    --images 'out/quant_calib/*/left.png' 'out/quant_calib/*/right.png' --out "$INT8_OUT"
 mkdir -p out/experiments
+"$BIN" experiment detect --scenes 300 --seed 7000000 --config config/detect_int8.toml \
+    --model "$INT8_OUT" --json out/experiments/detect_int8.json \
+    --markdown out/experiments/detect_int8.md
 "$BIN" experiment detect --scenes 300 --seed 6000000 --model "$MODEL_OUT" \
     --json out/experiments/detect_validation.json --markdown out/experiments/detect_validation.md
 "$BIN" experiment detect --scenes 300 --seed 7000000 --model "$MODEL_OUT" \

@@ -68,10 +68,10 @@ pub struct LocateFileConfig {
     /// detector config's `flip_test` for the localisation chain.
     pub mirror_pass: bool,
     /// Detect in the two images at once, one detector per view with half the ONNX Runtime
-    /// threads each: on 2 cores a pair takes 68 ms so, 89 ms one image after the other on
-    /// both threads spinning and 110 ms not spinning, as the chain must (`benches/detect.rs`,
-    /// row `stereo_pair`; the same detections). With a single thread in all, one after the
-    /// other.
+    /// threads each: on 2 cores a pair takes 66 ms so with the float model, 89 ms one image
+    /// after the other on both threads spinning and 110 ms not spinning, as the chain must;
+    /// 38, 56 and 66 ms with the int8 model (`benches/detect.rs`, row `stereo_pair`; the same
+    /// detections each way). With a single thread in all, one after the other.
     pub parallel_views: bool,
     pub locate: LocateConfig,
 }
