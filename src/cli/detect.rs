@@ -135,9 +135,16 @@ pub struct Loaded {
     pub config: DetectFileConfig,
 }
 
-impl Loaded {
+impl Detector for Loaded {
+    fn class_names(&self) -> &[String] {
+        self.object.class_names()
+    }
+
     /// Detects in one image: whole-to-part when tiling is on, then the second stage.
-    pub fn detect(&mut self, image: &RgbImage) -> anyhow::Result<Vec<Detection>> {
+    fn detect(
+        &mut self,
+        image: &RgbImage,
+    ) -> Result<Vec<Detection>, stereograsp::perception::detect::DetectError> {
         let mut found = match &self.config.tiling {
             Some(tiling) => detect_whole_to_part(
                 self.object.as_mut(),

@@ -14,7 +14,7 @@ use nalgebra::{Isometry3, Point2, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
 use stereograsp::io::calib::{read_rig, ReadOptions};
-use stereograsp::perception::detect::{pair_stereo_detections, Detection};
+use stereograsp::perception::detect::{detect_stereo, pair_stereo_detections, Detection, Detector};
 use stereograsp::perception::image::{load_dynamic, GrayImage};
 use stereograsp::perception::locate::{
     locate_objects, Localisation, LocateConfig, Status, StereoImages, SupportPrior,
@@ -33,19 +33,8 @@ impl StereoDetector {
         left: &RgbImage,
         right: &RgbImage,
     ) -> anyhow::Result<(Vec<Detection>, Vec<Detection>)> {
-        let Some(twin) = self.right.as_mut() else {
-            return Ok((self.left.detect(left)?, self.left.detect(right)?));
-        };
-        let mine = &mut self.left;
-        let (found_left, found_right) = std::thread::scope(|scope| {
-            let other = scope.spawn(|| twin.detect(right));
-            let found = mine.detect(left);
-            let theirs = other
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            (found, theirs)
-        });
-        Ok((found_left?, found_right?))
+        let twin = self.right.as_mut().map(|d| d as &mut dyn Detector);
+        Ok(detect_stereo(&mut self.left, twin, left, right)?)
     }
 
     /// The pairing settings of the detector config.
