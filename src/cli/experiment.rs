@@ -44,7 +44,8 @@ pub struct LocateEvalArgs {
     /// Run the shipped chain only, without the ablations.
     #[arg(long)]
     pub no_ablations: bool,
-    /// ONNX Runtime intra-op threads (0: one per core).
+    /// ONNX Runtime intra-op threads in all (0: one per core), split between the two views'
+    /// detectors when the config's `parallel_views` is on.
     #[arg(long)]
     pub threads: Option<usize>,
     /// Where to write the report (JSON).

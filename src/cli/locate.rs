@@ -248,7 +248,8 @@ pub struct LocateArgs {
         allow_hyphen_values = true
     )]
     pub camera_pose: Option<Vec<f64>>,
-    /// ONNX Runtime intra-op threads (0: one per core).
+    /// ONNX Runtime intra-op threads in all (0: one per core), split between the two views'
+    /// detectors when the config's `parallel_views` is on.
     #[arg(long)]
     pub threads: Option<usize>,
     /// Where to write the result (JSON).
