@@ -54,13 +54,14 @@ fn shipped_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
     finds_the_objects_of_fresh_scenes(detector, &shipped, &SHIPPED_300);
 }
 
-/// The localisation chain's int8 model (config/detect_int8.toml: no mirror pass), against its
-/// own held-out figures.
+/// The localisation chain's int8 model (config/locate.toml's `detector_model`, with the
+/// shipped settings and no mirror pass), against its own held-out figures.
 #[test]
 fn int8_model_finds_the_objects_of_fresh_scenes_with_tight_boxes() {
-    let text = std::fs::read_to_string(root().join("config/detect_int8.toml")).unwrap();
-    let value: toml::Value = toml::from_str(&text).unwrap();
-    let int8: DetectorConfig = value["detector"].clone().try_into().unwrap();
+    let int8 = DetectorConfig {
+        flip_test: false,
+        ..shipped_detector_config()
+    };
     let detector = YoloDetector::load(
         &root().join("models/shapes_yolov8n_int8.onnx"),
         DetectorConfig {
@@ -228,8 +229,8 @@ const SHIPPED_300: Figures300 = Figures300 {
     p95_edge_px: 2.87,
 };
 
-/// `stereograsp experiment detect --scenes 300 --seed 7000000 --config config/detect_int8.toml`:
-/// 205 wrong-class detections of 2920.
+/// `stereograsp experiment detect --scenes 300 --seed 7000000 --model
+/// models/shapes_yolov8n_int8.onnx --no-mirror`: 205 wrong-class detections of 2920.
 const INT8_300: Figures300 = Figures300 {
     recall: 0.959,
     precision: 0.860,

@@ -135,7 +135,7 @@ done
 "$VENV/bin/python" tools/quantize_model.py --model "$MODEL_OUT" \
     --images 'out/quant_calib/*/left.png' 'out/quant_calib/*/right.png' --out "$INT8_OUT"
 mkdir -p out/experiments
-"$BIN" experiment detect --scenes 300 --seed 7000000 --config config/detect_int8.toml \
+"$BIN" experiment detect --scenes 300 --seed 7000000 --no-mirror \
     --model "$INT8_OUT" --json out/experiments/detect_int8.json \
     --markdown out/experiments/detect_int8.md
 "$BIN" experiment detect --scenes 300 --seed 6000000 --model "$MODEL_OUT" \

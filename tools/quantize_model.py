@@ -3,8 +3,8 @@
 
 ONNX Runtime's static quantisation (QDQ: weights int8 per output channel, activations uint8
 per tensor), calibrated on rendered tabletop scenes of a training data set's seeds (never the
-validation or held-out seeds), with the percentile method (the 99.999th percentile of each
-activation's magnitude). The head's decoding after the last convolution (the box distribution's
+validation or held-out seeds), with the percentile method (each activation's range from its
+0.001st to its 99.999th percentile). The head's decoding after the last convolution (the box distribution's
 softmax and its fixed-weight convolution, the box arithmetic, the class sigmoid) stays in
 float: it is cheap, and its outputs are the box edges the chain measures with.
 

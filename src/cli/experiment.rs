@@ -250,11 +250,11 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
         evaluate(
             &renderer,
             &mut BoxSource::Detector {
-                left: detector.left.object.as_mut(),
-                right: match detector.right.as_mut() {
-                    Some(d) => Some(d.object.as_mut()),
-                    None => None,
-                },
+                left: &mut detector.left,
+                right: detector
+                    .right
+                    .as_mut()
+                    .map(|d| d as &mut dyn stereograsp::perception::detect::Detector),
                 pairing,
             },
             &variants,

@@ -53,6 +53,10 @@ pub const DEFAULT_CONFIG: &str = "config/locate.toml";
 pub struct LocateFileConfig {
     /// The detector config (model, thresholds, pairing).
     pub detect_config: PathBuf,
+    /// The chain's model, in place of the detector config's (the detector config's other
+    /// settings stay). Shipped: the int8 quantisation of the shipped model (models/README.md),
+    /// about half the inference time.
+    pub detector_model: Option<PathBuf>,
     /// Run the detector's mirror pass (twice the detection time); `false` overrides the
     /// detector config's `flip_test` for the localisation chain.
     pub mirror_pass: bool,
@@ -69,6 +73,7 @@ impl Default for LocateFileConfig {
     fn default() -> Self {
         Self {
             detect_config: PathBuf::from("detect.toml"),
+            detector_model: None,
             mirror_pass: false,
             parallel_views: true,
             locate: LocateConfig::default(),
@@ -83,11 +88,12 @@ impl LocateFileConfig {
         let mut config: Self = toml::from_str(&text).map_err(|e| {
             anyhow::anyhow!("{}: not a valid localisation config: {e}", path.display())
         })?;
+        let folder = path.parent().unwrap_or(Path::new("."));
         if config.detect_config.is_relative() {
-            config.detect_config = path
-                .parent()
-                .unwrap_or(Path::new("."))
-                .join(&config.detect_config);
+            config.detect_config = folder.join(&config.detect_config);
+        }
+        if let Some(model) = config.detector_model.as_mut().filter(|m| m.is_relative()) {
+            *model = folder.join(&*model);
         }
         config
             .validate()
@@ -95,7 +101,8 @@ impl LocateFileConfig {
         Ok(config)
     }
 
-    /// The chain's detector: the detector config this file names, with the mirror pass as
+    /// The chain's detector: the detector config this file names, with this file's model when
+    /// it names one, the mirror pass as
     /// this file says, without spinning threads (`DetectorConfig::spinning`), and `threads`
     /// ONNX Runtime threads in all when given (else the detector config's; 0: one per core),
     /// split between the two views when `parallel_views` is on.
@@ -106,9 +113,10 @@ impl LocateFileConfig {
         }
         // The localisation after detection runs on the same cores: no thread may spin there.
         detect.detector.spinning = false;
-        let model = detect
-            .model
+        let model = self
+            .detector_model
             .clone()
+            .or_else(|| detect.model.clone())
             .ok_or_else(|| anyhow::anyhow!("{}: no `model` given", self.detect_config.display()))?;
         let total = match threads.unwrap_or(detect.detector.intra_threads) {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
