@@ -18,8 +18,8 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// What `stereograsp experiment locate --truth-boxes --scenes 300` measured with the shipped
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
-const MEDIAN_MM_300: f64 = 0.58;
-const LOCATED_SHARE_300: f64 = 0.940;
+const MEDIAN_MM_300: f64 = 0.57;
+const LOCATED_SHARE_300: f64 = 0.936;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -110,15 +110,18 @@ fn fresh_scenes_are_located_within_the_error_bounds() {
     );
 }
 
-/// The covariance of located grasp points, against the truth: the median of `e^T C^-1 e` is
-/// that of a chi-square with 3 degrees of freedom (2.37) within the spread of a sample median
-/// (the issue asks for the mean; the tails are heavier, see README.md).
+/// The covariance of located grasp points, against the truth (the issue's test): the mean of
+/// `e^T C^-1 e` is within 50 % of 3, that of a chi-square with 3 degrees of freedom. Forty
+/// fresh scenes, about 170 located objects: the errors' tails are heavier than a normal
+/// distribution's, and the mean of a sample is set by its few tail objects. In the 300-scene
+/// run (truth boxes, mean 2.55) the means of 40-scene blocks ranged over 1.9-3.6, those of
+/// 20-scene blocks over 1.5-4.6: too few scenes for the band.
 #[test]
-fn the_grasp_covariance_matches_the_errors_at_the_median() {
+fn the_grasp_covariance_is_honest_on_average() {
     let renderer = renderer("tabletop_visible.toml");
     let config = LocateConfig::default();
     let mut nees = Vec::new();
-    for seed in 8_700_000..8_700_010u64 {
+    for seed in 8_700_000..8_700_040u64 {
         let scene = renderer.render(seed).unwrap();
         let truth = graspable_objects(&scene.truth);
         for (o, t) in locate(&scene, &truth_pairs(&truth), &config)
@@ -132,18 +135,19 @@ fn the_grasp_covariance_matches_the_errors_at_the_median() {
             }
         }
     }
+    let n = nees.len();
+    assert!(n >= 120, "only {n} objects located on 40 scenes");
+    let mean = nees.iter().sum::<f64>() / n as f64;
     nees.sort_by(|a, b| a.total_cmp(b));
-    let n = nees.len() as f64;
-    // The share of a chi2(3) sample below its median is 1/2 with standard error 1/(2 sqrt n):
-    // the sample median lies between the chi2(3) quantiles of 1/2 -+ 3 standard errors.
-    let below = nees.iter().filter(|q| **q <= 2.366).count() as f64 / n;
-    let se = 0.5 / n.sqrt();
+    eprintln!(
+        "{n} objects: mean normalised error {mean:.2}, median {:.2}",
+        nees[n / 2]
+    );
     assert!(
-        (below - 0.5).abs() <= 3.0 * se,
-        "{:.2} of {n} normalised errors below the chi2(3) median (0.5 +- {:.2}); median {:.2}",
-        below,
-        3.0 * se,
-        nees[nees.len() / 2]
+        (1.5..=4.5).contains(&mean),
+        "mean normalised error {mean:.2} over {n} objects, outside 3 +- 50 % (median {:.2}, largest {:.1})",
+        nees[n / 2],
+        nees[n - 1]
     );
 }
 
@@ -400,6 +404,23 @@ fn bad_locate_input_is_a_clear_error() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--camera-pose"), "{err}");
+    // A model error with a negative part, and one in the older metric form.
+    for (text, expected) in [
+        (
+            "[locate.model_sigma_px]\ncone = [0.8, -1.0]\n",
+            "model_sigma_px.cone",
+        ),
+        ("[locate.model_sigma_m]\ncone = 0.0003\n", "model_sigma_m"),
+    ] {
+        std::fs::write(&config, text).unwrap();
+        let out = run(&[], &config);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("bad locate.toml") && err.contains(expected),
+            "{err}"
+        );
+    }
     assert!(!json.exists());
 }
 
@@ -663,4 +684,49 @@ fn a_box_of_class_cube_on_a_flat_box_is_refused() {
         located_unchecked > 0 && refused >= located_unchecked,
         "{flat} flat boxes: {refused} refused for their height, {located_unchecked} located without the check"
     );
+}
+
+/// A box wider than its object (by 20 px on one side, in both images): the fitted solid falls
+/// short of that edge by about 20 px, more than `max_box_shortfall_px` (12), so the fit is
+/// refused as only part of the object; with the check off the same object is located. Boxes
+/// grown on the right, where no cone apex or neighbour decides anything.
+#[test]
+fn a_fit_that_falls_short_of_its_box_is_refused() {
+    let renderer = renderer("tabletop_visible.toml");
+    let config = LocateConfig::default();
+    let unchecked = LocateConfig {
+        max_box_shortfall_px: f64::INFINITY,
+        ..LocateConfig::default()
+    };
+    let mut tried = 0;
+    for seed in 8_840_000..8_840_010u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let alone = locate(&scene, &pairs, &config);
+        for (k, o) in alone.iter().enumerate() {
+            if o.status != Status::Located || o.shape == Some("cone") {
+                continue;
+            }
+            let mut wide = pairs.clone();
+            wide[k].box_left_px[2] += 20.0;
+            wide[k].box_right_px[2] += 20.0;
+            let w = scene.truth.image_size_px[0] as f64;
+            if wide[k].box_left_px[2] > w - 2.0 || wide[k].box_right_px[2] > w - 2.0 {
+                continue;
+            }
+            tried += 1;
+            let out = locate(&scene, &wide, &config);
+            match &out[k].failure {
+                Some(FailureReason::FitRejected { detail, .. }) => {
+                    assert!(detail.contains("inside the right edge"), "{detail}")
+                }
+                other => panic!("seed {seed}: a box 20 px too wide gave {other:?}"),
+            }
+            let off = locate(&scene, &wide, &unchecked);
+            assert_eq!(off[k].status, Status::Located, "{:?}", off[k].reason);
+        }
+    }
+    eprintln!("{tried} objects in boxes 20 px too wide refused");
+    assert!(tried >= 10, "only {tried} objects tried");
 }

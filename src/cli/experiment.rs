@@ -267,12 +267,12 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
     let md = args.report.as_ref().map(|d| d.join("locate.md"));
     write_report(&report, &table, &args.json, md.as_deref())?;
     if let Some(dir) = &args.report {
-        let mut csv = String::from("variant,scene_seed,class,depth_m,outcome,shape,error_mm,planar_error_mm,height_error_mm,nees,yaw_error_deg,reason\n");
+        let mut csv = String::from("variant,scene_seed,class,depth_m,outcome,shape,error_mm,planar_error_mm,height_error_mm,nees,nees_planar,nees_height,yaw_error_deg,reason\n");
         for v in &report.variants {
             for o in &v.outcomes {
                 let f = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:.4}"));
                 csv.push_str(&format!(
-                    "{},{},{},{:.4},{},{},{},{},{},{},{},{}\n",
+                    "{},{},{},{:.4},{},{},{},{},{},{},{},{},{},{}\n",
                     v.name,
                     o.scene_seed,
                     o.class,
@@ -283,6 +283,8 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
                     f(o.planar_error_mm),
                     f(o.height_error_mm),
                     f(o.nees),
+                    f(o.nees_planar),
+                    f(o.nees_height),
                     f(o.yaw_error_deg),
                     o.reason.as_deref().unwrap_or("")
                 ));

@@ -168,6 +168,21 @@ impl LocateFileConfig {
                 l.max_box_excess_fraction
             );
         }
+        if !(l.max_box_shortfall_px >= 0.0 && l.max_box_shortfall_fraction >= 0.0) {
+            anyhow::bail!(
+                "max_box_shortfall_px and max_box_shortfall_fraction must be >= 0, found {} and {}",
+                l.max_box_shortfall_px,
+                l.max_box_shortfall_fraction
+            );
+        }
+        let m = &l.model_sigma_px;
+        for (shape, sigma) in [("cylinder", m.cylinder), ("cone", m.cone), ("cube", m.cube)] {
+            if !sigma.iter().all(|s| s.is_finite() && *s >= 0.0) {
+                anyhow::bail!(
+                    "model_sigma_px.{shape} must be [in-plane, height] standard deviations >= 0 in pixels, found {sigma:?}"
+                );
+            }
+        }
         if !(l.duplicate_iou > 0.0 && l.duplicate_iou <= 1.0) {
             anyhow::bail!("duplicate_iou must be in (0, 1], found {}", l.duplicate_iou);
         }
@@ -357,7 +372,7 @@ pub fn run(args: LocateArgs) -> anyhow::Result<()> {
     for o in &localisation.objects {
         match (o.status, o.grasp_point_in_left_m) {
             (Status::Located, Some(g)) => println!(
-                "  {} as {}: grasp [{:.4}, {:.4}, {:.4}] m, {} of {} points",
+                "  {} as {}: grasp [{:.4}, {:.4}, {:.4}] m, {} inliers, {} points in the box",
                 o.class,
                 o.shape.unwrap_or("?"),
                 g[0],

@@ -122,6 +122,29 @@ pub struct ErrorStats {
     pub mean_mm: f64,
 }
 
+/// Distribution of angle errors, degrees (as [`ErrorStats`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct AngleStats {
+    pub count: usize,
+    pub median_deg: f64,
+    pub p95_deg: f64,
+    pub max_deg: f64,
+    pub mean_deg: f64,
+}
+
+impl AngleStats {
+    pub fn of(values_deg: &[f64]) -> Self {
+        let s = ErrorStats::of(values_deg);
+        Self {
+            count: s.count,
+            median_deg: s.median_mm,
+            p95_deg: s.p95_mm,
+            max_deg: s.max_mm,
+            mean_deg: s.mean_mm,
+        }
+    }
+}
+
 impl ErrorStats {
     pub fn of(values_mm: &[f64]) -> Self {
         let mut v: Vec<f64> = values_mm
@@ -158,6 +181,17 @@ pub struct ObjectOutcome {
     /// Signed error along the up direction (located minus truth), millimetres.
     pub height_error_mm: Option<f64>,
     pub nees: Option<f64>,
+    /// The normalised error of the grasp point's in-plane part under the covariance's in-plane
+    /// marginal (2 for an honest covariance, on average), and of its height under the height's
+    /// variance (1): which of the two the covariance gets wrong.
+    pub nees_planar: Option<f64>,
+    pub nees_height: Option<f64>,
+    /// The grasp point's error (located minus truth) and its covariance, in the left camera's
+    /// frame, metres: what the normalised errors are computed from.
+    pub error_in_left_m: Option<[f64; 3]>,
+    pub covariance_m2: Option<[[f64; 3]; 3]>,
+    /// The support plane's up direction in the left camera's frame (the truth table's normal).
+    pub up_in_left: Option<[f64; 3]>,
     /// A located cube's yaw minus the truth's, folded into [-45, 45) degrees (a square's faces
     /// repeat every quarter turn).
     pub yaw_error_deg: Option<f64>,
@@ -181,6 +215,11 @@ impl ObjectOutcome {
             planar_error_mm: None,
             height_error_mm: None,
             nees: None,
+            nees_planar: None,
+            nees_height: None,
+            error_in_left_m: None,
+            covariance_m2: None,
+            up_in_left: None,
             yaw_error_deg: None,
             points: None,
             inliers: None,
@@ -219,8 +258,8 @@ pub struct VariantReport {
     pub support_ms: f64,
     pub fit_ms: f64,
     pub localisation_ms: f64,
-    /// `|yaw error|` of the located cubes, degrees (in the `_mm` fields).
-    pub cube_yaw_error_deg: ErrorStats,
+    /// `|yaw error|` of the located cubes, degrees.
+    pub cube_yaw_error_deg: AngleStats,
     /// Each located output that matches no graspable object (by box IoU): the detector's false
     /// positives that the chain located, and a second box on one object.
     pub wrong_outputs: Vec<WrongOutput>,
@@ -269,6 +308,34 @@ fn cube_yaw_rad(t: &TruthObject, up: &Vector3<f64>) -> Option<f64> {
     let ex = (Vector3::x() - up * up.x).try_normalize(1e-9)?;
     let ey = up.cross(&ex);
     Some(face.dot(&ey).atan2(face.dot(&ex)))
+}
+
+/// The normalised error of the in-plane part of `e` (perpendicular to the unit `up`) under the
+/// covariance's in-plane marginal, and of its height under the height's variance.
+fn marginal_nees(
+    c: &Matrix3<f64>,
+    e: &Vector3<f64>,
+    up: &Vector3<f64>,
+) -> (Option<f64>, Option<f64>) {
+    let height = {
+        let var = (up.transpose() * c * up)[(0, 0)];
+        let h = up.dot(e);
+        Some(h * h / var).filter(|q| var > 0.0 && q.is_finite())
+    };
+    let planar = up
+        .cross(&Vector3::x())
+        .try_normalize(1e-9)
+        .or_else(|| up.cross(&Vector3::y()).try_normalize(1e-9))
+        .and_then(|b1| {
+            let b2 = up.cross(&b1);
+            let p = nalgebra::Matrix2x3::from_rows(&[b1.transpose(), b2.transpose()]);
+            let ep = p * e;
+            (p * c * p.transpose())
+                .try_inverse()
+                .map(|ci| (ep.transpose() * ci * ep)[(0, 0)])
+        })
+        .filter(|q| q.is_finite());
+    (planar, height)
 }
 
 /// An angle difference folded into [-45, 45) degrees, in degrees.
@@ -485,6 +552,10 @@ pub fn evaluate(
                                 c.try_inverse().map(|ci| (e.transpose() * ci * e)[(0, 0)])
                             })
                             .filter(|q| q.is_finite());
+                        let (nees_planar, nees_height) = o
+                            .covariance_m2
+                            .map(|c| marginal_nees(&Matrix3::from_fn(|a, b| c[a][b]), &e, &up))
+                            .unwrap_or((None, None));
                         let wrong = e.norm() > config.wrong_distance_m;
                         if wrong {
                             report.wrong += 1;
@@ -508,6 +579,11 @@ pub fn evaluate(
                             planar_error_mm: Some(planar.norm() * 1e3),
                             height_error_mm: Some(up.dot(&e) * 1e3),
                             nees: q,
+                            nees_planar,
+                            nees_height,
+                            error_in_left_m: Some([e.x, e.y, e.z]),
+                            covariance_m2: o.covariance_m2,
+                            up_in_left: Some([up.x, up.y, up.z]),
                             points: Some(o.points),
                             inliers: Some(o.inliers),
                             reason: None,
@@ -570,7 +646,7 @@ pub fn evaluate(
             .iter()
             .filter_map(|o| o.yaw_error_deg.map(f64::abs))
             .collect();
-        report.cube_yaw_error_deg = ErrorStats::of(&yaw);
+        report.cube_yaw_error_deg = AngleStats::of(&yaw);
         for w in config.distance_bins_m.windows(2) {
             let v: Vec<f64> = located
                 .iter()
@@ -766,7 +842,7 @@ pub fn markdown(report: &LocateReport) -> String {
         let y = &first.cube_yaw_error_deg;
         s.push_str(&format!(
             "\n\n{} cube yaw error (folded to a quarter turn): median {:.2} deg, p95 {:.2} deg, max {:.2} deg over {} cubes",
-            first.name, y.median_mm, y.p95_mm, y.max_mm, y.count
+            first.name, y.median_deg, y.p95_deg, y.max_deg, y.count
         ));
         let mut on: BTreeMap<String, usize> = BTreeMap::new();
         for w in &first.wrong_outputs {

@@ -47,8 +47,9 @@
 //!    propagated from the pixel noise through triangulation (each point's covariance) and the
 //!    fit (for circles and cones the weighted least squares normal matrix; for cubes the end
 //!    points' variances along each face), scaled by the fit's a-posteriori variance factor
-//!    `chi2 / dof` when that exceeds 1, plus an isotropic per-shape model error
-//!    ([`LocateConfig::model_sigma_m`]). The support plane's own uncertainty is not propagated.
+//!    `chi2 / dof` when that exceeds 1, plus a per-shape model error in the plane and along its
+//!    normal ([`LocateConfig::model_sigma_px`]). The support plane's own uncertainty is not
+//!    propagated.
 //! 5. An object that cannot be located gets a [`FailureReason`]; there is no fallback to the
 //!    depth at the box centre.
 
@@ -115,6 +116,15 @@ pub struct LocateConfig {
     /// plus this fraction of the box's width or height (the box's own error and the fit's).
     pub max_box_excess_px: f64,
     pub max_box_excess_fraction: f64,
+    /// ... and must reach each edge of its box within this, pixels plus this fraction of the
+    /// box's width or height: a fit that falls short of its box has found only part of the
+    /// object (a cube face seen in part taken whole, a wrong corner). 12 px: on the development
+    /// and validation scenes (240, truth boxes) it refused five fits, 6.5-14.7 mm off, and no
+    /// other; with the detector's boxes on the development scenes, two, 6.5 and 14.7 mm off;
+    /// 8 px also refused objects located 1.3-1.7 mm off in the detector's looser boxes. `inf`
+    /// turns the check off.
+    pub max_box_shortfall_px: f64,
+    pub max_box_shortfall_fraction: f64,
     /// Fewer left keypoints than this in a box: textureless.
     pub min_keypoints: usize,
     /// At most this many left keypoints (the strongest) in each box: bounds the refinement
@@ -180,12 +190,18 @@ pub struct LocateConfig {
     pub min_rim_points: usize,
     /// Standard deviation of a rim point across the rim, pixels.
     pub rim_sigma_px: f64,
-    /// Model error of each shape's grasp point, metres: an isotropic standard deviation added
-    /// to the propagated covariance for what the noise model does not hold (texture-dependent
-    /// biases of matches and rim points, the cone's extrapolated apex). Calibrated on the
-    /// validation scenes (tabletop_visible, seeds 9 000 000-9 000 059, truth boxes) so that the
-    /// median of `e^T C^-1 e` is that of a chi-square with 3 degrees of freedom (2.37).
-    pub model_sigma_m: ModelSigma,
+    /// Model error of each shape's grasp point: standard deviations in the support plane and
+    /// along its normal, in pixels of the left camera at the grasp point's depth (so metres
+    /// grow with depth, as the errors of pixel-level biases do), added to the propagated
+    /// covariance for what the noise model does not hold (texture-dependent biases of matches
+    /// and rim points, the cone's extrapolated apex, a cube face's ends). Calibrated by
+    /// `tools/calibrate_model_sigma.py` on the development and validation scenes
+    /// (tabletop_visible, seeds 9 100 000-9 100 119 and 9 200 000-9 200 119, truth boxes) so
+    /// that the mean of each part's normalised error is that of an honest covariance (2 in the
+    /// plane, 1 along the normal: 3 in all). The errors' tails are heavier than a normal
+    /// distribution's, so the median normalised error is below a chi-square's (about 1
+    /// against 2.37): for most objects the covariance is on the safe side.
+    pub model_sigma_px: ModelSigma,
     pub rig_model: RigModel,
     pub fit_method: FitMethod,
     /// Fit cones with the cone model; `false` fits every round object as a cylinder (circle),
@@ -205,6 +221,8 @@ impl Default for LocateConfig {
             duplicate_iou: 0.7,
             max_box_excess_px: 4.0,
             max_box_excess_fraction: 0.1,
+            max_box_shortfall_px: 12.0,
+            max_box_shortfall_fraction: 0.0,
             min_keypoints: 6,
             max_keypoints_per_region: 300,
             max_table_keypoints_per_strip: 20,
@@ -239,7 +257,7 @@ impl Default for LocateConfig {
             rim: RimConfig::default(),
             min_rim_points: 12,
             rim_sigma_px: 0.5,
-            model_sigma_m: ModelSigma::default(),
+            model_sigma_px: ModelSigma::default(),
             rig_model: RigModel::Full,
             fit_method: FitMethod::Ransac,
             cone_model: true,
@@ -248,32 +266,33 @@ impl Default for LocateConfig {
     }
 }
 
-/// Per-shape model error, metres (see [`LocateConfig::model_sigma_m`]).
+/// Per-shape model error, `[in the support plane, along its normal]`, pixels (see
+/// [`LocateConfig::model_sigma_px`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelSigma {
-    pub cylinder: f64,
-    pub cone: f64,
-    pub cube: f64,
+    pub cylinder: [f64; 2],
+    pub cone: [f64; 2],
+    pub cube: [f64; 2],
 }
 
 impl Default for ModelSigma {
     fn default() -> Self {
         Self {
-            cylinder: 6.1e-4,
-            cone: 2.7e-4,
-            cube: 1.3e-4,
+            cylinder: [1.42, 0.3],
+            cone: [0.82, 1.31],
+            cube: [0.82, 0.39],
         }
     }
 }
 
 impl ModelSigma {
-    fn of(&self, shape: &str) -> f64 {
+    fn of(&self, shape: &str) -> [f64; 2] {
         match shape {
             "cylinder" => self.cylinder,
             "cone" => self.cone,
             "cube" => self.cube,
-            _ => 0.0,
+            _ => [0.0; 2],
         }
     }
 }
@@ -381,7 +400,9 @@ pub struct LocatedObject {
     /// `[x, y, height]` extents: diameter for round objects, the two face lengths for cubes.
     pub size_m: Option<[f64; 3]>,
     pub height_m: Option<f64>,
-    /// Object points triangulated in the box (above the plane) and the fit's inliers.
+    /// Object points triangulated in the box (above the plane), and the fit's inliers: among
+    /// those points, plus a cylinder's top-rim points and a cube's matched corners when the fit
+    /// used them (so a cylinder can have more inliers than points).
     pub points: usize,
     pub inliers: usize,
     /// RMS geometric residual of the inliers, metres.
@@ -1019,9 +1040,17 @@ fn locate_one(
             let left_from_support = plane.left_from_support;
             let g = left_from_support * s.grasp_in_support;
             let rl = left_from_support.rotation.to_rotation_matrix();
-            let model = config.model_sigma_m.of(s.shape);
-            let c = rl.matrix() * s.cov_in_support * rl.matrix().transpose()
-                + Matrix3::identity() * (model * model);
+            // The model error, pixels at the grasp point's depth to metres.
+            let [planar, height] = config
+                .model_sigma_px
+                .of(s.shape)
+                .map(|px| px * g.z / rig.left.fx_px);
+            let model = Matrix3::from_diagonal(&Vector3::new(
+                planar * planar,
+                planar * planar,
+                height * height,
+            ));
+            let c = rl.matrix() * (s.cov_in_support + model) * rl.matrix().transpose();
             let axis = left_from_support.rotation * Vector3::z();
             LocatedObject {
                 shape: Some(s.shape),
@@ -1132,6 +1161,24 @@ fn check_extent(
                 model: s.shape,
                 detail: format!(
                     "the fitted {} projects {e:.1} px beyond the {edge} edge of its {side} box (tolerance {t:.1} px): the box holds something else",
+                    s.shape
+                ),
+            });
+        }
+        let short =
+            |size: f64| config.max_box_shortfall_px + config.max_box_shortfall_fraction * size;
+        let (sw, sh) = (short(b[2] - b[0]), short(b[3] - b[1]));
+        let shortfall = [
+            ("left", extent[0] - b[0], sw),
+            ("top", extent[1] - b[1], sh),
+            ("right", b[2] - extent[2], sw),
+            ("bottom", b[3] - extent[3], sh),
+        ];
+        if let Some((edge, e, t)) = shortfall.iter().find(|(_, e, t)| !(e <= t)) {
+            return Err(FailureReason::FitRejected {
+                model: s.shape,
+                detail: format!(
+                    "the fitted {} projects {e:.1} px inside the {edge} edge of its {side} box (tolerance {t:.1} px): only part of the object was found",
                     s.shape
                 ),
             });
