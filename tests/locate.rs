@@ -18,8 +18,8 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// What `stereograsp experiment locate --truth-boxes --scenes 300` measured with the shipped
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
-const MEDIAN_MM_300: f64 = 0.57;
-const LOCATED_SHARE_300: f64 = 0.936;
+const MEDIAN_MM_300: f64 = 0.55;
+const LOCATED_SHARE_300: f64 = 0.941;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -114,8 +114,9 @@ fn fresh_scenes_are_located_within_the_error_bounds() {
 /// `e^T C^-1 e` is within 50 % of 3, that of a chi-square with 3 degrees of freedom. Forty
 /// fresh scenes, about 170 located objects: the errors' tails are heavier than a normal
 /// distribution's, and the mean of a sample is set by its few tail objects. In the 300-scene
-/// run (truth boxes, mean 2.55) the means of 40-scene blocks ranged over 1.9-3.6, those of
-/// 20-scene blocks over 1.5-4.6: too few scenes for the band.
+/// run (truth boxes, mean 2.40) the means of 40-scene blocks ranged over 1.7-3.2; in the build
+/// before the cube faces' corner trim, those of 20-scene blocks ranged over 1.5-4.6, too wide
+/// for the band.
 #[test]
 fn the_grasp_covariance_is_honest_on_average() {
     let renderer = renderer("tabletop_visible.toml");
@@ -686,10 +687,12 @@ fn a_box_of_class_cube_on_a_flat_box_is_refused() {
     );
 }
 
-/// A box wider than its object (by 20 px on one side, in both images): the fitted solid falls
-/// short of that edge by about 20 px, more than `max_box_shortfall_px` (12), so the fit is
-/// refused as only part of the object; with the check off the same object is located. Boxes
-/// grown on the right, where no cone apex or neighbour decides anything.
+/// A box wider than its object on one side, in both images, by more than the excess and
+/// shortfall tolerances together: the fitted solid, which reached at most the excess
+/// tolerance beyond the old edge, falls short of the new one by more than
+/// `max_box_shortfall_px`, so the fit is refused as only part of the object; with the check
+/// off the same object is located. Boxes grown on the right, where no cone apex decides
+/// anything (cones are left out: their apex may define the top edge).
 #[test]
 fn a_fit_that_falls_short_of_its_box_is_refused() {
     let renderer = renderer("tabletop_visible.toml");
@@ -709,8 +712,14 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
                 continue;
             }
             let mut wide = pairs.clone();
-            wide[k].box_left_px[2] += 20.0;
-            wide[k].box_right_px[2] += 20.0;
+            let pair = &mut wide[k];
+            for b in [&mut pair.box_left_px, &mut pair.box_right_px] {
+                let grow = config.max_box_excess_px
+                    + config.max_box_excess_fraction * (b[2] - b[0])
+                    + config.max_box_shortfall_px
+                    + 2.0;
+                b[2] += grow;
+            }
             let w = scene.truth.image_size_px[0] as f64;
             if wide[k].box_left_px[2] > w - 2.0 || wide[k].box_right_px[2] > w - 2.0 {
                 continue;
@@ -721,12 +730,12 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
                 Some(FailureReason::FitRejected { detail, .. }) => {
                     assert!(detail.contains("inside the right edge"), "{detail}")
                 }
-                other => panic!("seed {seed}: a box 20 px too wide gave {other:?}"),
+                other => panic!("seed {seed}: a box too wide gave {other:?}"),
             }
             let off = locate(&scene, &wide, &unchecked);
             assert_eq!(off[k].status, Status::Located, "{:?}", off[k].reason);
         }
     }
-    eprintln!("{tried} objects in boxes 20 px too wide refused");
+    eprintln!("{tried} objects in boxes too wide refused");
     assert!(tried >= 10, "only {tried} objects tried");
 }

@@ -7,7 +7,9 @@ depth (src/perception/locate.rs, `LocateConfig::model_sigma_px`). This script pi
 shape, the two standard deviations that make the mean normalised error of each part that of
 an honest covariance: 2 for the in-plane part (a chi-square with 2 degrees of freedom) and 1
 for the height (1 degree of freedom). The two parts are independent: the in-plane model term
-adds to the in-plane marginal only, the height term to the height variance only.
+adds to the in-plane marginal only, the height term to the height variance only (to within the
+fitted plane's tilt from the true one, which the runs' `up_in_left` is: under a degree). The
+report gives the whole normalised error e^T C^-1 e with the calibrated model error too.
 
 Usage:
   1. Run the chain with no model error on the development scenes, truth boxes:
@@ -44,6 +46,7 @@ def located(path):
         if o.get("error_in_left_m") is None or o.get("up_in_left") is None:
             sys.exit(f"{path}: object of scene {o['scene_seed']} has no error_in_left_m or up_in_left "
                      "(made by an older stereograsp?)")
+        # depth_m is the truth's depth: the located one differs from it by millimetres.
         out.append((o["shape"], o["depth_m"], o["error_in_left_m"], o["covariance_m2"], o["up_in_left"]))
     if not out:
         sys.exit(f"{path}: no located objects")
@@ -89,6 +92,32 @@ def planar_nees(ep, cp, extra):
     a, b, c, d = cp[0][0] + extra, cp[0][1], cp[1][0], cp[1][1] + extra
     det = a * d - b * c
     return (d * ep[0] ** 2 - (b + c) * ep[0] * ep[1] + a * ep[1] ** 2) / det
+
+
+def solve3(c, e):
+    """e^T c^-1 e for a symmetric positive definite 3x3 c (Cholesky)."""
+    l00 = c[0][0] ** 0.5
+    l10 = c[1][0] / l00
+    l20 = c[2][0] / l00
+    l11 = (c[1][1] - l10 * l10) ** 0.5
+    l21 = (c[2][1] - l20 * l10) / l11
+    l22 = (c[2][2] - l20 * l20 - l21 * l21) ** 0.5
+    y0 = e[0] / l00
+    y1 = (e[1] - l10 * y0) / l11
+    y2 = (e[2] - l20 * y0 - l21 * y1) / l22
+    return y0 * y0 + y1 * y1 + y2 * y2
+
+
+def whole_nees(obj, fx, sigma):
+    """e^T C^-1 e with the model error added: sp^2 (I - u u^T) + sh^2 u u^T, metres."""
+    shape, depth, e, c, up = obj
+    u = normalised(up)
+    sp, sh = (s * depth / fx for s in sigma[shape])
+    m = [
+        [c[i][j] + sp * sp * ((1.0 if i == j else 0.0) - u[i] * u[j]) + sh * sh * u[i] * u[j] for j in range(3)]
+        for i in range(3)
+    ]
+    return solve3(m, e)
 
 
 def nees_parts(objs, fx, sigma):
@@ -139,17 +168,25 @@ def calibrate(objs, fx):
 
 def report(label, objs, fx, sigma):
     q = nees_parts(objs, fx, sigma)
+    whole = [whole_nees(o, fx, sigma) for o in objs]
     print(f"{label}:")
     for shape in SHAPES + ("all",):
-        rows = [(p, h) for (p, h), o in zip(q, objs) if shape == "all" or o[0] == shape]
+        rows = [(p, h, w) for (p, h), w, o in zip(q, whole, objs) if shape == "all" or o[0] == shape]
         if not rows:
             continue
-        total = [p + h for p, h in rows]
         print(
-            f"  {shape:8s} {len(rows):4d} objects: e^T C^-1 e mean {statistics.fmean(total):.2f} "
-            f"median {statistics.median(total):.2f} (in plane mean {statistics.fmean(p for p, _ in rows):.2f}, "
-            f"height mean {statistics.fmean(h for _, h in rows):.2f})"
+            f"  {shape:8s} {len(rows):4d} objects: e^T C^-1 e mean {statistics.fmean(w for _, _, w in rows):.2f} "
+            f"median {statistics.median(w for _, _, w in rows):.2f} (in plane mean {statistics.fmean(p for p, _, _ in rows):.2f}, "
+            f"height mean {statistics.fmean(h for _, h, _ in rows):.2f})"
         )
+    # Depth bins: a model error that grows as it should leaves the normalised error flat.
+    bins = [(0.0, 0.45), (0.45, 0.6), (0.6, 0.75), (0.75, 10.0)]
+    cells = []
+    for lo, hi in bins:
+        w = [x for x, o in zip(whole, objs) if lo <= o[1] < hi]
+        if w:
+            cells.append(f"{lo:.2f}-{hi if hi < 10 else 'far'}: mean {statistics.fmean(w):.2f} ({len(w)})")
+    print("  by depth (m): " + ", ".join(cells))
 
 
 def main():

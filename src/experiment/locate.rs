@@ -311,7 +311,8 @@ fn cube_yaw_rad(t: &TruthObject, up: &Vector3<f64>) -> Option<f64> {
 }
 
 /// The normalised error of the in-plane part of `e` (perpendicular to the unit `up`) under the
-/// covariance's in-plane marginal, and of its height under the height's variance.
+/// covariance's in-plane marginal, `e_p^T (P C P^T)^-1 e_p` with `P` the 2x3 basis of the plane
+/// and `e_p = P e`, and of its height under the height's variance, `(u . e)^2 / (u^T C u)`.
 fn marginal_nees(
     c: &Matrix3<f64>,
     e: &Vector3<f64>,

@@ -33,7 +33,8 @@
 //!      ray intersected with it), together with the side-face feature points projected onto the
 //!      support plane; two orthogonal lines ([`LinePairFit`], restricted to pairs that bound the
 //!      top face: a square's four corners also lie on its two diagonals); the centre is where the
-//!      two faces' mid-perpendiculars cross, the yaw that of the faces. When one face is shorter
+//!      two faces' mid-perpendiculars cross, the yaw that of the faces. A face's matched corners
+//!      are its ends: points beyond them are not on it ([`trim_faces_to_corners`]). When one face is shorter
 //!      than the other (seen in part), the footprint is completed as a square from the longer
 //!      face, on the top face's side; when the two disagree by more than `max_face_mismatch`, or
 //!      only one face is seen, from a face with a corner at each end. The square is checked
@@ -42,7 +43,11 @@
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
-//!    ball boxed as a cone say, gets a fitted solid far larger than the ball and is refused.
+//!    ball boxed as a cone say, gets a fitted solid far larger than the ball and is refused. It
+//!    must also reach each box edge (within `max_box_shortfall_px`): a solid that falls short
+//!    has found only part of the object. A cone whose top box edge would move its apex by more
+//!    than `max_apex_change` keeps its fitted apex, and is refused here when that edge is more
+//!    than the shortfall's tolerance from it.
 //! 4. The grasp point is on the axis at `grasp_height_fraction` of the height. Its covariance is
 //!    propagated from the pixel noise through triangulation (each point's covariance) and the
 //!    fit (for circles and cones the weighted least squares normal matrix; for cubes the end
@@ -281,7 +286,7 @@ impl Default for ModelSigma {
         Self {
             cylinder: [1.42, 0.3],
             cone: [0.82, 1.31],
-            cube: [0.82, 0.39],
+            cube: [0.69, 0.42],
         }
     }
 }
@@ -1041,14 +1046,14 @@ fn locate_one(
             let g = left_from_support * s.grasp_in_support;
             let rl = left_from_support.rotation.to_rotation_matrix();
             // The model error, pixels at the grasp point's depth to metres.
-            let [planar, height] = config
+            let [planar_sigma_m, height_sigma_m] = config
                 .model_sigma_px
                 .of(s.shape)
                 .map(|px| px * g.z / rig.left.fx_px);
             let model = Matrix3::from_diagonal(&Vector3::new(
-                planar * planar,
-                planar * planar,
-                height * height,
+                planar_sigma_m * planar_sigma_m,
+                planar_sigma_m * planar_sigma_m,
+                height_sigma_m * height_sigma_m,
             ));
             let c = rl.matrix() * (s.cov_in_support + model) * rl.matrix().transpose();
             let axis = left_from_support.rotation * Vector3::z();
@@ -1108,7 +1113,9 @@ fn solid_in_support(s: &ShapeResult) -> Vec<Point3<f64>> {
 /// The fitted solid, projected into both images, must lie within its boxes, grown by
 /// `max_box_excess_px` plus `max_box_excess_fraction` of the box's size: a detector's box on
 /// something else (a ball boxed as a cone gets a fitted base far wider than the ball) is
-/// refused here instead of sending the arm to it.
+/// refused here instead of sending the arm to it. And it must reach each edge of its boxes
+/// within `max_box_shortfall_px` plus `max_box_shortfall_fraction` of the box's size: a
+/// solid that falls short of its box has found only part of the object.
 fn check_extent(
     rig: &StereoRig,
     pair: &StereoPair,
@@ -1884,7 +1891,6 @@ fn fit_cube(
         Some((l, sol)) => (*l, variance_factor(sol.chi2, sol.dof)),
         None => (c.model, 1.0),
     };
-    let sides = fit.lines.assign(&lines, &inliers);
     // The centre of the square footprint: from both faces when they agree, else from the
     // corners alone (see `SquareFootprint::centre_of_two_faces`).
     let footprint = SquareFootprint::new(
@@ -1892,6 +1898,14 @@ fn fit_cube(
         planar_t,
         2.0 * planar_t.max(config.min_object_height_m),
         config.max_face_mismatch,
+    );
+    let sides = trim_faces_to_corners(
+        &lines,
+        &fit.lines.assign(&lines, &inliers),
+        &inliers,
+        |k| c.inliers[k] < corner_count,
+        footprint.min_side_m,
+        planar_t,
     );
     let offsets_var = refined
         .as_ref()
@@ -1999,6 +2013,39 @@ fn fit_cube(
         rms_m,
         outline_in_support: outline,
     })
+}
+
+/// Drops from `sides` (`(point, face)` pairs) the points that lie beyond their face's matched
+/// corners. A face's corners are its ends (every corner of a square footprint is an end of the
+/// two faces through it), so when the corners on one face lie at least `min_span_m` apart
+/// along it, a point more than `tolerance_m` outside them is not on that face: a point of the
+/// table or of a neighbour on the face line's extension, which would lengthen the face.
+fn trim_faces_to_corners(
+    lines: &OrthogonalLines,
+    sides: &[(usize, usize)],
+    points: &[PlanePoint],
+    is_corner: impl Fn(usize) -> bool,
+    min_span_m: f64,
+    tolerance_m: f64,
+) -> Vec<(usize, usize)> {
+    let n = lines.normals();
+    let along = |k: usize, side: usize| n[1 - side].dot(&points[k].p.coords);
+    let mut span = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
+    for &(k, side) in sides {
+        if is_corner(k) {
+            let s = along(k, side);
+            span[side] = [span[side][0].min(s), span[side][1].max(s)];
+        }
+    }
+    sides
+        .iter()
+        .copied()
+        .filter(|&(k, side)| {
+            let [lo, hi] = span[side];
+            let s = along(k, side);
+            !(hi - lo >= min_span_m) || (s >= lo - tolerance_m && s <= hi + tolerance_m)
+        })
+        .collect()
 }
 
 /// How a square footprint (cube or square column) is completed from its faces and checked
@@ -2462,6 +2509,45 @@ mod tests {
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
         let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
         assert!(centre.is_none(), "lengths {lengths:?}");
+    }
+
+    #[test]
+    fn a_point_beyond_a_face_s_corners_does_not_lengthen_it() {
+        let (lines, mut points, mut sides, top, truth) = square_scene(1.0, 1.0);
+        // Face 0's points run from the shared corner (index 0) to its far corner (20); face
+        // 1's from the shared corner (21) to its far corner (41). A table point on face 0's
+        // line, 12 mm beyond its far corner.
+        let [_, n1] = lines.normals();
+        let far = points[20].p;
+        sides.push((points.len(), 0));
+        points.push(PlanePoint {
+            p: far + n1 * 0.012,
+            cov_m2: Matrix2::identity() * 1e-8,
+        });
+        let corners = [0usize, 20, 21, 41];
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let trimmed = trim_faces_to_corners(
+            &lines,
+            &sides,
+            &points,
+            |k| corners.contains(&k),
+            0.004,
+            5e-4,
+        );
+        assert_eq!(trimmed.len(), sides.len() - 1);
+        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &trimmed, &points, [1e-8; 2]);
+        assert!((lengths[0] - 0.04).abs() < 1e-9, "lengths {lengths:?}");
+        assert!((centre.unwrap().centre - truth).norm() < 1e-9);
+        // Untrimmed, face 0 is 52 mm long, and the square completed from it has its centre
+        // 6 mm off along both faces: 8.5 mm.
+        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let off = (centre.unwrap().centre - truth).norm();
+        assert!((off - 0.006 * 2f64.sqrt()).abs() < 1e-6, "{off}");
+        // With one corner on face 0 there is no span to trim to: the point stays.
+        let one = [0usize, 21, 41];
+        let kept =
+            trim_faces_to_corners(&lines, &sides, &points, |k| one.contains(&k), 0.004, 5e-4);
+        assert_eq!(kept.len(), sides.len());
     }
 
     #[test]
