@@ -34,12 +34,13 @@
 //!      support plane; two orthogonal lines ([`LinePairFit`], restricted to pairs that bound the
 //!      top face: a square's four corners also lie on its two diagonals); the centre is where the
 //!      two faces' mid-perpendiculars cross, the yaw that of the faces. A face's matched corners
-//!      are its ends: points beyond them are not on it ([`trim_faces_to_corners`]). When one face is shorter
-//!      than the other (seen in part), the footprint is completed as a square from the longer
-//!      face, on the top face's side; when the two disagree by more than `max_face_mismatch`, or
-//!      only one face is seen, from a face with a corner at each end. The square is checked
-//!      against the top face's points. A cube or square column is at least as tall as its side:
-//!      a lower one (a flat box boxed as a cube) is refused (`min_cube_height_to_side`).
+//!      are its ends: points beyond them are not on it ([`trim_faces_to_corners`]). When one
+//!      face is shorter than the other (seen in part), the footprint is completed as a square
+//!      from the longer face, on the top face's side; when the two disagree by more than
+//!      `max_face_mismatch`, or only one face is seen, from a face with a corner at each end.
+//!      The square is checked against the top face's points. A cube or square column is at
+//!      least as tall as its side: a lower one (a flat box boxed as a cube) is refused
+//!      (`min_cube_height_to_side`).
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
@@ -123,11 +124,13 @@ pub struct LocateConfig {
     pub max_box_excess_fraction: f64,
     /// ... and must reach each edge of its box within this, pixels plus this fraction of the
     /// box's width or height: a fit that falls short of its box has found only part of the
-    /// object (a cube face seen in part taken whole, a wrong corner). 12 px: on the development
-    /// and validation scenes (240, truth boxes) it refused five fits, 6.5-14.7 mm off, and no
-    /// other; with the detector's boxes on the development scenes, two, 6.5 and 14.7 mm off;
-    /// 8 px also refused objects located 1.3-1.7 mm off in the detector's looser boxes. `inf`
-    /// turns the check off.
+    /// object (a cube face seen in part taken whole, a wrong corner). 12 px: when it was set,
+    /// before the cube faces' corner trim, on the development and validation scenes (240,
+    /// truth boxes) it refused five fits, 6.5-14.7 mm off, and no other; with the detector's
+    /// boxes on the development scenes, two, 6.5 and 14.7 mm off; 8 px also refused objects
+    /// located 1.3-1.7 mm off in the detector's looser boxes. With the trim it also refuses one
+    /// cube of those scenes whose trimmed faces fall short (located 0.56 mm off without the
+    /// trim). `inf` turns the check off.
     pub max_box_shortfall_px: f64,
     pub max_box_shortfall_fraction: f64,
     /// Fewer left keypoints than this in a box: textureless.
