@@ -102,10 +102,10 @@ impl LocateFileConfig {
     }
 
     /// The chain's detector: the detector config this file names, with this file's model when
-    /// it names one, the mirror pass as
-    /// this file says, without spinning threads (`DetectorConfig::spinning`), and `threads`
-    /// ONNX Runtime threads in all when given (else the detector config's; 0: one per core),
-    /// split between the two views when `parallel_views` is on.
+    /// it names one, the mirror pass as this file says, without spinning threads
+    /// (`DetectorConfig::spinning`), and `threads` ONNX Runtime threads in all when given (else
+    /// the detector config's; 0: one per core), split between the two views when
+    /// `parallel_views` is on.
     pub fn load_detector(&self, threads: Option<usize>) -> anyhow::Result<StereoDetector> {
         let mut detect = super::detect::DetectFileConfig::read(&self.detect_config)?;
         if !self.mirror_pass {

@@ -1157,41 +1157,45 @@ fn check_extent(
                 extent[3].max(px.y),
             ];
         }
-        let tolerance =
-            |size: f64| config.max_box_excess_px + config.max_box_excess_fraction * size;
-        let (tw, th) = (tolerance(b[2] - b[0]), tolerance(b[3] - b[1]));
-        let excess = [
-            ("left", b[0] - extent[0], tw),
-            ("top", b[1] - extent[1], th),
-            ("right", extent[2] - b[2], tw),
-            ("bottom", extent[3] - b[3], th),
+        // How far the solid reaches beyond each edge (negative: short of it), and the box's
+        // size across that edge; then the excess, and the shortfall, against their tolerances.
+        let (w, h) = (b[2] - b[0], b[3] - b[1]);
+        let beyond = [
+            ("left", b[0] - extent[0], w),
+            ("top", b[1] - extent[1], h),
+            ("right", extent[2] - b[2], w),
+            ("bottom", extent[3] - b[3], h),
         ];
-        if let Some((edge, e, t)) = excess.iter().find(|(_, e, t)| !(e <= t)) {
-            return Err(FailureReason::FitRejected {
-                model: s.shape,
-                detail: format!(
-                    "the fitted {} projects {e:.1} px beyond the {edge} edge of its {side} box (tolerance {t:.1} px): the box holds something else",
-                    s.shape
-                ),
-            });
-        }
-        let short =
-            |size: f64| config.max_box_shortfall_px + config.max_box_shortfall_fraction * size;
-        let (sw, sh) = (short(b[2] - b[0]), short(b[3] - b[1]));
-        let shortfall = [
-            ("left", extent[0] - b[0], sw),
-            ("top", extent[1] - b[1], sh),
-            ("right", b[2] - extent[2], sw),
-            ("bottom", b[3] - extent[3], sh),
+        let checks = [
+            (
+                1.0,
+                config.max_box_excess_px,
+                config.max_box_excess_fraction,
+                "beyond",
+                "the box holds something else",
+            ),
+            (
+                -1.0,
+                config.max_box_shortfall_px,
+                config.max_box_shortfall_fraction,
+                "inside",
+                "only part of the object was found",
+            ),
         ];
-        if let Some((edge, e, t)) = shortfall.iter().find(|(_, e, t)| !(e <= t)) {
-            return Err(FailureReason::FitRejected {
-                model: s.shape,
-                detail: format!(
-                    "the fitted {} projects {e:.1} px inside the {edge} edge of its {side} box (tolerance {t:.1} px): only part of the object was found",
-                    s.shape
-                ),
-            });
+        for (sign, px, fraction, word, meaning) in checks {
+            let failed = beyond
+                .iter()
+                .map(|&(edge, d, size)| (edge, sign * d, px + fraction * size))
+                .find(|(_, e, t)| !(e <= t));
+            if let Some((edge, e, t)) = failed {
+                return Err(FailureReason::FitRejected {
+                    model: s.shape,
+                    detail: format!(
+                        "the fitted {} projects {e:.1} px {word} the {edge} edge of its {side} box (tolerance {t:.1} px): {meaning}",
+                        s.shape
+                    ),
+                });
+            }
         }
     }
     Ok(())
