@@ -287,9 +287,9 @@ pub struct ModelSigma {
 impl Default for ModelSigma {
     fn default() -> Self {
         Self {
-            cylinder: [1.42, 0.3],
-            cone: [0.82, 1.31],
-            cube: [0.69, 0.42],
+            cylinder: [1.44, 0.23],
+            cone: [0.87, 1.27],
+            cube: [0.69, 0.41],
         }
     }
 }

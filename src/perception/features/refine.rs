@@ -339,6 +339,17 @@ struct Linearised {
     gradient_energy: f64,
 }
 
+/// The damping after the first refused step (Marquardt's: the normal equations' diagonal scaled
+/// by `1 + lambda`). Below about 0.1 the step barely changes (at 1e-3, the value before, a
+/// refused step was retried at nearly the same step three times over, each retry sampling the
+/// patch again, before the damping grew enough to matter); at 1 the step is about halved, so a
+/// damped step within the convergence tolerance (which ends the refinement, as before) says the
+/// undamped one is within about twice the tolerance, a fifth of the shift's deviation. On
+/// the development and validation scenes (seeds 9 100 000 and 9 200 000, 120 each, truth
+/// boxes) it cut the first refinement's patch samplings by 14 %, refined 1.3 % more matches
+/// (fewer run out of iterations) and located 0.5 % more objects.
+const FIRST_DAMPING: f64 = 1.0;
+
 /// The shift has converged when a step moves it by less than this share of its own standard
 /// deviation (or by less than [`RefineConfig::min_shift_tolerance_px`]): the rest adds under
 /// 1 % to its variance.
@@ -498,7 +509,11 @@ impl PatchFit<'_> {
                     if converged {
                         return Ok((current, right_patch));
                     }
-                    lambda = if lambda == 0.0 { 1e-3 } else { lambda * 10.0 };
+                    lambda = if lambda == 0.0 {
+                        FIRST_DAMPING
+                    } else {
+                        lambda * 10.0
+                    };
                 }
             }
         }
