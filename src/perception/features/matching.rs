@@ -13,6 +13,7 @@
 //! quadratic in the number of keypoints.
 
 use nalgebra::{Matrix3, Point2};
+use rayon::prelude::*;
 
 use super::surf::Keypoint;
 use crate::geometry::epipolar::sampson_distance_px;
@@ -265,8 +266,9 @@ impl EpipolarMatcher {
             Side::Left => &self.rectification.rig.left,
             Side::Right => &self.rectification.rig.right,
         };
+        // Each keypoint on its own (two undistortions each): in parallel, in the keypoints' order.
         keypoints
-            .iter()
+            .par_iter()
             .enumerate()
             .filter_map(|(index, k)| {
                 let uv = Point2::new(k.x_px, k.y_px);
@@ -349,28 +351,24 @@ impl EpipolarMatcher {
         };
         let right_by_index: std::collections::HashMap<usize, &Placed> =
             placed_right.iter().map(|p| (p.index, p)).collect();
-        let mut out = Vec::new();
-        for pl in &placed_left {
-            let Some((ri, b, s)) = best_right_of(pl) else {
-                continue;
-            };
-            let Some((distance, ratio)) = accept(b, s, config.ratio, config.max_distance) else {
-                continue;
-            };
-            let Some(pr) = right_by_index.get(&ri) else {
-                continue;
-            };
-            if config.mutual && best_left_of(pr) != Some(pl.index) {
-                continue;
-            }
-            out.push(DescriptorMatch {
-                left: pl.index,
-                right: ri,
-                distance,
-                ratio,
-                epipolar_px: Some(sampson_distance_px(f, &pl.undistorted, &pr.undistorted)),
-            });
-        }
-        out
+        // Each left keypoint's match depends on no other's: in parallel, in the left order.
+        placed_left
+            .par_iter()
+            .filter_map(|pl| {
+                let (ri, b, s) = best_right_of(pl)?;
+                let (distance, ratio) = accept(b, s, config.ratio, config.max_distance)?;
+                let pr = right_by_index.get(&ri)?;
+                if config.mutual && best_left_of(pr) != Some(pl.index) {
+                    return None;
+                }
+                Some(DescriptorMatch {
+                    left: pl.index,
+                    right: ri,
+                    distance,
+                    ratio,
+                    epipolar_px: Some(sampson_distance_px(f, &pl.undistorted, &pr.undistorted)),
+                })
+            })
+            .collect()
     }
 }

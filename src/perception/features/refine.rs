@@ -340,19 +340,21 @@ struct Linearised {
 }
 
 /// The damping after the first refused step (Marquardt's: the normal equations' diagonal scaled
-/// by `1 + lambda`). Below about 0.1 the step barely changes (at 1e-3, the value before, a
-/// refused step was retried at nearly the same step three times over, each retry sampling the
-/// patch again, before the damping grew enough to matter); at 1 the step is about halved, so a
-/// damped step within the convergence tolerance (which ends the refinement, as before) says the
-/// undamped one is within about twice the tolerance, a fifth of the shift's deviation. On
-/// the development and validation scenes (seeds 9 100 000 and 9 200 000, 120 each, truth
-/// boxes) it cut the first refinement's patch samplings by 14 %, refined 1.3 % more matches
-/// (fewer run out of iterations) and located 0.5 % more objects.
+/// by `1 + lambda`; raised tenfold on each refusal, lowered tenfold on each accepted step).
+/// Below about 0.1 the step barely changes: at 1e-3, the value before, a refused step was
+/// retried at nearly the same step three times over, each retry sampling the patch again,
+/// before the damping grew enough to matter. At 1 the shift's step is about halved where the
+/// normal equations are near diagonal. A damped step within the convergence tolerance ends the
+/// refinement, as it did before after the damping had grown: after refusals the undamped step
+/// can be a few times the tolerance (twice at 1, about eleven times at 10). On the development
+/// and validation scenes (seeds 9 100 000 and 9 200 000, 120 each, truth boxes) it cut the
+/// first refinement's patch samplings by 14 %, refined 1.3 % more matches (fewer ran out of
+/// iterations) and located 0.4-0.5 points more of the objects (README.md).
 const FIRST_DAMPING: f64 = 1.0;
 
 /// The shift has converged when a step moves it by less than this share of its own standard
 /// deviation (or by less than [`RefineConfig::min_shift_tolerance_px`]): the rest adds under
-/// 1 % to its variance.
+/// 1 % to its variance (more when the step was damped: [`FIRST_DAMPING`]).
 pub const SHIFT_TOLERANCE_SIGMAS: f64 = 0.1;
 
 impl PatchFit<'_> {
