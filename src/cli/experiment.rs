@@ -267,15 +267,16 @@ fn run_locate(args: LocateEvalArgs) -> anyhow::Result<()> {
     let md = args.report.as_ref().map(|d| d.join("locate.md"));
     write_report(&report, &table, &args.json, md.as_deref())?;
     if let Some(dir) = &args.report {
-        let mut csv = String::from("variant,scene_seed,class,depth_m,outcome,shape,error_mm,planar_error_mm,height_error_mm,nees,nees_planar,nees_height,yaw_error_deg,reason\n");
+        let mut csv = String::from("variant,scene_seed,class,texture,depth_m,outcome,shape,error_mm,planar_error_mm,height_error_mm,nees,nees_planar,nees_height,yaw_error_deg,reason\n");
         for v in &report.variants {
             for o in &v.outcomes {
                 let f = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:.4}"));
                 csv.push_str(&format!(
-                    "{},{},{},{:.4},{},{},{},{},{},{},{},{},{},{}\n",
+                    "{},{},{},{},{:.4},{},{},{},{},{},{},{},{},{},{}\n",
                     v.name,
                     o.scene_seed,
                     o.class,
+                    o.texture,
                     o.depth_m,
                     o.outcome,
                     o.shape.unwrap_or(""),

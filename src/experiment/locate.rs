@@ -172,6 +172,8 @@ impl ErrorStats {
 pub struct ObjectOutcome {
     pub scene_seed: u64,
     pub class: String,
+    /// The object's surface texture (the renderer's kind: `noise`, `stripes`, `label`, ...).
+    pub texture: String,
     pub depth_m: f64,
     /// `located`, `missed` or `wrong`.
     pub outcome: &'static str,
@@ -208,6 +210,7 @@ impl ObjectOutcome {
         Self {
             scene_seed: seed,
             class: t.class.name().to_string(),
+            texture: t.texture.clone(),
             depth_m: t.grasp_point_in_left_m[2],
             outcome: "missed",
             shape: None,
@@ -572,6 +575,7 @@ pub fn evaluate(
                         outcome_of[j] = Some(ObjectOutcome {
                             scene_seed: seed,
                             class: t.class.name().to_string(),
+                            texture: t.texture.clone(),
                             depth_m: tg.z,
                             yaw_error_deg,
                             outcome: if wrong { "wrong" } else { "located" },

@@ -1221,6 +1221,32 @@ fn planar_sigma(p: &SupportPoint) -> f64 {
 /// lower down (see [`top_level`]).
 const TOP_FACE_BAND: f64 = 3.0;
 
+/// How many of `points` lie more than `margin_m` inside the convex hull of all of them (in the
+/// support plane): none when they lie on a curve (the rim of a horizontal section seen from
+/// outside), many when they fill an area (a face seen from above).
+fn interior_points(points: &[&SupportPoint], margin_m: f64) -> usize {
+    let planar: Vec<PlanePoint> = points.iter().map(|p| p.projected()).collect();
+    let hull = convex_hull(&planar);
+    if hull.len() < 3 {
+        return 0;
+    }
+    let depth = |q: &Point2<f64>| {
+        hull.iter()
+            .zip(hull.iter().cycle().skip(1))
+            .map(|(a, b)| {
+                let e = b.p - a.p;
+                let n = e.norm();
+                if n > 0.0 {
+                    (e.x * (q.y - a.p.y) - e.y * (q.x - a.p.x)) / n
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    planar.iter().filter(|q| depth(&q.p) > margin_m).count()
+}
+
 fn top_level(
     data: &[SupportPoint],
     config: &LocateConfig,
@@ -1282,7 +1308,21 @@ fn top_level(
         .iter()
         .filter(|h| h.z_m > c.model + TOP_FACE_BAND * t)
         .count();
-    if above > 2usize.max(c.inliers.len() / 10) {
+    // A level whose points fill an area is a top face for certain: a horizontal section of a
+    // convex solid shows only its rim, unless it is the top. Nothing of the object lies above
+    // its top, so points above such a level are wrong matches (a periodic texture, stripes or
+    // a checker, matched a period off along the epipolar line, lifts a few of the top face's
+    // points by whole periods): they weigh against it only when as many as would have made
+    // the search above look for a higher level.
+    let level: Vec<&SupportPoint> = c.inliers.iter().map(|&i| &data[i]).collect();
+    let planar_t = threshold(config, level.iter().map(|p| planar_sigma(p)));
+    let filled = interior_points(&level, planar_t) >= config.min_top_points.max(1);
+    let too_many = if filled {
+        above >= config.min_inliers.max(c.inliers.len() / 4).max(1)
+    } else {
+        above > 2usize.max(c.inliers.len() / 10)
+    };
+    if too_many {
         return Err(format!(
             "no top face: {above} points lie more than {:.1} mm above the best level ({:.1} mm, {} points)",
             TOP_FACE_BAND * t * 1e3,
@@ -2480,6 +2520,56 @@ mod tests {
         };
         let err = top_level(&sparse_top(), &stricter).unwrap_err();
         assert!(err.contains("holds 3 points, at least 4"), "{err}");
+    }
+
+    /// A level at 60 mm (`level` gives its planar points) and four points lifted 40-80 mm above
+    /// it, as a stripe or checker texture matched a period off lifts them; 0.1 mm sigmas.
+    fn level_with_points_above(level: &[[f64; 2]]) -> Vec<SupportPoint> {
+        let point = |x: f64, y: f64, z: f64| SupportPoint {
+            p: Point3::new(x, y, z),
+            cov_m2: Matrix3::identity() * 1e-8,
+        };
+        level
+            .iter()
+            .map(|q| point(q[0], q[1], 0.060))
+            .chain(
+                [0.100, 0.112, 0.125, 0.140]
+                    .iter()
+                    .enumerate()
+                    .map(|(k, z)| point(0.004 * k as f64, 0.0, *z)),
+            )
+            .collect()
+    }
+
+    #[test]
+    fn points_above_a_face_that_fills_an_area_do_not_hide_it() {
+        // A top face seen from above: a 5 x 5 grid 6 mm apart, nine points well inside.
+        let grid: Vec<[f64; 2]> = (0..25)
+            .map(|k| {
+                [
+                    0.006 * (k % 5) as f64 - 0.012,
+                    0.006 * (k / 5) as f64 - 0.012,
+                ]
+            })
+            .collect();
+        let config = LocateConfig::default();
+        let (top_m, _, inliers, _) = top_level(&level_with_points_above(&grid), &config).unwrap();
+        assert!((top_m - 0.060).abs() < 1e-4, "level {top_m}");
+        assert_eq!(inliers.len(), 25);
+    }
+
+    #[test]
+    fn points_above_a_rim_show_that_the_top_face_was_not_seen() {
+        // The same number of points on half a 25 mm circle: a section's rim seen from the side,
+        // below a top face that was not seen.
+        let rim: Vec<[f64; 2]> = (0..25)
+            .map(|k| {
+                let a = std::f64::consts::PI * k as f64 / 24.0;
+                [0.025 * a.cos(), 0.025 * a.sin()]
+            })
+            .collect();
+        let err = top_level(&level_with_points_above(&rim), &LocateConfig::default()).unwrap_err();
+        assert!(err.contains("no top face: 4 points lie"), "{err}");
     }
 
     #[test]
