@@ -143,7 +143,9 @@ pub struct LocateConfig {
     /// few dozen points per box fix (20 instead of 300 located the same share of objects on
     /// development scenes, with fewer matches to refine).
     pub max_table_keypoints_per_strip: usize,
-    /// Fewer triangulated object points than this: too few matches.
+    /// Fewer triangulated object points than this: too few matches. A cube's silhouette
+    /// corners, matched left-right and triangulated, count with its points (its top face still
+    /// needs `min_top_points` of them): its faces are fitted to both.
     pub min_points: usize,
     /// A fit with fewer inliers is rejected.
     pub min_inliers: usize,
@@ -356,8 +358,13 @@ pub enum FailureReason {
     OutOfRange { depth_m: f64, range_m: [f64; 2] },
     #[error("textureless: {keypoints} keypoints in the box, at least {needed} needed")]
     Textureless { keypoints: usize, needed: usize },
-    #[error("too few matches: {points} points above the support plane, at least {needed} needed")]
-    TooFewMatches { points: usize, needed: usize },
+    #[error("too few matches: {points} points above the support plane{}, at least {needed} needed", corners.map_or(String::new(), |c| format!(" and {c} matched silhouette corners")))]
+    TooFewMatches {
+        points: usize,
+        /// A cube's matched silhouette corners, which count with its points.
+        corners: Option<usize>,
+        needed: usize,
+    },
     #[error("no support plane: {detail}")]
     NoSupportPlane { detail: String },
     #[error("fit rejected ({model}): {detail}")]
@@ -1023,10 +1030,18 @@ fn locate_one(
     if keypoints < config.min_keypoints {
         return base;
     }
-    if above.len() < config.min_points {
+    // A cube's matched silhouette corners count with its points (the check is in `fit_cube`);
+    // here it needs the points its top face needs.
+    let needed = if pair.class_name == "cube" {
+        config.min_top_points.max(1)
+    } else {
+        config.min_points
+    };
+    if above.len() < needed {
         let reason = FailureReason::TooFewMatches {
             points: above.len(),
-            needed: config.min_points,
+            corners: None,
+            needed,
         };
         return fail(base, reason);
     }
@@ -1895,6 +1910,13 @@ fn fit_cube(
             .filter(|p| p.p.z < top_m - level_t)
             .map(|p| p.projected()),
     );
+    if data.len() + corner_count < config.min_points {
+        return Err(FailureReason::TooFewMatches {
+            points: data.len(),
+            corners: Some(corner_count),
+            needed: config.min_points,
+        });
+    }
     let planar_t = threshold(
         config,
         line_data.iter().map(|p| (0.5 * p.cov_m2.trace()).sqrt()),
