@@ -18,8 +18,8 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// What `stereograsp experiment locate --truth-boxes --scenes 300` measured with the shipped
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
-const MEDIAN_MM_300: f64 = 0.56;
-const LOCATED_SHARE_300: f64 = 0.947;
+const MEDIAN_MM_300: f64 = 0.55;
+const LOCATED_SHARE_300: f64 = 0.957;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -114,7 +114,7 @@ fn fresh_scenes_are_located_within_the_error_bounds() {
 /// `e^T C^-1 e` is within 50 % of 3, that of a chi-square with 3 degrees of freedom. Forty
 /// fresh scenes, about 170 located objects: the errors' tails are heavier than a normal
 /// distribution's, and the mean of a sample is set by its few tail objects. In the 300-scene
-/// run (truth boxes, mean 2.74) the means of 40-scene blocks ranged over 1.8-3.3; in the build
+/// run (truth boxes, mean 2.73) the means of 40-scene blocks ranged over 1.8-3.3; in the build
 /// before the cube faces' corner trim, those of 20-scene blocks ranged over 1.5-4.6, too wide
 /// for the band.
 #[test]
