@@ -17,7 +17,7 @@
 //!    - round objects (detector class cylinder or cone): an upright cone ([`ConeFit`]) on all
 //!      points; when its slope is not significantly negative the object is a cylinder: its top
 //!      face's height ([`LevelFit`], the highest level that holds the points) and a circle
-//!      ([`CircleFit`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
+//!      ([`CircleFit`], holding the top face: [`RimHoldingTop`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
 //!      first circle through the side points and the hull of the top-face points (or from the
 //!      top face's extent when that first circle fails), and through the side points. A box
 //!      of class cylinder whose points show a cone is located as a cone; a box of class cone
@@ -973,6 +973,52 @@ impl Estimator for FacePairFit<'_> {
     }
 }
 
+/// A cylinder's rim circle that holds its top face: a circle with more than a tenth of the
+/// top-face points outside it (beyond `tolerance_m`, their noise) is no candidate. Side points
+/// of a neighbour, or wrong matches, can carry a circle that passes the top face by; the
+/// cylinder's rim encloses its top.
+struct RimHoldingTop<'a> {
+    circle: CircleFit,
+    top_face: &'a [PlanePoint],
+    tolerance_m: f64,
+}
+
+impl RimHoldingTop<'_> {
+    fn outside(&self, c: &Circle) -> usize {
+        self.top_face
+            .iter()
+            .filter(|p| (p.p - c.centre).norm() > c.radius_m + self.tolerance_m)
+            .count()
+    }
+
+    fn holds(&self, c: &Circle) -> bool {
+        10 * self.outside(c) <= self.top_face.len()
+    }
+}
+
+impl Estimator for RimHoldingTop<'_> {
+    type Datum = PlanePoint;
+    type Model = Circle;
+
+    fn sample_size(&self) -> usize {
+        self.circle.sample_size()
+    }
+
+    fn fit(&self, sample: &[PlanePoint]) -> Vec<Circle> {
+        let mut models = self.circle.fit(sample);
+        models.retain(|c| self.holds(c));
+        models
+    }
+
+    fn residual(&self, model: &Circle, datum: &PlanePoint) -> f64 {
+        self.circle.residual(model, datum)
+    }
+
+    fn refine(&self, model: &Circle, inliers: &[PlanePoint]) -> Option<Circle> {
+        self.circle.refine(model, inliers).filter(|c| self.holds(c))
+    }
+}
+
 /// A fitted shape in the support frame, before it is moved to the left frame.
 struct ShapeResult {
     shape: &'static str,
@@ -1609,10 +1655,15 @@ fn fit_cylinder(
     let fit = CircleFit {
         radius_range_m: [2e-3, 0.3],
     };
+    let holding = RimHoldingTop {
+        circle: fit,
+        top_face: &top_pts,
+        tolerance_m: planar_t,
+    };
     // A first circle from the side points and the top face's hull. Its failure is reported
     // only if the rim sweep, started from the top face's rough extent instead, fails too.
     let first: Result<(Circle, WlsSolution, Vec<PlanePoint>), FailureReason> =
-        match robust(&fit, &circle_data, config, planar_t) {
+        match robust(&holding, &circle_data, config, planar_t) {
             None => Err(FailureReason::Degenerate {
                 model: "cylinder",
                 detail: format!(
@@ -1689,7 +1740,7 @@ fn fit_cylinder(
         );
         let t = (config.inlier_sigmas * sigma).max(planar_t);
         let rim_fit = (rim.len() >= config.min_rim_points)
-            .then(|| robust(&fit, &rim_data, config, t))
+            .then(|| robust(&holding, &rim_data, config, t))
             .flatten()
             .and_then(|c| {
                 let inl: Vec<PlanePoint> = c.inliers.iter().map(|&i| rim_data[i]).collect();
@@ -1706,12 +1757,9 @@ fn fit_cylinder(
             None => first?,
         }
     };
-    // The top face must lie inside the circle.
-    let outside = top_pts
-        .iter()
-        .filter(|p| (p.p - circle.centre).norm() > circle.radius_m + planar_t)
-        .count();
-    if 10 * outside > top_pts.len() {
+    // The top face must lie inside the circle (the refinement of the consensus may move it).
+    let outside = holding.outside(&circle);
+    if !holding.holds(&circle) {
         return Err(FailureReason::FitRejected {
             model: "cylinder",
             detail: format!(
@@ -2592,6 +2640,47 @@ mod tests {
             .collect();
         let err = top_level(&level_with_points_above(&rim), &LocateConfig::default()).unwrap_err();
         assert!(err.contains("no top face: 4 points lie"), "{err}");
+    }
+
+    #[test]
+    fn a_rim_circle_holds_the_top_face() {
+        // A cylinder's rim (r 25 mm at the origin, 10 points on its near half) and the top face
+        // inside it; beside it a neighbour's wall, 16 points on a 30 mm circle 60 mm away, which
+        // alone wins the consensus.
+        let on = |cx: f64, r: f64, a: f64| PlanePoint {
+            p: Point2::new(cx + r * a.cos(), r * a.sin()),
+            cov_m2: Matrix2::identity() * 1e-8,
+        };
+        let mut data: Vec<PlanePoint> = (0..10)
+            .map(|k| on(0.0, 0.025, std::f64::consts::PI * k as f64 / 9.0))
+            .collect();
+        data.extend((0..16).map(|k| on(0.060, 0.030, std::f64::consts::PI * k as f64 / 15.0)));
+        let top: Vec<PlanePoint> = (0..9)
+            .map(|k| PlanePoint::exact(0.006 * (k % 3) as f64 - 0.006, 0.006 * (k / 3) as f64))
+            .collect();
+        let config = LocateConfig::default();
+        let circle = CircleFit {
+            radius_range_m: [2e-3, 0.3],
+        };
+        let free = robust(&circle, &data, &config, 3e-4).unwrap();
+        assert!(
+            (free.model.centre.x - 0.060).abs() < 1e-3,
+            "{:?}",
+            free.model
+        );
+        let holding = RimHoldingTop {
+            circle,
+            top_face: &top,
+            tolerance_m: 3e-4,
+        };
+        let held = robust(&holding, &data, &config, 3e-4).unwrap();
+        assert!(held.model.centre.coords.norm() < 1e-3, "{:?}", held.model);
+        assert!(
+            (held.model.radius_m - 0.025).abs() < 1e-3,
+            "{:?}",
+            held.model
+        );
+        assert_eq!(held.inliers.len(), 10);
     }
 
     #[test]
