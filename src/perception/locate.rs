@@ -1663,7 +1663,7 @@ fn fit_cylinder(
     // A first circle from the side points and the top face's hull. Its failure is reported
     // only if the rim sweep, started from the top face's rough extent instead, fails too.
     let first: Result<(Circle, WlsSolution, Vec<PlanePoint>), FailureReason> =
-        match robust(&holding, &circle_data, config, planar_t) {
+        match robust(&fit, &circle_data, config, planar_t) {
             None => Err(FailureReason::Degenerate {
                 model: "cylinder",
                 detail: format!(
