@@ -1739,6 +1739,9 @@ fn fit_cylinder(
                 .map(|p| p.projected()),
         );
         let t = (config.inlier_sigmas * sigma).max(planar_t);
+        // The rim's circle is the located one: it must hold the top face. The first circle
+        // only seeds the sweep (its centre and radius range); held to the top face too, it
+        // moved the sweep's start for many cylinders the free one served well.
         let rim_fit = (rim.len() >= config.min_rim_points)
             .then(|| robust(&holding, &rim_data, config, t))
             .flatten()
