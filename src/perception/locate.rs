@@ -17,9 +17,10 @@
 //!    - round objects (detector class cylinder or cone): an upright cone ([`ConeFit`]) on all
 //!      points; when its slope is not significantly negative the object is a cylinder: its top
 //!      face's height ([`LevelFit`], the highest level that holds the points) and a circle
-//!      ([`CircleFit`], holding the top face: [`RimHoldingTop`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
+//!      ([`CircleFit`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
 //!      first circle through the side points and the hull of the top-face points (or from the
-//!      top face's extent when that first circle fails), and through the side points. A box
+//!      top face's extent when that first circle fails), and through the side points; the rim's
+//!      circle must hold the top face ([`RimHoldingTop`]). A box
 //!      of class cylinder whose points show a cone is located as a cone; a box of class cone
 //!      whose points show no cone is refused, not located as a cylinder: that is also a cone
 //!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
