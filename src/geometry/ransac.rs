@@ -32,6 +32,40 @@ pub trait Estimator {
     fn refine(&self, model: &Self::Model, inliers: &[Self::Datum]) -> Option<Self::Model>;
 }
 
+/// `estimator` whose models must also pass `admits`: a candidate that fails the test is no
+/// candidate, and a refinement that fails it is refused. For a model that must agree with data
+/// the consensus does not count (a cube's faces must not cut its top face, a cylinder's rim must
+/// hold it).
+pub struct Admissible<E, F> {
+    pub estimator: E,
+    pub admits: F,
+}
+
+impl<E: Estimator, F: Fn(&E::Model) -> bool> Estimator for Admissible<E, F> {
+    type Datum = E::Datum;
+    type Model = E::Model;
+
+    fn sample_size(&self) -> usize {
+        self.estimator.sample_size()
+    }
+
+    fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
+        let mut models = self.estimator.fit(sample);
+        models.retain(|m| (self.admits)(m));
+        models
+    }
+
+    fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
+        self.estimator.residual(model, datum)
+    }
+
+    fn refine(&self, model: &Self::Model, inliers: &[Self::Datum]) -> Option<Self::Model> {
+        self.estimator
+            .refine(model, inliers)
+            .filter(|m| (self.admits)(m))
+    }
+}
+
 /// Settings of [`ransac`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -82,7 +82,9 @@ use crate::geometry::fit::{
     Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
     PlanePoint, SupportPoint, UprightCone, WlsSolution,
 };
-use crate::geometry::ransac::{least_squares, ransac, Consensus, Estimator, RansacConfig};
+use crate::geometry::ransac::{
+    least_squares, ransac, Admissible, Consensus, Estimator, RansacConfig,
+};
 use crate::geometry::rectify::RectifyError;
 use crate::geometry::triangulate::triangulate_parallel_closed_form;
 use crate::geometry::{triangulate_in_left, Method, StereoRig, TriangulationConfig};
@@ -947,30 +949,13 @@ impl FacePairFit<'_> {
             10 * below > n && 10 * above > n
         })
     }
-}
 
-impl Estimator for FacePairFit<'_> {
-    type Datum = PlanePoint;
-    type Model = OrthogonalLines;
-
-    fn sample_size(&self) -> usize {
-        self.lines.sample_size()
-    }
-
-    fn fit(&self, sample: &[PlanePoint]) -> Vec<OrthogonalLines> {
-        let mut models = self.lines.fit(sample);
-        models.retain(|m| !self.cuts_the_top_face(m));
-        models
-    }
-
-    fn residual(&self, model: &OrthogonalLines, datum: &PlanePoint) -> f64 {
-        self.lines.residual(model, datum)
-    }
-
-    fn refine(&self, model: &OrthogonalLines, inliers: &[PlanePoint]) -> Option<OrthogonalLines> {
-        self.lines
-            .refine(model, inliers)
-            .filter(|m| !self.cuts_the_top_face(m))
+    /// The line pair's estimator with no candidate that cuts the top face.
+    fn estimator(&self) -> Admissible<LinePairFit, impl Fn(&OrthogonalLines) -> bool + '_> {
+        Admissible {
+            estimator: self.lines,
+            admits: move |m: &OrthogonalLines| !self.cuts_the_top_face(m),
+        }
     }
 }
 
@@ -979,7 +964,6 @@ impl Estimator for FacePairFit<'_> {
 /// of a neighbour, or wrong matches, can carry a circle that passes the top face by; the
 /// cylinder's rim encloses its top.
 struct RimHoldingTop<'a> {
-    circle: CircleFit,
     top_face: &'a [PlanePoint],
     tolerance_m: f64,
 }
@@ -995,28 +979,13 @@ impl RimHoldingTop<'_> {
     fn holds(&self, c: &Circle) -> bool {
         10 * self.outside(c) <= self.top_face.len()
     }
-}
 
-impl Estimator for RimHoldingTop<'_> {
-    type Datum = PlanePoint;
-    type Model = Circle;
-
-    fn sample_size(&self) -> usize {
-        self.circle.sample_size()
-    }
-
-    fn fit(&self, sample: &[PlanePoint]) -> Vec<Circle> {
-        let mut models = self.circle.fit(sample);
-        models.retain(|c| self.holds(c));
-        models
-    }
-
-    fn residual(&self, model: &Circle, datum: &PlanePoint) -> f64 {
-        self.circle.residual(model, datum)
-    }
-
-    fn refine(&self, model: &Circle, inliers: &[PlanePoint]) -> Option<Circle> {
-        self.circle.refine(model, inliers).filter(|c| self.holds(c))
+    /// `circle`'s estimator with no candidate that leaves the top face out.
+    fn estimator(&self, circle: CircleFit) -> Admissible<CircleFit, impl Fn(&Circle) -> bool + '_> {
+        Admissible {
+            estimator: circle,
+            admits: move |c: &Circle| self.holds(c),
+        }
     }
 }
 
@@ -1657,7 +1626,6 @@ fn fit_cylinder(
         radius_range_m: [2e-3, 0.3],
     };
     let holding = RimHoldingTop {
-        circle: fit,
         top_face: &top_pts,
         tolerance_m: planar_t,
     };
@@ -1744,7 +1712,7 @@ fn fit_cylinder(
         // only seeds the sweep (its centre and radius range); held to the top face too, it
         // moved the sweep's start for many cylinders the free one served well.
         let rim_fit = (rim.len() >= config.min_rim_points)
-            .then(|| robust(&holding, &rim_data, config, t))
+            .then(|| robust(&holding.estimator(fit), &rim_data, config, t))
             .flatten()
             .and_then(|c| {
                 let inl: Vec<PlanePoint> = c.inliers.iter().map(|&i| rim_data[i]).collect();
@@ -1987,7 +1955,7 @@ fn fit_cube(
     };
     let c = match config.fit_method {
         FitMethod::Ransac => ransac(
-            &fit,
+            &fit.estimator(),
             &line_data,
             &RansacConfig {
                 inlier_threshold: planar_t,
@@ -2041,7 +2009,7 @@ fn fit_cube(
             // The faces from the corners alone (the most exact points), each corner on its lines.
             let corner_pts: Vec<PlanePoint> = line_data[..corner_count].to_vec();
             let corner_lines = ransac(
-                &fit,
+                &fit.estimator(),
                 &corner_pts,
                 &RansacConfig {
                     inlier_threshold: planar_t,
@@ -2102,7 +2070,7 @@ fn fit_cube(
         - std::f64::consts::FRAC_PI_4;
     let rms_m = (inliers
         .iter()
-        .map(|p| fit.residual(&lines, p).powi(2))
+        .map(|p| fit.lines.residual(&lines, p).powi(2))
         .sum::<f64>()
         / inliers.len() as f64)
         .sqrt();
@@ -2673,11 +2641,10 @@ mod tests {
             free.model
         );
         let holding = RimHoldingTop {
-            circle,
             top_face: &top,
             tolerance_m: 3e-4,
         };
-        let held = robust(&holding, &data, &config, 3e-4).unwrap();
+        let held = robust(&holding.estimator(circle), &data, &config, 3e-4).unwrap();
         assert!(held.model.centre.coords.norm() < 1e-3, "{:?}", held.model);
         assert!(
             (held.model.radius_m - 0.025).abs() < 1e-3,
