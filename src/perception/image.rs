@@ -144,7 +144,7 @@ impl GrayImage {
     /// halve it, and a Gauss-Newton step taken with half the slope overshoots by nearly twice the
     /// error and oscillates. `None` where the stencil would leave the image, that is outside
     /// `[1, width-2] x [1, height-2]`, and in images less than 4 pixels wide or high.
-    #[inline]
+    #[inline(always)]
     pub fn sample_bilinear_with_gradient(&self, x: f64, y: f64) -> Option<(f32, f32, f32)> {
         let (w, h) = (self.width, self.height);
         if w < 4 || h < 4 {
@@ -163,41 +163,38 @@ impl GrayImage {
         let y0 = (y as usize).min(h - 3);
         let fx = (x - x0 as f64) as f32;
         let fy = (y - y0 as f64) as f32;
-        let i = y0 * w + x0;
-        let px = |k: usize| self.data.get(k).copied();
-        let (a, b) = (px(i)?, px(i + 1)?);
-        let (c, d) = (px(i + w)?, px(i + w + 1)?);
+        // The 4x4 stencil, rows y0 - 1 .. y0 + 2 and columns x0 - 1 .. x0 + 2, all inside the
+        // image (above), read whole: the slopes below then select between values already
+        // loaded, without branches on the sub-pixel position (which no predictor guesses).
+        let first = (y0 - 1) * w + x0 - 1;
+        let stencil = self.data.get(first..first + 3 * w + 4)?;
+        let row =
+            |k: usize| -> Option<&[f32; 4]> { stencil.get(k * w..k * w + 4)?.try_into().ok() };
+        let (r0, r1, r2, r3) = (row(0)?, row(1)?, row(2)?, row(3)?);
+        let (a, b, c, d) = (r1[1], r1[2], r2[1], r2[2]);
         let lerp = |p: f32, q: f32, t: f32| p + (q - p) * t;
         let value = lerp(lerp(a, b, fx), lerp(c, d, fx), fy);
         // The slope along one axis at fraction `t` of the cell [0, 1] whose samples before,
         // at the start, at the end and after are `m, p, q, n`: the cell's slope `q - p` at its
         // middle, interpolated towards the neighbouring cell's.
         let slope = |m: f32, p: f32, q: f32, n: f32, t: f32| {
-            if t < 0.5 {
-                lerp(p - m, q - p, t + 0.5)
+            let (from, to, s) = if t < 0.5 {
+                (p - m, q - p, t + 0.5)
             } else {
-                lerp(q - p, n - q, t - 0.5)
-            }
-        };
-        // Rows y0 - 1 .. y0 + 2 and columns x0 - 1 .. x0 + 2, as needed.
-        let row_slope = |row: usize, p: f32, q: f32| -> Option<f32> {
-            let (m, n) = if fx < 0.5 {
-                (px(row - 1)?, 0.0)
-            } else {
-                (0.0, px(row + 2)?)
+                (q - p, n - q, t - 0.5)
             };
-            Some(slope(m, p, q, n, fx))
+            lerp(from, to, s)
         };
-        let gx = lerp(row_slope(i, a, b)?, row_slope(i + w, c, d)?, fy);
-        let column_slope = |col: usize, p: f32, q: f32| -> Option<f32> {
-            let (m, n) = if fy < 0.5 {
-                (px(col - w)?, 0.0)
-            } else {
-                (0.0, px(col + 2 * w)?)
-            };
-            Some(slope(m, p, q, n, fy))
-        };
-        let gy = lerp(column_slope(i, a, c)?, column_slope(i + 1, b, d)?, fx);
+        let gx = lerp(
+            slope(r1[0], a, b, r1[3], fx),
+            slope(r2[0], c, d, r2[3], fx),
+            fy,
+        );
+        let gy = lerp(
+            slope(r0[1], a, c, r3[1], fy),
+            slope(r0[2], b, d, r3[2], fy),
+            fx,
+        );
         Some((value, gx, gy))
     }
 

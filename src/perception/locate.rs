@@ -1835,8 +1835,13 @@ fn fit_cube(
             detail: format!("{side} segmentation: {e}"),
         })
     };
-    let sl = seg(left_rgb, &pair.box_left_px, "left")?;
-    let sr = seg(right_rgb, &pair.box_right_px, "right")?;
+    // The two images are segmented at once; the left image's failure is reported first, as it
+    // would be in turn.
+    let (sl, sr) = rayon::join(
+        || seg(left_rgb, &pair.box_left_px, "left"),
+        || seg(right_rgb, &pair.box_right_px, "right"),
+    );
+    let (sl, sr) = (sl?, sr?);
     // Corners paired left-right by the smallest Sampson distance, mutually.
     let f = rig.fundamental();
     let undistorted =

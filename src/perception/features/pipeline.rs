@@ -130,7 +130,13 @@ pub fn detect_in_regions(
     let found: Vec<Vec<Keypoint>> = regions
         .par_iter()
         .map(|(roi, cap)| {
-            let mut found = detect_and_describe(image, roi, config);
+            // Only the keypoints kept are described: detect_and_describe describes the
+            // strongest first and stops at its `max_keypoints`.
+            let capped = SurfConfig {
+                max_keypoints: cap.map_or(config.max_keypoints, |c| c.min(config.max_keypoints)),
+                ..*config
+            };
+            let mut found = detect_and_describe(image, roi, &capped);
             if let Some(cap) = cap {
                 found.sort_by(|a, b| b.response.total_cmp(&a.response));
                 found.truncate(*cap);

@@ -156,6 +156,7 @@ impl LocalMap {
         })
     }
 
+    #[inline]
     fn eval(&self, p: &Point2<f64>) -> Point2<f64> {
         let (dx, dy) = (p.x - self.centre.x, p.y - self.centre.y);
         let at = |c: &[f64; 6]| {
@@ -193,6 +194,7 @@ struct Sampler<'a> {
 }
 
 impl Sampler<'_> {
+    #[inline]
     fn source(&self, side: Side, p: &Point2<f64>) -> Option<Point2<f64>> {
         let k = usize::from(matches!(side, Side::Right));
         match &self.local[k] {
@@ -201,6 +203,7 @@ impl Sampler<'_> {
         }
     }
 
+    #[inline]
     fn rect_point(&self, along: f64, across: f64) -> Point2<f64> {
         if self.vertical {
             Point2::new(across, along)
@@ -286,6 +289,55 @@ impl Sampler<'_> {
     }
 }
 
+/// [`Sampler::warped_patch_with_derivative`] through a local map: the source points and the
+/// map's derivatives first, then the image samples, each pass a short loop, compiled for AVX-512
+/// and AVX2 as well as the baseline and chosen at run time (the same arithmetic, so the same
+/// values, on each).
+#[allow(clippy::too_many_arguments)]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+))]
+fn warp_locally(
+    map: &LocalMap,
+    vertical: bool,
+    image: &GrayImage,
+    along: f64,
+    across: f64,
+    gradient: [f64; 2],
+    h: i64,
+    out: &mut Vec<f32>,
+    derivative: &mut Vec<f32>,
+) -> Option<()> {
+    let side = (2 * h + 1).max(0) as usize;
+    let n = side * side;
+    let mut source = Vec::with_capacity(n);
+    for j in -h..=h {
+        for i in -h..=h {
+            let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
+            let (a, c) = (along + i as f64 + shift, across + j as f64);
+            let p = if vertical {
+                Point2::new(c, a)
+            } else {
+                Point2::new(a, c)
+            };
+            let (src, d) = map.eval_with_derivative(&p, vertical);
+            source.push((src.x, src.y, d[0] as f32, d[1] as f32));
+        }
+    }
+    out.clear();
+    derivative.clear();
+    out.reserve(n);
+    derivative.reserve(n);
+    for &(x, y, d0, d1) in &source {
+        let (value, gx, gy) = image.sample_bilinear_with_gradient(x, y)?;
+        out.push(value);
+        derivative.push(gx * d0 + gy * d1);
+    }
+    Some(())
+}
+
+#[inline]
 fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
     // Below about 0.5 grey levels of standard deviation there is nothing to correlate.
     zncc_above(a, b, 0.5)
@@ -293,6 +345,7 @@ fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
 
 /// Zero-mean normalised cross-correlation of two equal-size patches (grey levels scaled to
 /// 0-1); `None` when either patch's standard deviation is below `min_std_grey` (0-255 levels).
+#[inline]
 pub(crate) fn zncc_above(a: &[f32], b: &[f32], min_std_grey: f32) -> Option<f32> {
     let n = a.len() as f32;
     let ma = a.iter().sum::<f32>() / n;
@@ -339,6 +392,107 @@ struct Linearised {
     gradient_energy: f64,
 }
 
+/// The normal equations of the first `N` parameters, accumulated sample by sample on the upper
+/// triangle only (the outer product per sample was the loop's main cost) and mirrored at the
+/// end; `N` a constant, so that the loops unroll.
+struct NormalSums<const N: usize> {
+    jtj: [[f64; N]; N],
+    jtr: [f64; N],
+    cost: f64,
+    gradient_energy: f64,
+}
+
+impl<const N: usize> NormalSums<N> {
+    #[inline(always)]
+    fn new() -> Self {
+        Self {
+            jtj: [[0.0; N]; N],
+            jtr: [0.0; N],
+            cost: 0.0,
+            gradient_energy: 0.0,
+        }
+    }
+
+    /// One sample at patch offset `(i, j)`: the left value, the right value and its derivative
+    /// along the line.
+    #[inline(always)]
+    fn add(&mut self, s: &Solution, left: f32, right: f32, derivative: f32, i: f64, j: f64) {
+        let r_val = right as f64;
+        let grad = derivative as f64;
+        let residual = left as f64 - (s.a * r_val + s.b);
+        let ag = s.a * grad;
+        let jac = [ag, r_val, 1.0, ag * i, ag * j];
+        self.gradient_energy += ag * ag;
+        self.cost += residual * residual;
+        for row in 0..N {
+            for col in row..N {
+                self.jtj[row][col] += jac[row] * jac[col];
+            }
+            self.jtr[row] += jac[row] * residual;
+        }
+    }
+
+    #[inline(always)]
+    fn finish(self) -> Linearised {
+        let mut jtj = SMatrix::<f64, 5, 5>::zeros();
+        let mut jtr = SVector::<f64, 5>::zeros();
+        for row in 0..N {
+            for col in 0..N {
+                jtj[(row, col)] = if col >= row {
+                    self.jtj[row][col]
+                } else {
+                    self.jtj[col][row]
+                };
+            }
+            jtr[row] = self.jtr[row];
+        }
+        Linearised {
+            jtj,
+            jtr,
+            cost: self.cost,
+            gradient_energy: self.gradient_energy,
+        }
+    }
+}
+
+/// The normal equations of the first `n` (3 or 5) parameters at `s` over the patch of
+/// half-size `h` (samples row by row), compiled for AVX-512 and AVX2 as well as the baseline
+/// and chosen at run time: the same arithmetic in the same order, so the same sums, on each.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+))]
+fn normal_equations(
+    n: usize,
+    s: &Solution,
+    h: i64,
+    left: &[f32],
+    right: &[f32],
+    derivative: &[f32],
+) -> Linearised {
+    fn sum<const N: usize>(
+        s: &Solution,
+        h: i64,
+        left: &[f32],
+        right: &[f32],
+        derivative: &[f32],
+    ) -> Linearised {
+        let mut sums = NormalSums::<N>::new();
+        let side = (2 * h + 1).max(0) as usize;
+        let samples = left.iter().zip(right).zip(derivative).enumerate();
+        for (k, ((&l, &r), &d)) in samples {
+            let (i, j) = ((k % side) as i64 - h, (k / side) as i64 - h);
+            sums.add(s, l, r, d, i as f64, j as f64);
+        }
+        sums.finish()
+    }
+    if n == 3 {
+        sum::<3>(s, h, left, right, derivative)
+    } else {
+        sum::<5>(s, h, left, right, derivative)
+    }
+}
+
 /// The damping after the first refused step (Marquardt's: the normal equations' diagonal scaled
 /// by `1 + lambda`; raised tenfold on each refusal, lowered tenfold on each accepted step).
 /// Below about 0.1 the step barely changes: at 1e-3, the value before, a refused step was
@@ -365,51 +519,37 @@ impl PatchFit<'_> {
         right_patch: &mut Vec<f32>,
         derivative: &mut Vec<f32>,
     ) -> Option<Linearised> {
-        let side_len = 2 * self.h + 1;
-        self.sampler.warped_patch_with_derivative(
-            self.right_image,
-            self.ar + s.delta,
-            self.cl,
-            s.gradient,
+        let (along, across) = (self.ar + s.delta, self.cl);
+        match &self.sampler.local[1] {
+            Some(map) => warp_locally(
+                map,
+                self.sampler.vertical,
+                self.right_image,
+                along,
+                across,
+                s.gradient,
+                self.h,
+                right_patch,
+                derivative,
+            )?,
+            None => self.sampler.warped_patch_with_derivative(
+                self.right_image,
+                along,
+                across,
+                s.gradient,
+                self.h,
+                right_patch,
+                derivative,
+            )?,
+        }
+        Some(normal_equations(
+            n,
+            s,
             self.h,
+            self.left_patch,
             right_patch,
             derivative,
-        )?;
-        // The normal equations, accumulated on the upper triangle only (the 5x5 outer product
-        // per sample was the loop's main cost) and mirrored below.
-        let mut jtj = SMatrix::<f64, 5, 5>::zeros();
-        let mut jtr = SVector::<f64, 5>::zeros();
-        let (mut cost, mut gradient_energy) = (0.0, 0.0);
-        for k in 0..self.left_patch.len() {
-            let (i, j) = (
-                (k as i64 % side_len - self.h) as f64,
-                (k as i64 / side_len - self.h) as f64,
-            );
-            let r_val = right_patch[k] as f64;
-            let grad = derivative[k] as f64;
-            let residual = self.left_patch[k] as f64 - (s.a * r_val + s.b);
-            let ag = s.a * grad;
-            let jac = [ag, r_val, 1.0, ag * i, ag * j];
-            gradient_energy += ag * ag;
-            cost += residual * residual;
-            for (row, &x) in jac.iter().enumerate().take(n) {
-                for (col, &y) in jac.iter().enumerate().take(n).skip(row) {
-                    jtj[(row, col)] += x * y;
-                }
-                jtr[row] += x * residual;
-            }
-        }
-        for row in 0..n {
-            for col in 0..row {
-                jtj[(row, col)] = jtj[(col, row)];
-            }
-        }
-        Some(Linearised {
-            jtj,
-            jtr,
-            cost,
-            gradient_energy,
-        })
+        ))
     }
 
     /// Levenberg-Marquardt on `L = a R(ar + delta + g_i i + g_j j) + b` from `start`:
@@ -722,6 +862,12 @@ impl<'a> Problem<'a> {
 }
 
 /// The integer search along the line and a parabola through the ZNCC peak: the first shift.
+/// Compiled for AVX-512 and AVX2 as well as the baseline and chosen at run time (the same
+/// arithmetic, so the same shift, on each).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+))]
 fn integer_search(
     sampler: &Sampler,
     right_image: &GrayImage,
@@ -736,17 +882,20 @@ fn integer_search(
     let search = i64::from(config.search_px.max(0));
     let side = 2 * h + 1;
     let columns = side + 2 * search;
-    let mut strip: Vec<Option<f32>> = Vec::with_capacity((columns * side).max(0) as usize);
+    // Each sample, and whether it could be taken (inside the map's domain and the image); a
+    // patch with any sample missing has no score. Plain loops, without closures: a closure
+    // would be compiled apart from this function's targets.
+    let len = (columns * side).max(0) as usize;
+    let (mut strip, mut taken) = (Vec::with_capacity(len), Vec::with_capacity(len));
     for j in -h..=h {
         for m in -(h + search)..=(h + search) {
-            strip.push(
-                sampler
-                    .source(
-                        Side::Right,
-                        &sampler.rect_point(ar + m as f64, cl + j as f64),
-                    )
-                    .and_then(|src| right_image.sample_bilinear(src.x, src.y)),
-            );
+            let p = sampler.rect_point(ar + m as f64, cl + j as f64);
+            let value = match sampler.source(Side::Right, &p) {
+                Some(src) => right_image.sample_bilinear(src.x, src.y),
+                None => None,
+            };
+            strip.push(value.unwrap_or(0.0));
+            taken.push(value.is_some());
         }
     }
     let mut right_patch = Vec::with_capacity((side * side) as usize);
@@ -754,17 +903,18 @@ fn integer_search(
     for k in -search..=search {
         right_patch.clear();
         let first = (k + search) as usize;
-        let whole = (0..side as usize).all(|row| {
+        let mut whole = true;
+        for row in 0..side as usize {
             let start = row * columns as usize + first;
-            strip[start..start + side as usize].iter().all(|v| match v {
-                Some(v) => {
-                    right_patch.push(*v);
-                    true
-                }
-                None => false,
-            })
+            let window = start..start + side as usize;
+            whole &= taken[window.clone()].iter().all(|t| *t);
+            right_patch.extend_from_slice(&strip[window]);
+        }
+        scores.push(if whole {
+            zncc(left_patch, &right_patch)
+        } else {
+            None
         });
-        scores.push(whole.then(|| zncc(left_patch, &right_patch)).flatten());
     }
     if scores.iter().all(Option::is_none) {
         return Err(if scores.is_empty() {
