@@ -6,6 +6,7 @@
 //! points lie on the circle of the object's radius.
 
 use nalgebra::{Isometry3, Point2, Point3, Vector2};
+use rayon::prelude::*;
 
 use super::features::refine::zncc_above;
 use super::image::GrayImage;
@@ -69,9 +70,9 @@ pub fn sweep_rim(
     let steps = ((rho_range_m[1] - rho_range_m[0]) / config.step_m)
         .ceil()
         .max(0.0) as usize;
-    let (mut pl, mut pr) = (Vec::new(), Vec::new());
-    let mut rim = Vec::new();
-    for k in 0..config.rays {
+    // Each ray on its own: in parallel, collected in the rays' order.
+    let ray = |k: usize| -> Option<Point2<f64>> {
+        let (mut pl, mut pr) = (Vec::new(), Vec::new());
         let a = k as f64 / config.rays as f64 * std::f64::consts::TAU;
         let dir = Vector2::new(a.cos(), a.sin());
         let score = |s: usize, pl: &mut Vec<f32>, pr: &mut Vec<f32>| {
@@ -137,8 +138,9 @@ pub fn sweep_rim(
             };
             let t = i_prev as f64 + f.clamp(0.0, 1.0) * (i - i_prev) as f64;
             let rho = rho_range_m[0] + t * config.step_m;
-            rim.push(centre + dir * rho);
+            return Some(centre + dir * rho);
         }
-    }
-    rim
+        None
+    };
+    (0..config.rays).into_par_iter().filter_map(ray).collect()
 }
