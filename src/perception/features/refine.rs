@@ -240,9 +240,10 @@ impl Sampler<'_> {
     /// `shift = gradient[0] i + gradient[1] j`, for the patch offsets (`None` when any sample
     /// falls outside), with each sample's derivative along the line (per rectified pixel of
     /// `along`) in `derivative`: the image gradient at the source point times the map's
-    /// derivative there.
+    /// derivative there. Through the exact map, for a match near the edge of the rectified
+    /// domain where no local map was built ([`warp_locally`] takes the others).
     #[allow(clippy::too_many_arguments)]
-    fn warped_patch_with_derivative(
+    fn warped_patch_exact(
         &self,
         image: &GrayImage,
         along: f64,
@@ -259,27 +260,21 @@ impl Sampler<'_> {
             for i in -h..=h {
                 let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
                 let p = self.rect_point(along + i as f64 + shift, across + j as f64);
-                let (src, d) = match &self.local[1] {
-                    Some(map) => map.eval_with_derivative(&p, self.vertical),
-                    None => {
-                        // Near the edge of the rectified domain: the map's derivative by
-                        // central differences of the exact map.
-                        let q = |e: f64| {
-                            self.rect.source_pixel(
-                                Side::Right,
-                                &self.rect_point(along + i as f64 + shift + e, across + j as f64),
-                            )
-                        };
-                        let (plus, minus) = (q(E)?, q(-E)?);
-                        (
-                            self.rect.source_pixel(Side::Right, &p)?,
-                            [
-                                (plus.x - minus.x) / (2.0 * E),
-                                (plus.y - minus.y) / (2.0 * E),
-                            ],
-                        )
-                    }
+                // The map's derivative by central differences of the exact map.
+                let q = |e: f64| {
+                    self.rect.source_pixel(
+                        Side::Right,
+                        &self.rect_point(along + i as f64 + shift + e, across + j as f64),
+                    )
                 };
+                let (plus, minus) = (q(E)?, q(-E)?);
+                let (src, d) = (
+                    self.rect.source_pixel(Side::Right, &p)?,
+                    [
+                        (plus.x - minus.x) / (2.0 * E),
+                        (plus.y - minus.y) / (2.0 * E),
+                    ],
+                );
                 let (value, gx, gy) = image.sample_bilinear_with_gradient(src.x, src.y)?;
                 out.push(value);
                 derivative.push(gx * d[0] as f32 + gy * d[1] as f32);
@@ -289,10 +284,10 @@ impl Sampler<'_> {
     }
 }
 
-/// [`Sampler::warped_patch_with_derivative`] through a local map: the source points and the
-/// map's derivatives first, then the image samples, each pass a short loop, compiled for AVX-512
-/// and AVX2 as well as the baseline and chosen at run time (the same arithmetic, so the same
-/// values, on each).
+/// [`Sampler::warped_patch_exact`] through a local map of the right side: the source points and
+/// the map's derivatives first, then the image samples, each pass a short loop, compiled for
+/// AVX-512 and AVX2 as well as the baseline and chosen at run time (the same arithmetic, so the
+/// same values, on each).
 #[allow(clippy::too_many_arguments)]
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
@@ -532,7 +527,7 @@ impl PatchFit<'_> {
                 right_patch,
                 derivative,
             )?,
-            None => self.sampler.warped_patch_with_derivative(
+            None => self.sampler.warped_patch_exact(
                 self.right_image,
                 along,
                 across,
@@ -883,8 +878,8 @@ fn integer_search(
     let side = 2 * h + 1;
     let columns = side + 2 * search;
     // Each sample, and whether it could be taken (inside the map's domain and the image); a
-    // patch with any sample missing has no score. Plain loops, without closures: a closure
-    // would be compiled apart from this function's targets.
+    // patch with any sample missing has no score. Plain loops: the closure that sampled here
+    // before was compiled as a function of its own, not inlined.
     let len = (columns * side).max(0) as usize;
     let (mut strip, mut taken) = (Vec::with_capacity(len), Vec::with_capacity(len));
     for j in -h..=h {
