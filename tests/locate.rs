@@ -606,6 +606,57 @@ fn most_balls_boxed_as_cones_are_not_located() {
     );
 }
 
+/// Balls boxed twice, as a cone (0.9) and as a cylinder (0.4): where the geometry refutes the
+/// cone, the cylinder box is tried, and a ball's cap passes for a top face with a rim. The
+/// ball check refuses those (their points lie on a ball resting on the table better than on
+/// the cylinder): on these seeds 1 of 43 balls was located when this test was written, 6
+/// without the check; the test fails if more than 3 are.
+#[test]
+fn balls_boxed_as_cones_and_cylinders_are_not_located_as_cylinders() {
+    let renderer = renderer("tabletop_visible.toml");
+    let (mut tried, mut located, mut as_ball) = (0, 0, 0);
+    for seed in 8_830_000..8_830_060u64 {
+        let scene = renderer.render(seed).unwrap();
+        let balls: Vec<&stereograsp::io::truth::TruthObject> = scene
+            .truth
+            .objects
+            .iter()
+            .filter(|o| {
+                o.shape == stereograsp::io::truth::Shape::Sphere
+                    && o.box_left_px.is_some()
+                    && o.box_right_px.is_some()
+            })
+            .collect();
+        if balls.is_empty() {
+            continue;
+        }
+        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
+        let first_ball = pairs.len();
+        for pair in truth_pairs(&balls) {
+            for (class, confidence) in [("cone", 0.9), ("cylinder", 0.4)] {
+                let mut p = pair.clone();
+                p.class_name = class.to_string();
+                p.confidence_left = confidence;
+                p.confidence_right = confidence;
+                pairs.push(p);
+            }
+        }
+        let out = locate(&scene, &pairs, &LocateConfig::default());
+        for both in out[first_ball..].chunks(2) {
+            tried += 1;
+            located += usize::from(both.iter().any(|o| o.status == Status::Located));
+            as_ball += usize::from(both.iter().any(|o| {
+                o.reason
+                    .as_deref()
+                    .is_some_and(|r| r.contains("the points lie on a ball"))
+            }));
+        }
+    }
+    assert!(tried >= 40, "only {tried} balls in 60 scenes");
+    assert!(as_ball > 0, "no ball refused as a ball");
+    assert!(located <= 3, "{located} of {tried} balls were located");
+}
+
 /// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in the
 /// 300-scene run). A box of class cone whose points show no cone is refused with that reason,
 /// never located as a cylinder: a cone seen with few points, or a ball, passed as one with a
@@ -643,6 +694,66 @@ fn a_box_of_class_cone_is_never_located_as_a_cylinder() {
     assert!(
         refused_as_no_cone > 0,
         "{tried} cylinders, none refused as no cone"
+    );
+}
+
+/// The detector's other hypothesis decides where the geometry refutes the first: a cylinder
+/// boxed as a cone (confidence 0.9) that also has a cylinder box on it (0.4, the same boxes) is
+/// refused as a cone ("boxed as a cone"), and the cylinder box then locates it exactly as it
+/// locates alone; the cone box fails as refuted, naming the cylinder box. One located as a cone
+/// (its points showing a cone) keeps the cylinder box as a duplicate.
+#[test]
+fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
+    let renderer = renderer("tabletop_visible.toml");
+    let mut refuted = 0;
+    for seed in 8_840_000..8_840_020u64 {
+        let scene = renderer.render(seed).unwrap();
+        let pairs = truth_pairs(&graspable_objects(&scene.truth));
+        let own = locate(&scene, &pairs, &LocateConfig::default());
+        let mut hypotheses = pairs.clone();
+        let mut twin_of = Vec::new();
+        for (k, p) in pairs.iter().enumerate() {
+            if p.class_name == "cylinder" && own[k].shape == Some("cylinder") {
+                hypotheses[k].class_name = "cone".to_string();
+                hypotheses[k].confidence_left = 0.9;
+                hypotheses[k].confidence_right = 0.9;
+                let mut twin = p.clone();
+                twin.confidence_left = 0.4;
+                twin.confidence_right = 0.4;
+                twin_of.push((k, hypotheses.len()));
+                hypotheses.push(twin);
+            }
+        }
+        let out = locate(&scene, &hypotheses, &LocateConfig::default());
+        for (k, t) in twin_of {
+            let (first, twin) = (&out[k], &out[t]);
+            match &first.failure {
+                Some(FailureReason::Refuted {
+                    class, own: why, ..
+                }) => {
+                    assert_eq!(class, "cylinder");
+                    assert!(why.starts_with("fit rejected (cone)"), "seed {seed}: {why}");
+                    assert_eq!(twin.status, Status::Located, "seed {seed}: {twin:?}");
+                    assert_eq!(twin.shape, Some("cylinder"));
+                    assert_eq!(twin.grasp_point_in_left_m, own[k].grasp_point_in_left_m);
+                    refuted += usize::from(why.contains("boxed as a cone"));
+                }
+                // Located as a cone (its points show one): the twin stays a duplicate.
+                None => {
+                    assert_eq!(first.shape, Some("cone"), "seed {seed}: {first:?}");
+                    assert!(matches!(
+                        twin.failure,
+                        Some(FailureReason::Duplicate { .. })
+                    ));
+                }
+                other => panic!("seed {seed}: the cone box failed without its twin: {other:?}"),
+            }
+        }
+    }
+    // 26 when this test was written: the scenes are seeded, so fewer means a change.
+    assert!(
+        refuted >= 20,
+        "only {refuted} cone boxes refuted in favour of their twins"
     );
 }
 

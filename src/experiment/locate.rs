@@ -499,10 +499,11 @@ pub fn evaluate(
                 }
             }
             // Rank 2: located, 1: failed for its own reason, 0: refused as a second box (its
-            // miss reason is the kept box's, which claims the object first).
+            // miss reason is the kept box's, which claims the object first) or refuted (its
+            // twin located the object).
             let rank = |k: usize| match (&loc.objects[k].status, &loc.objects[k].failure) {
                 (Status::Located, _) => 2,
-                (_, Some(FailureReason::Duplicate { .. })) => 0,
+                (_, Some(FailureReason::Duplicate { .. } | FailureReason::Refuted { .. })) => 0,
                 _ => 1,
             };
             candidates.sort_by(|a, b| rank(b.1).cmp(&rank(a.1)).then(b.0.total_cmp(&a.0)));

@@ -2,7 +2,12 @@
 //!
 //! Per stereo pair:
 //! 0. Boxes that overlap by `duplicate_iou` in both images are one object (the detector's boxes
-//!    of two classes on it): the more confident is located, the other fails as a duplicate.
+//!    of two classes on it): the more confident is located, the other fails as a duplicate,
+//!    unless the geometry refutes the first box's class (its fit is rejected or degenerate):
+//!    then the twins are tried in order of confidence, and the first that locates is the
+//!    object (the first box fails as "refuted"; a twin tried in vain gives its own reason). A box of another class on a kept box in one
+//!    image that found no partner is a twin too, paired with the kept box in the other image.
+//!    (Pairing across classes, `PairingConfig::cross_class`, offers a pair as both classes.)
 //! 1. SURF features inside every box (grown by `box_margin_px`) and in a ring of `table_ring_px`
 //!    around it, epipolar matching and sub-pixel refinement ([`stereo_features_capped`]), then
 //!    triangulation with the full rig model; points are rejected by reprojection error, parallax
@@ -24,7 +29,8 @@
 //!      of class cylinder whose points show a cone is located as a cone; a box of class cone
 //!      whose points show no cone is refused, not located as a cylinder: that is also a cone
 //!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
-//!      not have. The detector boxes some cylinders as cones; they are refused with them.
+//!      not have. The detector boxes some cylinders as cones; they are refused as cones, and
+//!      located as cylinders only where the detector also boxed them as cylinders (step 0).
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
 //!      the edge is its image coordinate, a measurement of its height.
@@ -381,6 +387,15 @@ pub enum FailureReason {
         iou_left: f64,
         iou_right: f64,
     },
+    /// The geometry refuted this box's class, and a twin box of another class on the same
+    /// object was located instead.
+    #[error("{own}; the {class} box on the same object {box_left_px:?} was located instead")]
+    Refuted {
+        class: String,
+        box_left_px: [f64; 4],
+        /// Why this box's own fit failed.
+        own: String,
+    },
     #[error("not a graspable class: {class}")]
     UnsupportedClass { class: String },
 }
@@ -501,7 +516,20 @@ fn support_frame(plane: &Plane3) -> Isometry3<f64> {
     )
 }
 
-/// Locates the paired objects. Unpaired boxes are reported as failures ("box unpaired").
+/// A kept box's twin: another paired box (its index), or an unpaired box (its index) paired
+/// with the kept box in the other image.
+#[derive(Debug, Clone, Copy)]
+enum Twin {
+    Paired(usize),
+    Lone(usize),
+}
+
+/// A kept box's index, its result, and the twins tried in turn (the last located the object
+/// instead, if any did).
+type WithTwin = (usize, LocatedObject, Vec<(Twin, LocatedObject)>);
+
+/// Locates the paired objects. Unpaired boxes are reported as failures ("box unpaired"), but
+/// for those that located an object as a kept box's twin.
 pub fn locate_objects(
     images: &StereoImages,
     rig: &StereoRig,
@@ -560,6 +588,8 @@ pub fn locate_objects(
     let mut by_confidence = active.clone();
     by_confidence.sort_by(|&a, &b| confidence(&pairs[b]).total_cmp(&confidence(&pairs[a])));
     let mut kept: Vec<usize> = Vec::new();
+    // Each kept box's twins, most confident first: the detector's other hypotheses on it.
+    let mut twins: Vec<Vec<usize>> = vec![Vec::new(); pairs.len()];
     for k in by_confidence {
         let pair = &pairs[k];
         let twin = kept.iter().find_map(|&j| {
@@ -571,6 +601,7 @@ pub fn locate_objects(
         });
         match twin {
             Some((j, iou_left, iou_right)) => {
+                twins[j].push(k);
                 objects[k] = Some(failed(
                     pair,
                     FailureReason::Duplicate {
@@ -585,6 +616,51 @@ pub fn locate_objects(
         }
     }
     active.retain(|k| kept.contains(k));
+    // A kept box's twins also include the boxes of another class on it in one image that found
+    // no partner of their class: each paired with the kept box in the other image.
+    let mut lone_twins: Vec<Vec<(usize, StereoPair)>> = vec![Vec::new(); pairs.len()];
+    for &k in &active {
+        let pair = &pairs[k];
+        let mut found: Vec<(usize, StereoPair)> = unpaired
+            .iter()
+            .enumerate()
+            .filter(|(_, u)| u.class_name != pair.class_name)
+            .filter_map(|(i, u)| {
+                let (box_left_px, box_right_px, confidence_left, confidence_right) =
+                    if u.side == "left" {
+                        (
+                            u.box_px,
+                            pair.box_right_px,
+                            u.confidence,
+                            pair.confidence_right,
+                        )
+                    } else {
+                        (
+                            pair.box_left_px,
+                            u.box_px,
+                            pair.confidence_left,
+                            u.confidence,
+                        )
+                    };
+                let overlap = iou(&box_left_px, &pair.box_left_px)
+                    .min(iou(&box_right_px, &pair.box_right_px));
+                (overlap >= config.duplicate_iou).then(|| {
+                    let twin = StereoPair {
+                        class_name: u.class_name.clone(),
+                        class_id: u.class_id,
+                        box_left_px,
+                        box_right_px,
+                        confidence_left,
+                        confidence_right,
+                        ..pair.clone()
+                    };
+                    (i, twin)
+                })
+            })
+            .collect();
+        found.sort_by(|a, b| confidence(&b.1).total_cmp(&confidence(&a.1)));
+        lone_twins[k] = found;
+    }
 
     // 1. Features in the boxes and the rings around them, triangulated.
     let t0 = Instant::now();
@@ -711,6 +787,9 @@ pub fn locate_objects(
 
     // 3. Per object.
     let t3 = Instant::now();
+    // The unpaired boxes that located an object as a kept box's twin, and those objects.
+    let mut lone_used = vec![false; unpaired.len()];
+    let mut lone_located: Vec<LocatedObject> = Vec::new();
     let mut support_plane = None;
     match support {
         None => {}
@@ -736,30 +815,71 @@ pub fn locate_objects(
             }
         }
         Some(Ok(plane)) => {
+            let locate_box = |pair: &StereoPair| {
+                let mine: Vec<&ScenePoint> = points
+                    .iter()
+                    .filter(|p| {
+                        inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
+                            && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
+                    })
+                    .collect();
+                let keypoints = keypoints_left
+                    .iter()
+                    .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
+                    .count();
+                locate_one(images, rig, pair, &mine, keypoints, &plane, config)
+            };
             // The objects are independent (each fit seeds its own generator): in parallel.
-            let located: Vec<(usize, LocatedObject)> = active
+            // A box whose class the geometry refutes (its fit rejected or degenerate) gives way
+            // to the first of its twins, the same object boxed as another class, that locates:
+            // the paired twins first, then those paired with it here.
+            let located: Vec<WithTwin> = active
                 .par_iter()
                 .map(|&k| {
-                    let pair = &pairs[k];
-                    let mine: Vec<&ScenePoint> = points
+                    let mut first = locate_box(&pairs[k]);
+                    let refuted = matches!(
+                        first.failure,
+                        Some(FailureReason::FitRejected { .. } | FailureReason::Degenerate { .. })
+                    );
+                    let candidates = twins[k]
                         .iter()
-                        .filter(|p| {
-                            inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
-                                && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
-                        })
-                        .collect();
-                    let keypoints = keypoints_left
-                        .iter()
-                        .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
-                        .count();
-                    (
-                        k,
-                        locate_one(images, rig, pair, &mine, keypoints, &plane, config),
-                    )
+                        .map(|&j| (Twin::Paired(j), &pairs[j]))
+                        .chain(lone_twins[k].iter().map(|(i, p)| (Twin::Lone(*i), p)));
+                    let mut tried = Vec::new();
+                    for (which, twin_pair) in candidates.filter(|_| refuted) {
+                        let twin = locate_box(twin_pair);
+                        let located = twin.status == Status::Located;
+                        if located {
+                            let reason = FailureReason::Refuted {
+                                class: twin_pair.class_name.clone(),
+                                box_left_px: twin_pair.box_left_px,
+                                own: first.reason.clone().unwrap_or_default(),
+                            };
+                            first.reason = Some(reason.to_string());
+                            first.failure = Some(reason);
+                        }
+                        tried.push((which, twin));
+                        if located {
+                            break;
+                        }
+                    }
+                    (k, first, tried)
                 })
                 .collect();
-            for (k, object) in located {
+            // A paired twin that was tried reports its own outcome, not "duplicate"; an
+            // unpaired one only when it located the object.
+            for (k, object, tried) in located {
                 objects[k] = Some(object);
+                for (which, o) in tried {
+                    match which {
+                        Twin::Paired(j) => objects[j] = Some(o),
+                        Twin::Lone(i) if o.status == Status::Located => {
+                            lone_used[i] = true;
+                            lone_located.push(o);
+                        }
+                        Twin::Lone(_) => {}
+                    }
+                }
             }
             support_plane = Some(plane);
         }
@@ -767,7 +887,8 @@ pub fn locate_objects(
     times.fit_ms = t3.elapsed().as_secs_f64() * 1e3;
 
     let mut objects: Vec<LocatedObject> = objects.into_iter().flatten().collect();
-    for u in unpaired {
+    objects.extend(lone_located);
+    for (u, _) in unpaired.iter().zip(&lone_used).filter(|(_, used)| !**used) {
         let detail = match &u.reason {
             UnpairedReason::NoCandidateOfClass => {
                 format!("no {} box in the other image", u.class_name)
@@ -1461,7 +1582,8 @@ fn fit_round(
         // A cylinder is the answer when the slope is not significant, but not for a box the
         // detector calls a cone: that is also a cone seen with few points, or a ball, which as
         // a cylinder get a grasp point at a height they do not have. The detector does box
-        // some cylinders as cones (24 of 417 in the 300-scene run); those are refused too. A
+        // some cylinders as cones (24 of 417 in the 300-scene run); those are refused too,
+        // unless the detector also boxed them as cylinders (a twin, see `locate_objects`). A
         // check that such a cylinder shows its rim and a wall no wider than it let them
         // through, and 8 balls with them.
         if class == "cone" {
@@ -1741,6 +1863,28 @@ fn fit_cylinder(
             ),
         });
     }
+    // A ball boxed as a cylinder (or as a cone, and then as a cylinder) shows a cap that
+    // passes for a top face, and a rim there; its points lie on a ball resting on the table
+    // better than on the cylinder. On the development and validation scenes no true
+    // cylinder's points did.
+    let t = planar_t.max(level_t);
+    let points: Vec<Point3<f64>> = data.iter().map(|p| p.p).collect();
+    let on_cylinder = points
+        .iter()
+        .filter(|p| cylinder_distance(p, &circle, top_m) <= t)
+        .count();
+    let (ball_radius_m, on_ball) = ball_inliers(&points, &circle.centre, 0.5 * top_m, t);
+    if on_ball > on_cylinder {
+        return Err(FailureReason::FitRejected {
+            model: "cylinder",
+            detail: format!(
+                "the points lie on a ball: {on_ball} of {} within {:.1} mm of a ball of radius {:.1} mm on the table, {on_cylinder} of the cylinder",
+                points.len(),
+                t * 1e3,
+                ball_radius_m * 1e3
+            ),
+        });
+    }
     let f = config.grasp_height_fraction;
     let cov = &sol.covariance * variance_factor(sol.chi2, sol.dof);
     let mut c3 = Matrix3::zeros();
@@ -1765,6 +1909,56 @@ fn fit_cylinder(
         rms_m,
         outline_in_support: circle_points(&circle.centre, circle.radius_m, top_m),
     })
+}
+
+/// Distance of `p` (support frame) from the surface of the upright solid cylinder `circle`
+/// of height `h`.
+fn cylinder_distance(p: &Point3<f64>, circle: &Circle, h: f64) -> f64 {
+    let rho = (Point2::new(p.x, p.y) - circle.centre).norm();
+    let (out_r, out_z) = (rho - circle.radius_m, p.z - h);
+    if out_r <= 0.0 && out_z <= 0.0 {
+        (-out_r).min(-out_z)
+    } else {
+        (out_r.max(0.0).powi(2) + out_z.max(0.0).powi(2)).sqrt()
+    }
+}
+
+/// A ball resting on the plane (support frame: centre `(cx, cy, R)`) fitted to `points` by
+/// Gauss-Newton from `centre` and `radius`, each step on the points within `BAND_M` of the last
+/// ball (the start, from a cylinder's numbers, may be that far off); its radius and the number
+/// of points within `t` of its surface. The band stays wide: the ball is only the rival
+/// hypothesis, and a fit that outliers pull loose holds fewer points, in the cylinder's favour
+/// (narrowing the band to `3 t` let large balls, 61-69 mm, outscore two true cylinders on the
+/// development scenes).
+fn ball_inliers(points: &[Point3<f64>], centre: &Point2<f64>, radius: f64, t: f64) -> (f64, usize) {
+    const BAND_M: f64 = 0.03;
+    let mut ball = Vector3::new(centre.x, centre.y, radius);
+    let residual = |p: &Point3<f64>, b: &Vector3<f64>| (p.coords - b).norm() - b.z;
+    for _ in 0..10 {
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for p in points {
+            let f = residual(p, &ball);
+            if f.abs() > BAND_M {
+                continue;
+            }
+            let d = p.coords - ball;
+            let n = d.norm().max(1e-9);
+            // d f / d (cx, cy, R): the centre moves with R along z.
+            let j = Vector3::new(-d.x / n, -d.y / n, -d.z / n - 1.0);
+            jtj += j * j.transpose();
+            jtr += j * f;
+        }
+        let Some(step) = jtj.try_inverse().map(|m| m * jtr) else {
+            break;
+        };
+        ball -= step;
+    }
+    let on = points
+        .iter()
+        .filter(|p| residual(p, &ball).abs() <= t)
+        .count();
+    (ball.z, on)
 }
 
 fn circle_points(centre: &Point2<f64>, radius_m: f64, z_m: f64) -> Vec<Point3<f64>> {
@@ -2031,7 +2225,12 @@ fn fit_cube(
                     corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t
                 })
                 .collect();
-            match footprint.complete_one_face(&corner_lines, &corner_sides, &corner_pts, [0.0; 2]) {
+            let square = footprint
+                .complete_one_face(&corner_lines, &corner_sides, &corner_pts, [0.0; 2])
+                .or_else(|| {
+                    top_square(images, rig, plane, top_m, &footprint, &corner_lines, config)
+                });
+            match square {
                 Some(f) => (f, corner_lines),
                 None if refined.is_none() => {
                     return Err(degenerate(format!(
@@ -2244,6 +2443,114 @@ impl<'a> SquareFootprint<'a> {
         };
         (centre, lengths)
     }
+}
+
+/// The top face's square from its rim, where the side faces do not give it (one face seen,
+/// or two that disagree): the rim is swept at the top's height ([`sweep_rim`]) from the top
+/// face's centroid, each rim point within 30 degrees of a face normal (`lines`, the faces'
+/// directions) is on that edge, and each of the four edges is a level ([`LevelFit`], through
+/// the sample-consensus driver) of the points' coordinate along its normal. The points are
+/// assigned again from the square's centre once. The square's sides (the distances between
+/// opposite edges) must agree within `max_face_mismatch` and hold the top face's points
+/// (nine tenths); its centre's covariance is a quarter of the two opposite edges' variances
+/// along each normal, each edge's scaled by its points' a-posteriori variance factor.
+fn top_square(
+    images: &StereoImages,
+    rig: &StereoRig,
+    plane: &SupportPlane,
+    top_m: f64,
+    footprint: &SquareFootprint,
+    lines: &OrthogonalLines,
+    config: &LocateConfig,
+) -> Option<FaceCentre> {
+    let start = Point2::from(footprint.top_centroid);
+    let reach_m = footprint
+        .top_face
+        .iter()
+        .map(|p| (p - start).norm())
+        .fold(0.0, f64::max);
+    let centre_in_left = plane.left_from_support * Point3::new(start.x, start.y, top_m);
+    let sigma = config.rim_sigma_px * centre_in_left.z.abs() / rig.left.fx_px;
+    let rim = sweep_rim(
+        images.left,
+        images.right,
+        rig,
+        &plane.left_from_support,
+        top_m,
+        &start,
+        [0.5 * reach_m, 1.5 * reach_m + 0.005],
+        &config.rim,
+    );
+    if rim.len() < config.min_rim_points {
+        return None;
+    }
+    let n = lines.normals();
+    let t = (config.inlier_sigmas * sigma).max(footprint.tolerance_m);
+    let cos30 = 30f64.to_radians().cos();
+    // The edge levels along n[axis] (sign -1 and +1) from the rim points around `centre`.
+    let edges = |centre: &Point2<f64>| -> Option<[[(f64, f64); 2]; 2]> {
+        let mut out = [[(0.0, 0.0); 2]; 2];
+        for (axis, normal) in n.iter().enumerate() {
+            for (e, sign) in [-1.0, 1.0].into_iter().enumerate() {
+                let data: Vec<Height> = rim
+                    .iter()
+                    .filter(|p| {
+                        let d = *p - centre;
+                        sign * normal.dot(&d) >= cos30 * d.norm()
+                    })
+                    .map(|p| Height {
+                        z_m: normal.dot(&p.coords),
+                        sigma_m: sigma,
+                    })
+                    .collect();
+                let c = robust(&LevelFit, &data, config, t)?;
+                if c.inliers.len() < 3 {
+                    return None;
+                }
+                let inl: Vec<Height> = c.inliers.iter().map(|&i| data[i]).collect();
+                // Scaled by the edge's own scatter where that exceeds the rim points' sigma.
+                let chi2: f64 = inl
+                    .iter()
+                    .map(|h| ((h.z_m - c.model) / sigma).powi(2))
+                    .sum();
+                let factor = variance_factor(chi2, inl.len() - 1);
+                out[axis][e] = (c.model, LevelFit::variance_m2(&inl) * factor);
+            }
+        }
+        Some(out)
+    };
+    let centre_of = |e: &[[(f64, f64); 2]; 2]| {
+        Point2::from(n[0] * 0.5 * (e[0][0].0 + e[0][1].0) + n[1] * 0.5 * (e[1][0].0 + e[1][1].0))
+    };
+    let first = edges(&start)?;
+    let e = edges(&centre_of(&first))?;
+    let lengths_m = [e[0][1].0 - e[0][0].0, e[1][1].0 - e[1][0].0];
+    let (long, short) = (
+        lengths_m[0].max(lengths_m[1]),
+        lengths_m[0].min(lengths_m[1]),
+    );
+    if !(short >= footprint.min_side_m) || long - short > footprint.max_face_mismatch * long {
+        return None;
+    }
+    let centre = centre_of(&e);
+    let half = [0.5 * lengths_m[0], 0.5 * lengths_m[1]];
+    let outside = footprint
+        .top_face
+        .iter()
+        .filter(|p| {
+            let d = *p - centre;
+            (0..2).any(|a| n[a].dot(&d).abs() > half[a] + footprint.tolerance_m)
+        })
+        .count();
+    if 10 * outside > footprint.top_face.len() {
+        return None;
+    }
+    let var = |axis: usize| 0.25 * (e[axis][0].1 + e[axis][1].1);
+    Some(FaceCentre {
+        centre,
+        lengths_m,
+        cov_m2: n[0] * n[0].transpose() * var(0) + n[1] * n[1].transpose() * var(1),
+    })
 }
 
 /// The centre of a square footprint from one whole face: the face on `line` from its first to
@@ -2745,5 +3052,87 @@ mod tests {
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
         let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
         assert!(centre.is_none());
+    }
+
+    /// Points seen on a ball of radius 25 mm resting on the table (its upper half and a band
+    /// below the equator, 0.3 mm noise) and 30 % outliers: the ball fit, started from a
+    /// cylinder's numbers (4 mm off, radius 21 mm), recovers the radius within 1 mm and holds
+    /// most of the ball's points; a cylinder of the ball's cap (radius 21 mm, height 50 mm)
+    /// holds fewer.
+    /// Points on a cylinder's wall and top hold the cylinder better than any ball.
+    #[test]
+    fn a_ball_is_told_from_a_cylinder_by_its_points() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let noise = rand_distr::Normal::new(0.0, 3e-4).unwrap();
+        let r = 0.025;
+        let centre = Vector3::new(0.10, -0.05, r);
+        let mut ball: Vec<Point3<f64>> = (0..70)
+            .map(|_| {
+                let theta = rng.gen_range(0.0..std::f64::consts::TAU);
+                let elevation: f64 = rng.gen_range(-0.4..1.5);
+                let d = Vector3::new(
+                    elevation.cos() * theta.cos(),
+                    elevation.cos() * theta.sin(),
+                    elevation.sin(),
+                );
+                Point3::from(centre + d * (r + rng.sample(noise)))
+            })
+            .collect();
+        ball.extend((0..30).map(|_| {
+            Point3::new(
+                centre.x + rng.gen_range(-0.03..0.03),
+                centre.y + rng.gen_range(-0.03..0.03),
+                rng.gen_range(0.002..0.05),
+            )
+        }));
+        let t = 1e-3;
+        let start = Point2::new(centre.x + 0.004, centre.y);
+        let (radius, on_ball) = ball_inliers(&ball, &start, 0.021, t);
+        // The outliers within the wide band pull the radius a little (see ball_inliers), so
+        // it holds only most of the ball's points within 1 mm.
+        assert!((radius - r).abs() < 1e-3, "{radius}");
+        assert!(on_ball >= 40, "{on_ball}");
+        let cap = Circle {
+            centre: start,
+            radius_m: 0.021,
+        };
+        let on_cap = ball
+            .iter()
+            .filter(|p| cylinder_distance(p, &cap, 2.0 * r) <= t)
+            .count();
+        assert!(
+            on_cap < on_ball,
+            "{on_cap} on the cylinder, {on_ball} on the ball"
+        );
+
+        let cylinder = Circle {
+            centre: Point2::new(0.1, -0.05),
+            radius_m: 0.03,
+        };
+        let h = 0.08;
+        let points: Vec<Point3<f64>> = (0..60)
+            .map(|k| {
+                let a = k as f64 * 0.37;
+                let (c, s) = (a.cos(), a.sin());
+                if k % 2 == 0 {
+                    let rho = 0.03 + rng.sample(noise);
+                    Point3::new(0.1 + rho * c, -0.05 + rho * s, rng.gen_range(0.005..h))
+                } else {
+                    let rho = rng.gen_range(0.0..0.028);
+                    Point3::new(0.1 + rho * c, -0.05 + rho * s, h + rng.sample(noise))
+                }
+            })
+            .collect();
+        let on_cylinder = points
+            .iter()
+            .filter(|p| cylinder_distance(p, &cylinder, h) <= t)
+            .count();
+        let (_, on_ball) = ball_inliers(&points, &cylinder.centre, 0.5 * h, t);
+        assert!(on_cylinder >= 57, "{on_cylinder}");
+        assert!(
+            on_ball < on_cylinder,
+            "{on_ball} on a ball, {on_cylinder} on the cylinder"
+        );
     }
 }

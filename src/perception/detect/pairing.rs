@@ -6,8 +6,15 @@
 //! triangulate to a depth inside the configured range, the box heights agree within a ratio and
 //! their vertical extents overlap. Among the admissible pairs, one assignment minimising the
 //! total cost is solved at once (Kuhn-Munkres, `pathfinding`), not greedily, so a box never
-//! takes another's partner because it came first. Boxes left without a partner are reported
-//! with the reason.
+//! takes another's partner because it came first.
+//!
+//! The detector's class is a hypothesis: it boxes some cylinders as cones in one image and as
+//! cylinders in the other. So the boxes left without a partner of their class are paired again
+//! across classes (`cross_class`), through the same gates and one more assignment; each such
+//! pair is offered once per class, as two pairs with the same boxes, the box of the other class
+//! counting with confidence 0 (it was not found as this class). The localisation tries the
+//! more confident first and the other where the geometry refutes it. Boxes left without any
+//! partner are reported with the reason their class gave.
 
 use nalgebra::{Matrix3, Point2};
 use pathfinding::prelude::{kuhn_munkres_min, Matrix};
@@ -32,6 +39,9 @@ pub struct PairingConfig {
     pub max_size_ratio: f64,
     /// Least overlap of the two boxes' vertical extents, as a share of the shorter one.
     pub min_vertical_overlap: f64,
+    /// Pair the boxes left without a partner of their class with each other across classes,
+    /// offering both classes (see the module doc).
+    pub cross_class: bool,
 }
 
 impl Default for PairingConfig {
@@ -41,6 +51,7 @@ impl Default for PairingConfig {
             depth_range_m: [0.1, 5.0],
             max_size_ratio: 1.5,
             min_vertical_overlap: 0.5,
+            cross_class: true,
         }
     }
 }
@@ -56,6 +67,8 @@ pub struct StereoPair {
     pub right_index: usize,
     pub box_left_px: [f64; 4],
     pub box_right_px: [f64; 4],
+    /// The boxes' confidences as this class: 0 for a box of another class (a pair across
+    /// classes).
     pub confidence_left: f32,
     pub confidence_right: f32,
     /// Symmetric epipolar distance of the undistorted box centres, pixels.
@@ -88,6 +101,8 @@ pub struct Unpaired {
     pub index: usize,
     #[serde(rename = "class")]
     pub class_name: String,
+    pub class_id: usize,
+    pub confidence: f32,
     pub box_px: [f64; 4],
     #[serde(flatten)]
     pub reason: UnpairedReason,
@@ -201,6 +216,38 @@ fn gate(
     }
 }
 
+/// One assignment of `n_l` left to `n_r` right boxes minimising the total cost among the
+/// admissible pairs (`cost` is `None` for the others), as (left, right) indices.
+fn assign(
+    n_l: usize,
+    n_r: usize,
+    cost: impl Fn(usize, usize) -> Option<f64>,
+) -> Vec<(usize, usize)> {
+    // Kuhn-Munkres on integer costs; rows must not outnumber columns, so transpose when needed.
+    // Inadmissible pairs cost more than any set of admissible ones: the assignment first
+    // maximises the number of admissible pairs, then minimises their total cost.
+    const SCALE: f64 = 1e6;
+    let scaled = |i: usize, j: usize| cost(i, j).map(|c| (c * SCALE).round() as i64);
+    let big = (n_l.max(n_r) as i64 + 1) * (4.0 * SCALE) as i64;
+    let mut assigned: Vec<(usize, usize)> = Vec::new();
+    if n_l > 0 && n_r > 0 {
+        let transpose = n_l > n_r;
+        let (rows, cols) = if transpose { (n_r, n_l) } else { (n_l, n_r) };
+        let weights = Matrix::from_fn(rows, cols, |(a, b)| {
+            let (i, j) = if transpose { (b, a) } else { (a, b) };
+            scaled(i, j).unwrap_or(big)
+        });
+        let (_, assignment) = kuhn_munkres_min(&weights);
+        for (a, &b) in assignment.iter().enumerate() {
+            let (i, j) = if transpose { (b, a) } else { (a, b) };
+            if scaled(i, j).is_some() {
+                assigned.push((i, j));
+            }
+        }
+    }
+    assigned
+}
+
 /// Pairs `left` and `right` detections (see the module doc).
 pub fn pair_stereo_detections(
     rig: &StereoRig,
@@ -209,56 +256,46 @@ pub fn pair_stereo_detections(
     config: &PairingConfig,
 ) -> StereoPairing {
     let f = rig.fundamental();
+    // Every left-right candidate through the gates, of any class: the classes are compared
+    // where the costs are read.
     let gates: Vec<Vec<Gate>> = left
         .iter()
-        .map(|l| {
-            right
-                .iter()
-                .map(|r| {
-                    if l.class_id != r.class_id {
-                        Gate::Fail {
-                            epipolar_px: f64::INFINITY,
-                            detail: String::new(),
-                        }
-                    } else {
-                        gate(rig, &f, l, r, config)
-                    }
-                })
-                .collect()
-        })
+        .map(|l| right.iter().map(|r| gate(rig, &f, l, r, config)).collect())
         .collect();
-
-    // Kuhn-Munkres on integer costs; rows must not outnumber columns, so transpose when needed.
-    // Inadmissible pairs cost more than any set of admissible ones: the assignment first
-    // maximises the number of admissible pairs, then minimises their total cost.
-    const SCALE: f64 = 1e6;
-    let (n_l, n_r) = (left.len(), right.len());
-    let admissible_cost = |i: usize, j: usize| match gates.get(i).and_then(|g| g.get(j)) {
-        Some(Gate::Pass { cost, .. }) => Some((cost * SCALE).round() as i64),
+    let cost_if = |i: usize, j: usize, same_class: bool| match gates.get(i).and_then(|g| g.get(j)) {
+        Some(Gate::Pass { cost, .. }) if (left[i].class_id == right[j].class_id) == same_class => {
+            Some(*cost)
+        }
         _ => None,
     };
-    let big = (n_l.max(n_r) as i64 + 1) * (4.0 * SCALE) as i64;
-    let mut assigned: Vec<(usize, usize)> = Vec::new();
-    if n_l > 0 && n_r > 0 {
-        let transpose = n_l > n_r;
-        let (rows, cols) = if transpose { (n_r, n_l) } else { (n_l, n_r) };
-        let weights = Matrix::from_fn(rows, cols, |(a, b)| {
-            let (i, j) = if transpose { (b, a) } else { (a, b) };
-            admissible_cost(i, j).unwrap_or(big)
-        });
-        let (_, assignment) = kuhn_munkres_min(&weights);
-        for (a, &b) in assignment.iter().enumerate() {
-            let (i, j) = if transpose { (b, a) } else { (a, b) };
-            if admissible_cost(i, j).is_some() {
-                assigned.push((i, j));
-            }
-        }
-    }
+    let mut assigned = assign(left.len(), right.len(), |i, j| cost_if(i, j, true));
     assigned.sort_unstable();
 
+    // The boxes without a partner of their class, across classes.
+    let mut crossed: Vec<(usize, usize)> = Vec::new();
+    if config.cross_class {
+        let free_left: Vec<usize> = (0..left.len())
+            .filter(|i| assigned.iter().all(|&(a, _)| a != *i))
+            .collect();
+        let free_right: Vec<usize> = (0..right.len())
+            .filter(|j| assigned.iter().all(|&(_, b)| b != *j))
+            .collect();
+        crossed = assign(free_left.len(), free_right.len(), |a, b| {
+            cost_if(free_left[a], free_right[b], false)
+        })
+        .into_iter()
+        .map(|(a, b)| (free_left[a], free_right[b]))
+        .collect();
+        crossed.sort_unstable();
+    }
+
     let mut result = StereoPairing::default();
-    for &(i, j) in &assigned {
-        if let (
+    let all = assigned
+        .iter()
+        .map(|&p| (p, false))
+        .chain(crossed.iter().map(|&p| (p, true)));
+    for ((i, j), cross) in all {
+        let (
             Some(l),
             Some(r),
             Some(Some(Gate::Pass {
@@ -267,19 +304,32 @@ pub fn pair_stereo_detections(
                 ..
             })),
         ) = (left.get(i), right.get(j), gates.get(i).map(|g| g.get(j)))
-        {
-            result.pairs.push(StereoPair {
-                class_name: l.class_name.clone(),
-                class_id: l.class_id,
-                left_index: i,
-                right_index: j,
-                box_left_px: l.box_px,
-                box_right_px: r.box_px,
-                confidence_left: l.confidence,
-                confidence_right: r.confidence,
-                epipolar_px: *epipolar_px,
-                centre_depth_m: *depth_m,
-            });
+        else {
+            continue;
+        };
+        let pair = |d: &Detection, confidence_left: f32, confidence_right: f32| StereoPair {
+            class_name: d.class_name.clone(),
+            class_id: d.class_id,
+            left_index: i,
+            right_index: j,
+            box_left_px: l.box_px,
+            box_right_px: r.box_px,
+            confidence_left,
+            confidence_right,
+            epipolar_px: *epipolar_px,
+            centre_depth_m: *depth_m,
+        };
+        if !cross {
+            result.pairs.push(pair(l, l.confidence, r.confidence));
+        } else {
+            // Both classes, the more confident first.
+            let as_left = pair(l, l.confidence, 0.0);
+            let as_right = pair(r, 0.0, r.confidence);
+            if r.confidence > l.confidence {
+                result.pairs.extend([as_right, as_left]);
+            } else {
+                result.pairs.extend([as_left, as_right]);
+            }
         }
     }
     let reason = |of_class: Vec<&Gate>| {
@@ -308,7 +358,7 @@ pub fn pair_stereo_detections(
         }
     };
     for (i, l) in left.iter().enumerate() {
-        if assigned.iter().any(|&(a, _)| a == i) {
+        if assigned.iter().chain(&crossed).any(|&(a, _)| a == i) {
             continue;
         }
         let candidates = right
@@ -321,12 +371,14 @@ pub fn pair_stereo_detections(
             side: "left",
             index: i,
             class_name: l.class_name.clone(),
+            class_id: l.class_id,
+            confidence: l.confidence,
             box_px: l.box_px,
             reason: reason(candidates),
         });
     }
     for (j, r) in right.iter().enumerate() {
-        if assigned.iter().any(|&(_, b)| b == j) {
+        if assigned.iter().chain(&crossed).any(|&(_, b)| b == j) {
             continue;
         }
         let candidates = left
@@ -339,6 +391,8 @@ pub fn pair_stereo_detections(
             side: "right",
             index: j,
             class_name: r.class_name.clone(),
+            class_id: r.class_id,
+            confidence: r.confidence,
             box_px: r.box_px,
             reason: reason(candidates),
         });
@@ -434,6 +488,50 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(pairing.unpaired.len(), 5);
+    }
+
+    /// A cylinder boxed as a cone in the right image: no partner of its class on either side,
+    /// so the two boxes pair across classes, offered as both classes (the more confident box's
+    /// first), each box counting with confidence 0 as the other's class. A box that has a
+    /// partner of its class is not offered across. With `cross_class` off they stay unpaired.
+    #[test]
+    fn boxes_without_a_partner_of_their_class_pair_across_classes() {
+        let rig = parallel_rig();
+        let mut cylinder = det(0, 500.0, 300.0);
+        cylinder.confidence = 0.4;
+        let left = [cylinder, det(2, 800.0, 300.0)];
+        let right = [det(1, 450.0, 301.0), det(2, 750.0, 300.0)];
+        let pairing = pair_stereo_detections(&rig, &left, &right, &PairingConfig::default());
+        assert!(pairing.unpaired.is_empty(), "{pairing:?}");
+        let got: Vec<(&str, usize, usize, f32, f32)> = pairing
+            .pairs
+            .iter()
+            .map(|p| {
+                (
+                    p.class_name.as_str(),
+                    p.left_index,
+                    p.right_index,
+                    p.confidence_left,
+                    p.confidence_right,
+                )
+            })
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                ("cube", 1, 1, 0.9, 0.9),
+                ("cone", 0, 0, 0.0, 0.9),
+                ("cylinder", 0, 0, 0.4, 0.0),
+            ]
+        );
+        assert_eq!(pairing.pairs[1].box_left_px, pairing.pairs[2].box_left_px);
+        let strict = PairingConfig {
+            cross_class: false,
+            ..PairingConfig::default()
+        };
+        let pairing = pair_stereo_detections(&rig, &left, &right, &strict);
+        assert_eq!(pairing.pairs.len(), 1);
+        assert_eq!(pairing.unpaired.len(), 2);
     }
 
     #[test]
