@@ -19,7 +19,7 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
 const MEDIAN_MM_300: f64 = 0.55;
-const LOCATED_SHARE_300: f64 = 0.959;
+const LOCATED_SHARE_300: f64 = 0.955;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

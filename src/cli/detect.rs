@@ -325,9 +325,20 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
             super::write_file(&args.json, &serde_json::to_string_pretty(&out)?)?;
             print_detections("left: ", &found_left, ms_left);
             print_detections("right: ", &found_right, ms_right);
+            // A pair across classes is listed once per class.
+            let across = pairing
+                .pairs
+                .iter()
+                .filter(|p| {
+                    let class = |d: &[Detection], k: usize| d.get(k).map(|d| d.class_id);
+                    class(&found_left, p.left_index) != class(&found_right, p.right_index)
+                })
+                .count();
             println!(
-                "{} pairs, {} unpaired boxes",
+                "{} pairs ({} of them across classes: {} box pairs, each offered as both classes), {} unpaired boxes",
                 pairing.pairs.len(),
+                across,
+                across / 2,
                 pairing.unpaired.len()
             );
             for u in &pairing.unpaired {

@@ -5,9 +5,11 @@
 //!    of two classes on it): the more confident is located, the other fails as a duplicate,
 //!    unless the geometry refutes the first box's class (its fit is rejected or degenerate):
 //!    then the twins are tried in order of confidence, and the first that locates is the
-//!    object (the first box fails as "refuted"; a twin tried in vain gives its own reason). A box of another class on a kept box in one
-//!    image that found no partner is a twin too, paired with the kept box in the other image.
-//!    (Pairing across classes, `PairingConfig::cross_class`, offers a pair as both classes.)
+//!    object (the first box fails as "refuted"; a twin tried in vain gives its own reason). A
+//!    box of another class on a kept box in one image that found no partner is a twin too,
+//!    paired with the kept box in the other image. (Pairing across classes,
+//!    `PairingConfig::cross_class`, offers a pair as both classes.) A cylinder whose points lie
+//!    on a ball resting on the table better than on it is refused ([`ball_inliers`]).
 //! 1. SURF features inside every box (grown by `box_margin_px`) and in a ring of `table_ring_px`
 //!    around it, epipolar matching and sub-pixel refinement ([`stereo_features_capped`]), then
 //!    triangulation with the full rig model; points are rejected by reprojection error, parallax
@@ -1866,7 +1868,7 @@ fn fit_cylinder(
     // A ball boxed as a cylinder (or as a cone, and then as a cylinder) shows a cap that
     // passes for a top face, and a rim there; its points lie on a ball resting on the table
     // better than on the cylinder. On the development and validation scenes no true
-    // cylinder's points did.
+    // cylinder's points did; on the 300 held-out scenes 9 of 406 did (README).
     let t = planar_t.max(level_t);
     let points: Vec<Point3<f64>> = data.iter().map(|p| p.p).collect();
     let on_cylinder = points
