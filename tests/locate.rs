@@ -556,6 +556,20 @@ fn a_second_box_on_one_object_is_a_duplicate_not_a_second_object() {
     );
 }
 
+/// The scene's balls (distractors) that both images see.
+fn balls_seen_by_both(scene: &RenderedScene) -> Vec<&stereograsp::io::truth::TruthObject> {
+    scene
+        .truth
+        .objects
+        .iter()
+        .filter(|o| {
+            o.shape == stereograsp::io::truth::Shape::Sphere
+                && o.box_left_px.is_some()
+                && o.box_right_px.is_some()
+        })
+        .collect()
+}
+
 /// Boxes on balls labelled cone, as the detector labels them (all 7 balls it boxed and the chain
 /// located in the 300-scene run were boxed as cones). The fitted cone's base is wider than the
 /// ball and does not fit in the box, so most are refused. Not all: a ball can pass as a
@@ -567,16 +581,7 @@ fn most_balls_boxed_as_cones_are_not_located() {
     let (mut tried, mut located) = (0, 0);
     for seed in 8_830_000..8_830_040u64 {
         let scene = renderer.render(seed).unwrap();
-        let balls: Vec<&stereograsp::io::truth::TruthObject> = scene
-            .truth
-            .objects
-            .iter()
-            .filter(|o| {
-                o.shape == stereograsp::io::truth::Shape::Sphere
-                    && o.box_left_px.is_some()
-                    && o.box_right_px.is_some()
-            })
-            .collect();
+        let balls = balls_seen_by_both(&scene);
         if balls.is_empty() {
             continue;
         }
@@ -617,16 +622,7 @@ fn balls_boxed_as_cones_and_cylinders_are_not_located_as_cylinders() {
     let (mut tried, mut located, mut as_ball) = (0, 0, 0);
     for seed in 8_830_000..8_830_060u64 {
         let scene = renderer.render(seed).unwrap();
-        let balls: Vec<&stereograsp::io::truth::TruthObject> = scene
-            .truth
-            .objects
-            .iter()
-            .filter(|o| {
-                o.shape == stereograsp::io::truth::Shape::Sphere
-                    && o.box_left_px.is_some()
-                    && o.box_right_px.is_some()
-            })
-            .collect();
+        let balls = balls_seen_by_both(&scene);
         if balls.is_empty() {
             continue;
         }
