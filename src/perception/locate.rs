@@ -619,49 +619,52 @@ pub fn locate_objects(
     }
     active.retain(|k| kept.contains(k));
     // A kept box's twins also include the boxes of another class on it in one image that found
-    // no partner of their class: each paired with the kept box in the other image.
+    // no partner of their class: each paired with the kept box in the other image. Each such
+    // box is a twin of one kept box at most, the one it overlaps most.
     let mut lone_twins: Vec<Vec<(usize, StereoPair)>> = vec![Vec::new(); pairs.len()];
-    for &k in &active {
-        let pair = &pairs[k];
-        let mut found: Vec<(usize, StereoPair)> = unpaired
+    for (i, u) in unpaired.iter().enumerate() {
+        let twin_of = |pair: &StereoPair| {
+            let (box_left_px, box_right_px, confidence_left, confidence_right) = if u.side == "left"
+            {
+                (
+                    u.box_px,
+                    pair.box_right_px,
+                    u.confidence,
+                    pair.confidence_right,
+                )
+            } else {
+                (
+                    pair.box_left_px,
+                    u.box_px,
+                    pair.confidence_left,
+                    u.confidence,
+                )
+            };
+            let overlap =
+                iou(&box_left_px, &pair.box_left_px).min(iou(&box_right_px, &pair.box_right_px));
+            let twin = StereoPair {
+                class_name: u.class_name.clone(),
+                class_id: u.class_id,
+                box_left_px,
+                box_right_px,
+                confidence_left,
+                confidence_right,
+                ..pair.clone()
+            };
+            (overlap, twin)
+        };
+        let best = active
             .iter()
-            .enumerate()
-            .filter(|(_, u)| u.class_name != pair.class_name)
-            .filter_map(|(i, u)| {
-                let (box_left_px, box_right_px, confidence_left, confidence_right) =
-                    if u.side == "left" {
-                        (
-                            u.box_px,
-                            pair.box_right_px,
-                            u.confidence,
-                            pair.confidence_right,
-                        )
-                    } else {
-                        (
-                            pair.box_left_px,
-                            u.box_px,
-                            pair.confidence_left,
-                            u.confidence,
-                        )
-                    };
-                let overlap = iou(&box_left_px, &pair.box_left_px)
-                    .min(iou(&box_right_px, &pair.box_right_px));
-                (overlap >= config.duplicate_iou).then(|| {
-                    let twin = StereoPair {
-                        class_name: u.class_name.clone(),
-                        class_id: u.class_id,
-                        box_left_px,
-                        box_right_px,
-                        confidence_left,
-                        confidence_right,
-                        ..pair.clone()
-                    };
-                    (i, twin)
-                })
-            })
-            .collect();
+            .filter(|&&k| pairs[k].class_name != u.class_name)
+            .map(|&k| (k, twin_of(&pairs[k])))
+            .filter(|(_, (overlap, _))| *overlap >= config.duplicate_iou)
+            .max_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
+        if let Some((k, (_, twin))) = best {
+            lone_twins[k].push((i, twin));
+        }
+    }
+    for found in &mut lone_twins {
         found.sort_by(|a, b| confidence(&b.1).total_cmp(&confidence(&a.1)));
-        lone_twins[k] = found;
     }
 
     // 1. Features in the boxes and the rings around them, triangulated.
