@@ -653,6 +653,47 @@ fn balls_boxed_as_cones_and_cylinders_are_not_located_as_cylinders() {
     assert!(located <= 3, "{located} of {tried} balls were located");
 }
 
+/// Balls boxed as cubes, as the detector boxed a ball's cap in the 300-scene run. A ball's cap
+/// passes for a top face, and where no side face gives the footprint, the top face's rim does;
+/// near the square's corners a round rim lies on the circle through its edges, not on the
+/// corners, and the square is refused. On these seeds 1 of 50 balls was located when this test
+/// was written (7 refused as round), 3 without that check; the test fails if more than 2 are,
+/// or if none is refused as round.
+#[test]
+fn balls_boxed_as_cubes_are_not_located() {
+    let renderer = renderer("tabletop_visible.toml");
+    let (mut tried, mut located, mut as_round) = (0, 0, 0);
+    for seed in 8_870_000..8_870_080u64 {
+        let scene = renderer.render(seed).unwrap();
+        let balls = balls_seen_by_both(&scene);
+        if balls.is_empty() {
+            continue;
+        }
+        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
+        let first_ball = pairs.len();
+        for mut pair in truth_pairs(&balls) {
+            pair.class_name = "cube".to_string();
+            pairs.push(pair);
+        }
+        let out = locate(&scene, &pairs, &LocateConfig::default());
+        for o in &out[first_ball..] {
+            tried += 1;
+            located += usize::from(o.status == Status::Located);
+            as_round += usize::from(
+                o.reason
+                    .as_deref()
+                    .is_some_and(|r| r.contains("the top face's rim is round")),
+            );
+        }
+    }
+    assert!(tried >= 40, "only {tried} balls in 80 scenes");
+    assert!(as_round > 0, "no ball's rim refused as round");
+    assert!(
+        located <= 2,
+        "{located} of {tried} balls boxed as cubes were located"
+    );
+}
+
 /// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in the
 /// 300-scene run). A box of class cone whose points show no cone is refused with that reason,
 /// never located as a cylinder: a cone seen with few points, or a ball, passed as one with a

@@ -2230,11 +2230,15 @@ fn fit_cube(
                     corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t
                 })
                 .collect();
-            let square = footprint
-                .complete_one_face(&corner_lines, &corner_sides, &corner_pts, [0.0; 2])
-                .or_else(|| {
-                    top_square(images, rig, plane, top_m, &footprint, &corner_lines, config)
-                });
+            let square = match footprint.complete_one_face(
+                &corner_lines,
+                &corner_sides,
+                &corner_pts,
+                [0.0; 2],
+            ) {
+                Some(f) => Some(f),
+                None => top_square(images, rig, plane, top_m, &footprint, &corner_lines, config)?,
+            };
             match square {
                 Some(f) => (f, corner_lines),
                 None if refined.is_none() => {
@@ -2450,6 +2454,10 @@ impl<'a> SquareFootprint<'a> {
     }
 }
 
+/// A rim point within this angle of an edge's normal (seen from the top face's centre) is on
+/// that edge in [`top_square`]; the points farther from both normals are near a corner.
+const EDGE_SECTOR_DEG: f64 = 30.0;
+
 /// The top face's square from its rim, where the side faces do not give it (one face seen,
 /// or two that disagree): the rim is swept at the top's height ([`sweep_rim`]) from the top
 /// face's centroid, each rim point within 30 degrees of a face normal (`lines`, the faces'
@@ -2459,6 +2467,15 @@ impl<'a> SquareFootprint<'a> {
 /// opposite edges) must agree within `max_face_mismatch` and hold the top face's points
 /// (nine tenths); its centre's covariance is a quarter of the two opposite edges' variances
 /// along each normal, each edge's scaled by its points' a-posteriori variance factor.
+///
+/// A round rim (a ball's cap, a cylinder's top) also gives four edge levels: the rim points near
+/// the middle of each edge lie on it. Near the corners they tell the two apart: there a square's
+/// rim is farther from the centre than the edges (1.15 times at 30 degrees from a normal, 1.41
+/// at 45), a circle's as far. Each rim point near a corner (more than [`EDGE_SECTOR_DEG`] from
+/// both normals) votes for the outline nearer to it along its ray, the square's or that of the
+/// circle through the four edges (radius: the mean half side); the square is refused, with that
+/// reason, when more than half of them vote for the circle. `Ok(None)` where the rim gives no
+/// square.
 fn top_square(
     images: &StereoImages,
     rig: &StereoRig,
@@ -2467,7 +2484,65 @@ fn top_square(
     footprint: &SquareFootprint,
     lines: &OrthogonalLines,
     config: &LocateConfig,
-) -> Option<FaceCentre> {
+) -> Result<Option<FaceCentre>, FailureReason> {
+    let Some((square, rim)) = rim_square(images, rig, plane, top_m, footprint, lines, config)
+    else {
+        return Ok(None);
+    };
+    let n = lines.normals();
+    let radius_m = 0.25 * (square.lengths_m[0] + square.lengths_m[1]);
+    let (near_corners, on_square) = corner_votes(&square, &n, &rim);
+    if 2 * on_square < near_corners {
+        return Err(FailureReason::FitRejected {
+            model: "cube",
+            detail: format!(
+                "the top face's rim is round: of its {near_corners} points near the square's corners, {} lie nearer a circle of {:.1} mm radius than the corners",
+                near_corners - on_square,
+                radius_m * 1e3
+            ),
+        });
+    }
+    Ok(Some(square))
+}
+
+/// [`top_square`]'s test of a square against a round rim: of the rim points near the square's
+/// corners (more than [`EDGE_SECTOR_DEG`] from both `normals`, seen from its centre), how many
+/// there are and how many lie nearer the square's outline than the circle through its edges
+/// (radius: the mean half side), each measured along the point's ray from the centre.
+fn corner_votes(
+    square: &FaceCentre,
+    normals: &[nalgebra::Vector2<f64>; 2],
+    rim: &[Point2<f64>],
+) -> (usize, usize) {
+    let half = [0.5 * square.lengths_m[0], 0.5 * square.lengths_m[1]];
+    let radius_m = 0.5 * (half[0] + half[1]);
+    let cos_sector = EDGE_SECTOR_DEG.to_radians().cos();
+    let (mut near_corners, mut on_square) = (0, 0);
+    for p in rim {
+        let d = *p - square.centre;
+        let rho = d.norm();
+        let (u, v) = (normals[0].dot(&d).abs(), normals[1].dot(&d).abs());
+        if !(rho > 0.0) || u.max(v) >= cos_sector * rho {
+            continue;
+        }
+        near_corners += 1;
+        // Where the ray meets the square: the nearer of its two edges there.
+        let to_square = (half[0] * rho / u).min(half[1] * rho / v);
+        on_square += usize::from((rho - to_square).abs() < (rho - radius_m).abs());
+    }
+    (near_corners, on_square)
+}
+
+/// [`top_square`]'s square, with the rim points it came from.
+fn rim_square(
+    images: &StereoImages,
+    rig: &StereoRig,
+    plane: &SupportPlane,
+    top_m: f64,
+    footprint: &SquareFootprint,
+    lines: &OrthogonalLines,
+    config: &LocateConfig,
+) -> Option<(FaceCentre, Vec<Point2<f64>>)> {
     let start = Point2::from(footprint.top_centroid);
     let reach_m = footprint
         .top_face
@@ -2491,7 +2566,7 @@ fn top_square(
     }
     let n = lines.normals();
     let t = (config.inlier_sigmas * sigma).max(footprint.tolerance_m);
-    let cos30 = 30f64.to_radians().cos();
+    let cos30 = EDGE_SECTOR_DEG.to_radians().cos();
     // The edge levels along n[axis] (sign -1 and +1) from the rim points around `centre`.
     let edges = |centre: &Point2<f64>| -> Option<[[(f64, f64); 2]; 2]> {
         let mut out = [[(0.0, 0.0); 2]; 2];
@@ -2551,11 +2626,12 @@ fn top_square(
         return None;
     }
     let var = |axis: usize| 0.25 * (e[axis][0].1 + e[axis][1].1);
-    Some(FaceCentre {
+    let square = FaceCentre {
         centre,
         lengths_m,
         cov_m2: n[0] * n[0].transpose() * var(0) + n[1] * n[1].transpose() * var(1),
-    })
+    };
+    Some((square, rim))
 }
 
 /// The centre of a square footprint from one whole face: the face on `line` from its first to
@@ -3065,6 +3141,49 @@ mod tests {
     /// most of the ball's points; a cylinder of the ball's cap (radius 21 mm, height 50 mm)
     /// holds fewer.
     /// Points on a cylinder's wall and top hold the cylinder better than any ball.
+    /// A square rim and a round one through the same four edges, each point along its ray from
+    /// the centre with 0.3 mm of noise and three in ten anywhere along the ray: the square's
+    /// corner points vote for it, the circle's against it.
+    #[test]
+    fn a_round_rim_is_told_from_a_square_one_near_the_corners() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let noise = rand_distr::Normal::new(0.0, 3e-4).unwrap();
+        let (half, yaw) = (0.02, 0.3f64);
+        let square = FaceCentre {
+            centre: Point2::new(0.1, -0.05),
+            lengths_m: [2.0 * half; 2],
+            cov_m2: Matrix2::zeros(),
+        };
+        let normals = OrthogonalLines {
+            angle_rad: yaw,
+            offsets_m: [0.0; 2],
+        }
+        .normals();
+        let rim = |round: bool, rng: &mut rand_chacha::ChaCha8Rng| -> Vec<Point2<f64>> {
+            (0..72)
+                .map(|k| {
+                    let a = k as f64 / 72.0 * std::f64::consts::TAU;
+                    let along = a - yaw;
+                    let edge = half / along.cos().abs().max(along.sin().abs());
+                    let rho = if rng.gen_bool(0.3) {
+                        rng.gen_range(0.3 * half..1.6 * half)
+                    } else if round {
+                        half + rng.sample(noise)
+                    } else {
+                        edge + rng.sample(noise)
+                    };
+                    square.centre + nalgebra::Vector2::new(a.cos(), a.sin()) * rho
+                })
+                .collect()
+        };
+        let (near, on_square) = corner_votes(&square, &normals, &rim(false, &mut rng));
+        assert!(near >= 18, "{near}");
+        assert!(2 * on_square > near, "square: {on_square} of {near}");
+        let (near, on_square) = corner_votes(&square, &normals, &rim(true, &mut rng));
+        assert!(2 * on_square < near, "circle: {on_square} of {near}");
+    }
+
     #[test]
     fn a_ball_is_told_from_a_cylinder_by_its_points() {
         use rand::{Rng, SeedableRng};
