@@ -3135,12 +3135,6 @@ mod tests {
         assert!(centre.is_none());
     }
 
-    /// Points seen on a ball of radius 25 mm resting on the table (its upper half and a band
-    /// below the equator, 0.3 mm noise) and 30 % outliers: the ball fit, started from a
-    /// cylinder's numbers (4 mm off, radius 21 mm), recovers the radius within 1 mm and holds
-    /// most of the ball's points; a cylinder of the ball's cap (radius 21 mm, height 50 mm)
-    /// holds fewer.
-    /// Points on a cylinder's wall and top hold the cylinder better than any ball.
     /// A square rim and a round one through the same four edges, each point along its ray from
     /// the centre with 0.3 mm of noise and three in ten anywhere along the ray: the square's
     /// corner points vote for it, the circle's against it.
@@ -3184,6 +3178,12 @@ mod tests {
         assert!(2 * on_square < near, "circle: {on_square} of {near}");
     }
 
+    /// Points seen on a ball of radius 25 mm resting on the table (its upper half and a band
+    /// below the equator, 0.3 mm noise) and 30 % outliers: the ball fit, started from a
+    /// cylinder's numbers (4 mm off, radius 21 mm), recovers the radius within 1 mm and holds
+    /// most of the ball's points; a cylinder of the ball's cap (radius 21 mm, height 50 mm)
+    /// holds fewer.
+    /// Points on a cylinder's wall and top hold the cylinder better than any ball.
     #[test]
     fn a_ball_is_told_from_a_cylinder_by_its_points() {
         use rand::{Rng, SeedableRng};
