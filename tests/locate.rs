@@ -405,13 +405,18 @@ fn bad_locate_input_is_a_clear_error() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--camera-pose"), "{err}");
-    // A model error with a negative part, and one in the older metric form.
+    // A model error with a negative part, one in the older metric form, and a negative
+    // height-to-radius share.
     for (text, expected) in [
         (
             "[locate.model_sigma_px]\ncone = [0.8, -1.0]\n",
             "model_sigma_px.cone",
         ),
         ("[locate.model_sigma_m]\ncone = 0.0003\n", "model_sigma_m"),
+        (
+            "[locate]\nmin_cylinder_height_to_radius = -1.0\n",
+            "min_cylinder_height_to_radius",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -556,18 +561,28 @@ fn a_second_box_on_one_object_is_a_duplicate_not_a_second_object() {
     );
 }
 
-/// The scene's balls (distractors) that both images see.
-fn balls_seen_by_both(scene: &RenderedScene) -> Vec<&stereograsp::io::truth::TruthObject> {
+/// The scene's distractors of `shape` (balls, flat boxes) that both images see.
+fn distractors_seen_by_both(
+    scene: &RenderedScene,
+    shape: stereograsp::io::truth::Shape,
+) -> Vec<&stereograsp::io::truth::TruthObject> {
+    let graspable = graspable_objects(&scene.truth);
     scene
         .truth
         .objects
         .iter()
         .filter(|o| {
-            o.shape == stereograsp::io::truth::Shape::Sphere
+            o.shape == shape
+                && !graspable.iter().any(|g| g.id == o.id)
                 && o.box_left_px.is_some()
                 && o.box_right_px.is_some()
         })
         .collect()
+}
+
+/// The scene's balls (distractors) that both images see.
+fn balls_seen_by_both(scene: &RenderedScene) -> Vec<&stereograsp::io::truth::TruthObject> {
+    distractors_seen_by_both(scene, stereograsp::io::truth::Shape::Sphere)
 }
 
 /// Boxes on balls labelled cone, as the detector labels them (all 7 balls it boxed and the chain
@@ -829,6 +844,52 @@ fn a_box_of_class_cube_on_a_flat_box_is_refused() {
         }
     }
     assert!(flat >= 12, "only {flat} flat boxes in 12 scenes");
+    assert!(
+        located_unchecked > 0 && refused >= located_unchecked,
+        "{flat} flat boxes: {refused} refused for their height, {located_unchecked} located without the check"
+    );
+}
+
+/// A cylinder stands at least as tall as its radius (`min_cylinder_height_to_radius`). The
+/// detector boxed a flat box (a distractor, 8-20 mm tall) as a cylinder in a run of fresh seeds
+/// (9 400 007), and its top's rim and points fitted a cylinder 17 mm tall with a radius of 30
+/// mm. Boxes of class cylinder on flat boxes are refused, never located; with the check off
+/// some of the same boxes are located (6 of 15 when this test was written), so it is the check
+/// that refuses them.
+#[test]
+fn a_box_of_class_cylinder_on_a_flat_box_is_refused() {
+    let renderer = renderer("tabletop_visible.toml");
+    let unchecked = LocateConfig {
+        min_cylinder_height_to_radius: 0.0,
+        ..LocateConfig::default()
+    };
+    let (mut flat, mut refused, mut located_unchecked) = (0, 0, 0);
+    for seed in 8_880_000..8_880_030u64 {
+        let scene = renderer.render(seed).unwrap();
+        let boxes = distractors_seen_by_both(&scene, stereograsp::io::truth::Shape::Box);
+        if boxes.is_empty() {
+            continue;
+        }
+        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
+        let first = pairs.len();
+        for mut pair in truth_pairs(&boxes) {
+            pair.class_name = "cylinder".to_string();
+            pairs.push(pair);
+        }
+        let out = locate(&scene, &pairs, &LocateConfig::default());
+        let without = locate(&scene, &pairs, &unchecked);
+        for (o, w) in out[first..].iter().zip(&without[first..]) {
+            flat += 1;
+            assert_ne!(o.status, Status::Located, "seed {seed}: {o:?}");
+            refused += usize::from(
+                o.reason
+                    .as_deref()
+                    .is_some_and(|r| r.contains("min_cylinder_height_to_radius")),
+            );
+            located_unchecked += usize::from(w.status == Status::Located);
+        }
+    }
+    assert!(flat >= 12, "only {flat} flat boxes in 30 scenes");
     assert!(
         located_unchecked > 0 && refused >= located_unchecked,
         "{flat} flat boxes: {refused} refused for their height, {located_unchecked} located without the check"

@@ -206,6 +206,13 @@ impl LocateFileConfig {
                 l.min_cube_height_to_side
             );
         }
+        if !(l.min_cylinder_height_to_radius >= 0.0 && l.min_cylinder_height_to_radius.is_finite())
+        {
+            anyhow::bail!(
+                "min_cylinder_height_to_radius must be a number >= 0 (0: no check), found {}",
+                l.min_cylinder_height_to_radius
+            );
+        }
         let r = &l.rim;
         if !(r.step_m >= 1e-5 && r.rays >= 3 && r.rays <= 3600 && r.half_patch_px >= 1) {
             anyhow::bail!(

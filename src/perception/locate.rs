@@ -27,7 +27,9 @@
 //!      ([`CircleFit`]) through the top rim, found by a stereo plane sweep ([`sweep_rim`]) from a
 //!      first circle through the side points and the hull of the top-face points (or from the
 //!      top face's extent when that first circle fails), and through the side points; the rim's
-//!      circle must hold the top face ([`RimHoldingTop`]). A box
+//!      circle must hold the top face ([`RimHoldingTop`]). A cylinder lower than its radius (a
+//!      flat box or lid the detector calls a cylinder) is refused
+//!      (`min_cylinder_height_to_radius`). A box
 //!      of class cylinder whose points show a cone is located as a cone; a box of class cone
 //!      whose points show no cone is refused, not located as a cylinder: that is also a cone
 //!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
@@ -195,6 +197,12 @@ pub struct LocateConfig {
     /// detector calls a cube). The share leaves room for the measured side's error; 0 turns
     /// the check off.
     pub min_cube_height_to_side: f64,
+    /// A box of class cylinder whose top is lower than this multiple of the fitted radius is
+    /// refused: a flat box or lid the detector calls a cylinder (its top's rim and points fit
+    /// a squat cylinder). The shipped scenes' cylinders stand 1.5 to 7.5 times as tall as
+    /// their radius; the flat boxes (8-20 mm tall) fit cylinders 0.3-0.95 times. Lower it
+    /// for squat cans (a tuna can stands about 0.95 times its radius); 0 turns it off.
+    pub min_cylinder_height_to_radius: f64,
     /// Standard deviation of a box edge, pixels: the shipped detector's edges are 0.75 px off
     /// at the median and 3.3 px at p95 on held-out scenes (models/README.md). A cone's apex is
     /// measured by the box edges it defines (0 turns that off).
@@ -263,6 +271,7 @@ impl Default for LocateConfig {
             max_corner_epipolar_px: 3.0,
             max_face_mismatch: 0.25,
             min_cube_height_to_side: 0.8,
+            min_cylinder_height_to_radius: 1.0,
             box_edge_sigma_px: 1.5,
             apex_margin_px: 3.0,
             max_apex_change: 0.25,
@@ -1887,6 +1896,17 @@ fn fit_cylinder(
                 points.len(),
                 t * 1e3,
                 ball_radius_m * 1e3
+            ),
+        });
+    }
+    if top_m < config.min_cylinder_height_to_radius * circle.radius_m {
+        return Err(FailureReason::FitRejected {
+            model: "cylinder",
+            detail: format!(
+                "{:.1} mm tall with a radius of {:.1} mm: a cylinder is at least {} times as tall as its radius (min_cylinder_height_to_radius)",
+                top_m * 1e3,
+                circle.radius_m * 1e3,
+                config.min_cylinder_height_to_radius
             ),
         });
     }
