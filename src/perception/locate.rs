@@ -200,7 +200,7 @@ pub struct LocateConfig {
     /// A box of class cylinder whose top is lower than this multiple of the fitted radius is
     /// refused: a flat box or lid the detector calls a cylinder (its top's rim and points fit
     /// a squat cylinder). The shipped scenes' cylinders stand 1.5 to 7.5 times as tall as
-    /// their radius; the flat boxes (8-20 mm tall) fit cylinders 0.3-0.95 times. Lower it
+    /// their radius; flat boxes (8-20 mm tall) fitted cylinders 0.26-0.94 times. Lower it
     /// for squat cans (a tuna can stands about 0.95 times its radius); 0 turns it off.
     pub min_cylinder_height_to_radius: f64,
     /// Standard deviation of a box edge, pixels: the shipped detector's edges are 0.75 px off
