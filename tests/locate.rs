@@ -668,8 +668,8 @@ fn balls_boxed_as_cones_and_cylinders_are_not_located_as_cylinders() {
     assert!(located <= 3, "{located} of {tried} balls were located");
 }
 
-/// Balls boxed as cubes, as the detector boxed a ball's cap in the 300-scene run. A ball's cap
-/// passes for a top face, and where no side face gives the footprint, the top face's rim does;
+/// Balls boxed as cubes (the detector boxes some balls' caps as cubes). A ball's cap passes for
+/// a top face, and where no side face gives the footprint, the top face's rim does;
 /// near the square's corners a round rim lies on the circle through its edges, not on the
 /// corners, and the square is refused. On these seeds 1 of 50 balls was located when this test
 /// was written (7 refused as round), 3 without that check; the test fails if more than 2 are,
