@@ -580,6 +580,22 @@ fn distractors_seen_by_both(
         .collect()
 }
 
+/// The truth pairs of the scene's graspable objects, then those of `distractors` labelled
+/// `class` (as the detector mislabels them), and where the distractors' pairs begin.
+fn with_distractors_as(
+    scene: &RenderedScene,
+    distractors: &[&stereograsp::io::truth::TruthObject],
+    class: &str,
+) -> (usize, Vec<StereoPair>) {
+    let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
+    let first = pairs.len();
+    for mut pair in truth_pairs(distractors) {
+        pair.class_name = class.to_string();
+        pairs.push(pair);
+    }
+    (first, pairs)
+}
+
 /// The scene's balls (distractors) that both images see.
 fn balls_seen_by_both(scene: &RenderedScene) -> Vec<&stereograsp::io::truth::TruthObject> {
     distractors_seen_by_both(scene, stereograsp::io::truth::Shape::Sphere)
@@ -600,12 +616,7 @@ fn most_balls_boxed_as_cones_are_not_located() {
         if balls.is_empty() {
             continue;
         }
-        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
-        let first_ball = pairs.len();
-        for mut pair in truth_pairs(&balls) {
-            pair.class_name = "cone".to_string();
-            pairs.push(pair);
-        }
+        let (first_ball, pairs) = with_distractors_as(&scene, &balls, "cone");
         let out = locate(&scene, &pairs, &LocateConfig::default());
         for o in &out[first_ball..] {
             tried += 1;
@@ -684,12 +695,7 @@ fn balls_boxed_as_cubes_are_not_located() {
         if balls.is_empty() {
             continue;
         }
-        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
-        let first_ball = pairs.len();
-        for mut pair in truth_pairs(&balls) {
-            pair.class_name = "cube".to_string();
-            pairs.push(pair);
-        }
+        let (first_ball, pairs) = with_distractors_as(&scene, &balls, "cube");
         let out = locate(&scene, &pairs, &LocateConfig::default());
         for o in &out[first_ball..] {
             tried += 1;
@@ -870,12 +876,7 @@ fn a_box_of_class_cylinder_on_a_flat_box_is_refused() {
         if boxes.is_empty() {
             continue;
         }
-        let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
-        let first = pairs.len();
-        for mut pair in truth_pairs(&boxes) {
-            pair.class_name = "cylinder".to_string();
-            pairs.push(pair);
-        }
+        let (first, pairs) = with_distractors_as(&scene, &boxes, "cylinder");
         let out = locate(&scene, &pairs, &LocateConfig::default());
         let without = locate(&scene, &pairs, &unchecked);
         for (o, w) in out[first..].iter().zip(&without[first..]) {
