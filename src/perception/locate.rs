@@ -2509,9 +2509,7 @@ fn top_square(
     else {
         return Ok(None);
     };
-    let n = lines.normals();
-    let radius_m = 0.25 * (square.lengths_m[0] + square.lengths_m[1]);
-    let (near_corners, on_square) = corner_votes(&square, &n, &rim);
+    let (near_corners, on_square, radius_m) = corner_votes(&square, &lines.normals(), &rim);
     if 2 * on_square < near_corners {
         return Err(FailureReason::FitRejected {
             model: "cube",
@@ -2528,12 +2526,13 @@ fn top_square(
 /// [`top_square`]'s test of a square against a round rim: of the rim points near the square's
 /// corners (more than [`EDGE_SECTOR_DEG`] from both `normals`, seen from its centre), how many
 /// there are and how many lie nearer the square's outline than the circle through its edges
-/// (radius: the mean half side), each measured along the point's ray from the centre.
+/// (radius: the mean half side, returned third), each measured along the point's ray from the
+/// centre.
 fn corner_votes(
     square: &FaceCentre,
     normals: &[nalgebra::Vector2<f64>; 2],
     rim: &[Point2<f64>],
-) -> (usize, usize) {
+) -> (usize, usize, f64) {
     let half = [0.5 * square.lengths_m[0], 0.5 * square.lengths_m[1]];
     let radius_m = 0.5 * (half[0] + half[1]);
     let cos_sector = EDGE_SECTOR_DEG.to_radians().cos();
@@ -2550,7 +2549,7 @@ fn corner_votes(
         let to_square = (half[0] * rho / u).min(half[1] * rho / v);
         on_square += usize::from((rho - to_square).abs() < (rho - radius_m).abs());
     }
-    (near_corners, on_square)
+    (near_corners, on_square, radius_m)
 }
 
 /// [`top_square`]'s square, with the rim points it came from.
@@ -2586,7 +2585,7 @@ fn rim_square(
     }
     let n = lines.normals();
     let t = (config.inlier_sigmas * sigma).max(footprint.tolerance_m);
-    let cos30 = EDGE_SECTOR_DEG.to_radians().cos();
+    let cos_sector = EDGE_SECTOR_DEG.to_radians().cos();
     // The edge levels along n[axis] (sign -1 and +1) from the rim points around `centre`.
     let edges = |centre: &Point2<f64>| -> Option<[[(f64, f64); 2]; 2]> {
         let mut out = [[(0.0, 0.0); 2]; 2];
@@ -2596,7 +2595,7 @@ fn rim_square(
                     .iter()
                     .filter(|p| {
                         let d = *p - centre;
-                        sign * normal.dot(&d) >= cos30 * d.norm()
+                        sign * normal.dot(&d) >= cos_sector * d.norm()
                     })
                     .map(|p| Height {
                         z_m: normal.dot(&p.coords),
@@ -3191,10 +3190,11 @@ mod tests {
                 })
                 .collect()
         };
-        let (near, on_square) = corner_votes(&square, &normals, &rim(false, &mut rng));
+        let (near, on_square, radius) = corner_votes(&square, &normals, &rim(false, &mut rng));
+        assert_eq!(radius, half);
         assert!(near >= 18, "{near}");
         assert!(2 * on_square > near, "square: {on_square} of {near}");
-        let (near, on_square) = corner_votes(&square, &normals, &rim(true, &mut rng));
+        let (near, on_square, _) = corner_votes(&square, &normals, &rim(true, &mut rng));
         assert!(2 * on_square < near, "circle: {on_square} of {near}");
     }
 
