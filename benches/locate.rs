@@ -5,8 +5,11 @@
 //! * `locate`: `locate_objects` with the shipped settings (`config/locate.toml`) on rendered
 //!   1280x720 pairs of the `tabletop_visible` scene (seeds 8 100 000-8 100 002, not the
 //!   experiment's), from the truth boxes, so that detection is not in it: median wall time per
-//!   pair with 1 and 2 threads, and the stage times of the median run. The objects located and
-//!   the matches refined are printed beside it, so that a faster row that locates less shows.
+//!   pair with 1 and 2 threads, and the stage times of the median run; and the fastest run's
+//!   time and stages (`min_ms`, `min_stages_ms`): on a shared or virtual machine the median
+//!   moves by several per cent from one run to the next, the fastest run far less, so compare
+//!   two builds by it. The objects located and the matches refined are printed beside it, so
+//!   that a faster row that locates less shows.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use serde_json::json;
@@ -73,6 +76,7 @@ fn main() {
             });
             runs.sort_by(|a, b| a.0.total_cmp(&b.0));
             let (ms, loc) = &runs[runs.len() / 2];
+            let (fastest_ms, fastest) = &runs[0];
             let located = loc
                 .objects
                 .iter()
@@ -92,6 +96,8 @@ fn main() {
                     "table_points": loc.support.as_ref().map(|s| s.points),
                     "median_ms": ms,
                     "stages_ms": loc.times,
+                    "min_ms": fastest_ms,
+                    "min_stages_ms": fastest.times,
                 })
             );
         }

@@ -208,11 +208,16 @@ impl PinholeCamera {
     /// The pixel an ideal (distortion-free) camera with the same `K` would have seen:
     /// `K * undistort(K^-1 uv)`. This is the space the fundamental matrix lives in.
     pub fn undistort_pixel(&self, uv_px: &Point2<f64>) -> Option<Point2<f64>> {
-        let xn = self.normalized_from_pixel(uv_px)?;
-        Some(Point2::new(
+        Some(self.ideal_pixel_from_normalized(&self.normalized_from_pixel(uv_px)?))
+    }
+
+    /// `K * xn`: the ideal camera's pixel of a normalised undistorted point (the second half
+    /// of [`PinholeCamera::undistort_pixel`], for a caller that has `xn` already).
+    pub fn ideal_pixel_from_normalized(&self, xn: &Vector2<f64>) -> Point2<f64> {
+        Point2::new(
             self.fx_px * xn.x + self.cx_px,
             self.fy_px * xn.y + self.cy_px,
-        ))
+        )
     }
 
     /// Adds the lens distortion to an ideal pixel: inverse of [`PinholeCamera::undistort_pixel`].

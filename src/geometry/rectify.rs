@@ -170,8 +170,15 @@ impl Rectification {
     /// Rectified pixel of a source (distorted) pixel: undistort, rotate, project with the new `K`.
     /// `None` when undistortion fails or the ray turns behind the rectified camera.
     pub fn rectify_pixel(&self, side: Side, uv_px: &Point2<f64>) -> Option<Point2<f64>> {
-        let (cam, rot) = self.parts(side);
-        let xn = cam.normalized_from_pixel(uv_px)?;
+        let (cam, _) = self.parts(side);
+        self.rectify_normalized(side, &cam.normalized_from_pixel(uv_px)?)
+    }
+
+    /// Rectified pixel of a normalised undistorted point of `side`'s source camera (the second
+    /// half of [`Rectification::rectify_pixel`], for a caller that has undistorted already).
+    /// `None` when the ray turns behind the rectified camera.
+    pub fn rectify_normalized(&self, side: Side, xn: &Vector2<f64>) -> Option<Point2<f64>> {
+        let (_, rot) = self.parts(side);
         let ray = rot * Vector3::new(xn.x, xn.y, 1.0);
         if !(ray.z > 0.0) {
             return None;

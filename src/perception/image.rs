@@ -146,6 +146,15 @@ impl GrayImage {
     /// `[1, width-2] x [1, height-2]`, and in images less than 4 pixels wide or high.
     #[inline(always)]
     pub fn sample_bilinear_with_gradient(&self, x: f64, y: f64) -> Option<(f32, f32, f32)> {
+        let (pixels, fx, fy) = self.gradient_stencil(x, y)?;
+        Some(interpolate_with_gradient(&pixels, fx, fy))
+    }
+
+    /// The pixels [`Self::sample_bilinear_with_gradient`] reads at `(x, y)` (see
+    /// [`interpolate_with_gradient`] for their order) and the point's fractions within its
+    /// cell, or `None` where the stencil would leave the image.
+    #[inline(always)]
+    fn gradient_stencil(&self, x: f64, y: f64) -> Option<([f32; STENCIL], f32, f32)> {
         let (w, h) = (self.width, self.height);
         if w < 4 || h < 4 {
             return None;
@@ -164,38 +173,63 @@ impl GrayImage {
         let fx = (x - x0 as f64) as f32;
         let fy = (y - y0 as f64) as f32;
         // The 4x4 stencil, rows y0 - 1 .. y0 + 2 and columns x0 - 1 .. x0 + 2, all inside the
-        // image (above), read whole: the slopes below then select between values already
-        // loaded, without branches on the sub-pixel position (which no predictor guesses).
+        // image (above), read whole: the slopes then select between values already loaded,
+        // without branches on the sub-pixel position (which no predictor guesses).
         let first = (y0 - 1) * w + x0 - 1;
         let stencil = self.data.get(first..first + 3 * w + 4)?;
         let row =
             |k: usize| -> Option<&[f32; 4]> { stencil.get(k * w..k * w + 4)?.try_into().ok() };
         let (r0, r1, r2, r3) = (row(0)?, row(1)?, row(2)?, row(3)?);
-        let (a, b, c, d) = (r1[1], r1[2], r2[1], r2[2]);
-        let lerp = |p: f32, q: f32, t: f32| p + (q - p) * t;
-        let value = lerp(lerp(a, b, fx), lerp(c, d, fx), fy);
-        // The slope along one axis at fraction `t` of the cell [0, 1] whose samples before,
-        // at the start, at the end and after are `m, p, q, n`: the cell's slope `q - p` at its
-        // middle, interpolated towards the neighbouring cell's.
-        let slope = |m: f32, p: f32, q: f32, n: f32, t: f32| {
-            let (from, to, s) = if t < 0.5 {
-                (p - m, q - p, t + 0.5)
-            } else {
-                (q - p, n - q, t - 0.5)
-            };
-            lerp(from, to, s)
-        };
-        let gx = lerp(
-            slope(r1[0], a, b, r1[3], fx),
-            slope(r2[0], c, d, r2[3], fx),
-            fy,
-        );
-        let gy = lerp(
-            slope(r0[1], a, c, r3[1], fy),
-            slope(r0[2], b, d, r3[2], fy),
+        Some((
+            [
+                r1[0], r1[1], r1[2], r1[3], r2[0], r2[1], r2[2], r2[3], r0[1], r0[2], r3[1], r3[2],
+            ],
             fx,
-        );
-        Some((value, gx, gy))
+            fy,
+        ))
+    }
+
+    /// [`Self::sample_bilinear_with_gradient`] at each point `(xs[k], ys[k])` (equal lengths),
+    /// into `value`, `gx` and `gy` (cleared first), or `None` when any point's stencil leaves
+    /// the image: the same values, computed [`GRADIENT_BATCH`] points at a time, the stencils
+    /// gathered first and the interpolation then run over the batch, a loop the compiler
+    /// vectorises (the same arithmetic on each lane, so the same values).
+    #[inline(always)]
+    pub fn sample_bilinear_with_gradient_many(
+        &self,
+        xs: &[f64],
+        ys: &[f64],
+        value: &mut Vec<f32>,
+        gx: &mut Vec<f32>,
+        gy: &mut Vec<f32>,
+    ) -> Option<()> {
+        value.clear();
+        gx.clear();
+        gy.clear();
+        for (xs, ys) in xs.chunks(GRADIENT_BATCH).zip(ys.chunks(GRADIENT_BATCH)) {
+            // Lane-major: `pixels[k][lane]`, so that the interpolation loop reads each operand
+            // as one vector.
+            let mut pixels = [[0.0f32; GRADIENT_BATCH]; STENCIL];
+            let (mut fx, mut fy) = ([0.0f32; GRADIENT_BATCH], [0.0f32; GRADIENT_BATCH]);
+            for (lane, (&x, &y)) in xs.iter().zip(ys).enumerate() {
+                let (p, a, b) = self.gradient_stencil(x, y)?;
+                for (k, v) in p.into_iter().enumerate() {
+                    pixels[k][lane] = v;
+                }
+                (fx[lane], fy[lane]) = (a, b);
+            }
+            let mut out = [[0.0f32; GRADIENT_BATCH]; 3];
+            for lane in 0..GRADIENT_BATCH {
+                let p = std::array::from_fn(|k| pixels[k][lane]);
+                let (v, dx, dy) = interpolate_with_gradient(&p, fx[lane], fy[lane]);
+                (out[0][lane], out[1][lane], out[2][lane]) = (v, dx, dy);
+            }
+            let n = xs.len();
+            value.extend_from_slice(&out[0][..n]);
+            gx.extend_from_slice(&out[1][..n]);
+            gy.extend_from_slice(&out[2][..n]);
+        }
+        Some(())
     }
 
     /// Converts a decoded image of any layout and depth to grey, with the ITU-R BT.601 luma
@@ -372,6 +406,42 @@ impl DisparityMap {
     }
 }
 
+/// Pixels in a [`GrayImage::sample_bilinear_with_gradient`] stencil.
+const STENCIL: usize = 12;
+
+/// Points per batch of [`GrayImage::sample_bilinear_with_gradient_many`]: two AVX2 vectors.
+pub const GRADIENT_BATCH: usize = 16;
+
+/// The bilinear value and gradient at fractions `(fx, fy)` of the cell whose corners are the
+/// stencil's `a = p[1], b = p[2], c = p[5], d = p[6]`; `p[0..4]` is the cell's upper row from the
+/// column before to the one after, `p[4..8]` its lower row, `p[8..10]` the row above's two
+/// middle pixels and `p[10..12]` the row below's (see
+/// [`GrayImage::sample_bilinear_with_gradient`] for the gradient).
+#[inline(always)]
+fn interpolate_with_gradient(p: &[f32; STENCIL], fx: f32, fy: f32) -> (f32, f32, f32) {
+    let (a, b, c, d) = (p[1], p[2], p[5], p[6]);
+    let lerp = |p: f32, q: f32, t: f32| p + (q - p) * t;
+    let value = lerp(lerp(a, b, fx), lerp(c, d, fx), fy);
+    // The slope along one axis at fraction `t` of the cell [0, 1] whose samples before, at the
+    // start, at the end and after are `m, p, q, n`: the cell's slope `q - p` at its middle,
+    // interpolated towards the neighbouring cell's.
+    let slope = |m: f32, p: f32, q: f32, n: f32, t: f32| {
+        let (from, to, s) = if t < 0.5 {
+            (p - m, q - p, t + 0.5)
+        } else {
+            (q - p, n - q, t - 0.5)
+        };
+        lerp(from, to, s)
+    };
+    let gx = lerp(slope(p[0], a, b, p[3], fx), slope(p[4], c, d, p[7], fx), fy);
+    let gy = lerp(
+        slope(p[8], a, c, p[10], fy),
+        slope(p[9], b, d, p[11], fy),
+        fx,
+    );
+    (value, gx, gy)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -532,6 +602,37 @@ mod tests {
         );
         let tiny = GrayImage::new(3, 3, 1.0);
         assert_eq!(tiny.sample_bilinear_with_gradient(1.0, 1.0), None);
+    }
+
+    /// The batched sampler gives the one-point sampler's values bit for bit, across batch
+    /// boundaries, and `None` when any point's stencil leaves the image.
+    #[test]
+    fn batched_gradient_samples_equal_single_ones() {
+        let (w, h) = (23usize, 17usize);
+        let img = GrayImage {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|k| ((k * 7919) % 251) as f32 / 251.0)
+                .collect(),
+        };
+        // 37 points: two full batches and a partial one; fractions on both sides of 0.5.
+        let xs: Vec<f64> = (0..37).map(|k| 1.0 + (k as f64 * 0.537) % 20.0).collect();
+        let ys: Vec<f64> = (0..37).map(|k| 1.0 + (k as f64 * 0.291) % 14.0).collect();
+        let (mut v, mut gx, mut gy) = (vec![9.0], Vec::new(), Vec::new());
+        img.sample_bilinear_with_gradient_many(&xs, &ys, &mut v, &mut gx, &mut gy)
+            .unwrap();
+        assert_eq!(v.len(), xs.len());
+        for k in 0..xs.len() {
+            let single = img.sample_bilinear_with_gradient(xs[k], ys[k]).unwrap();
+            assert_eq!((v[k], gx[k], gy[k]), single, "point {k}");
+        }
+        let mut outside = xs.clone();
+        outside[20] = (w - 1) as f64;
+        assert_eq!(
+            img.sample_bilinear_with_gradient_many(&outside, &ys, &mut v, &mut gx, &mut gy),
+            None
+        );
     }
 
     #[test]

@@ -266,14 +266,15 @@ impl EpipolarMatcher {
             Side::Left => &self.rectification.rig.left,
             Side::Right => &self.rectification.rig.right,
         };
-        // Each keypoint on its own (two undistortions each): in parallel, in the keypoints' order.
+        // Each keypoint on its own (one undistortion each, shared by its rectified and its ideal
+        // pixel): in parallel, in the keypoints' order.
         keypoints
             .par_iter()
             .enumerate()
             .filter_map(|(index, k)| {
-                let uv = Point2::new(k.x_px, k.y_px);
-                let r = self.rectification.rectify_pixel(side, &uv)?;
-                let undistorted = cam.undistort_pixel(&uv)?;
+                let xn = cam.normalized_from_pixel(&Point2::new(k.x_px, k.y_px))?;
+                let r = self.rectification.rectify_normalized(side, &xn)?;
+                let undistorted = cam.ideal_pixel_from_normalized(&xn);
                 let (along, across) = if self.rectification.vertical {
                     (r.y, r.x)
                 } else {

@@ -195,15 +195,6 @@ struct Sampler<'a> {
 
 impl Sampler<'_> {
     #[inline]
-    fn source(&self, side: Side, p: &Point2<f64>) -> Option<Point2<f64>> {
-        let k = usize::from(matches!(side, Side::Right));
-        match &self.local[k] {
-            Some(map) => Some(map.eval(p)),
-            None => self.rect.source_pixel(side, p),
-        }
-    }
-
-    #[inline]
     fn rect_point(&self, along: f64, across: f64) -> Point2<f64> {
         if self.vertical {
             Point2::new(across, along)
@@ -224,14 +215,63 @@ impl Sampler<'_> {
         out: &mut Vec<f32>,
     ) -> Option<()> {
         out.clear();
-        for j in -h..=h {
-            for i in -h..=h {
-                let src =
-                    self.source(side, &self.rect_point(along + i as f64, across + j as f64))?;
-                out.push(image.sample_bilinear(src.x, src.y)?);
+        let mut whole = true;
+        self.sample_grid(image, side, along, across, [h, h], |value| {
+            whole &= value.is_some();
+            out.push(value.unwrap_or(0.0));
+        });
+        whole.then_some(())
+    }
+
+    /// Hands `take` the bilinear sample of `image` (of `side`) at each rectified position
+    /// `(along + i, across + j)`, `|i| <= half[0]`, `|j| <= half[1]`, row by row, or `None`
+    /// where it falls outside. Through a local map, the source points of a row are computed
+    /// first (a loop the compiler vectorises), then the samples.
+    #[inline(always)]
+    fn sample_grid(
+        &self,
+        image: &GrayImage,
+        side: Side,
+        along: f64,
+        across: f64,
+        half: [i64; 2],
+        mut take: impl FnMut(Option<f32>),
+    ) {
+        let [ha, hc] = half;
+        let k = usize::from(matches!(side, Side::Right));
+        match &self.local[k] {
+            Some(map) => {
+                let mut row = [Point2::origin(); 64];
+                for j in -hc..=hc {
+                    let mut is = -ha..=ha;
+                    loop {
+                        let mut len = 0;
+                        for (p, i) in row.iter_mut().zip(is.by_ref()) {
+                            *p = map.eval(&self.rect_point(along + i as f64, across + j as f64));
+                            len += 1;
+                        }
+                        for src in &row[..len] {
+                            take(image.sample_bilinear(src.x, src.y));
+                        }
+                        if len < row.len() {
+                            break;
+                        }
+                    }
+                }
+            }
+            None => {
+                for j in -hc..=hc {
+                    for i in -ha..=ha {
+                        let p = self.rect_point(along + i as f64, across + j as f64);
+                        take(
+                            self.rect
+                                .source_pixel(side, &p)
+                                .and_then(|src| image.sample_bilinear(src.x, src.y)),
+                        );
+                    }
+                }
             }
         }
-        Some(())
     }
 }
 
@@ -284,8 +324,36 @@ impl Sampler<'_> {
     }
 }
 
+/// The buffers one refinement reuses from patch to patch, so that sampling a patch allocates
+/// nothing (it was about a twentieth of the refinement's time): the right patches at the current
+/// solution and at the step tried, their derivatives, the integer search's strip and the local
+/// warp's source points.
+#[derive(Debug, Default)]
+struct Buffers {
+    current: Vec<f32>,
+    trial: Vec<f32>,
+    derivative: Vec<f32>,
+    strip: Vec<f32>,
+    taken: Vec<bool>,
+    window: Vec<f32>,
+    scores: Vec<Option<f32>>,
+    warp: WarpBuffers,
+}
+
+/// [`warp_locally`]'s source points, the map's derivatives there and the image gradients.
+#[derive(Debug, Default)]
+struct WarpBuffers {
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    d0: Vec<f32>,
+    d1: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+}
+
 /// [`Sampler::warped_patch_exact`] through a local map of the right side: the source points and
-/// the map's derivatives first, then the image samples, each pass a short loop, compiled for
+/// the map's derivatives first, a row at a time, then the image samples
+/// ([`GrayImage::sample_bilinear_with_gradient_many`]), each pass a short loop, compiled for
 /// AVX-512 and AVX2 as well as the baseline and chosen at run time (the same arithmetic, so the
 /// same values, on each).
 #[allow(clippy::too_many_arguments)]
@@ -303,12 +371,33 @@ fn warp_locally(
     h: i64,
     out: &mut Vec<f32>,
     derivative: &mut Vec<f32>,
+    buffers: &mut WarpBuffers,
 ) -> Option<()> {
     let side = (2 * h + 1).max(0) as usize;
     let n = side * side;
-    let mut source = Vec::with_capacity(n);
-    for j in -h..=h {
-        for i in -h..=h {
+    let WarpBuffers {
+        xs,
+        ys,
+        d0,
+        d1,
+        gx,
+        gy,
+    } = buffers;
+    for v in [&mut *xs, &mut *ys] {
+        v.clear();
+        v.resize(n, 0.0);
+    }
+    for v in [&mut *d0, &mut *d1] {
+        v.clear();
+        v.resize(n, 0.0);
+    }
+    let rows = xs
+        .chunks_exact_mut(side)
+        .zip(ys.chunks_exact_mut(side))
+        .zip(d0.chunks_exact_mut(side).zip(d1.chunks_exact_mut(side)));
+    for (((xs, ys), (d0, d1)), j) in rows.zip(-h..=h) {
+        let samples = xs.iter_mut().zip(ys).zip(d0.iter_mut().zip(d1));
+        for (((x, y), (d0, d1)), i) in samples.zip(-h..=h) {
             let shift = gradient[0] * i as f64 + gradient[1] * j as f64;
             let (a, c) = (along + i as f64 + shift, across + j as f64);
             let p = if vertical {
@@ -317,34 +406,45 @@ fn warp_locally(
                 Point2::new(a, c)
             };
             let (src, d) = map.eval_with_derivative(&p, vertical);
-            source.push((src.x, src.y, d[0] as f32, d[1] as f32));
+            (*x, *y, *d0, *d1) = (src.x, src.y, d[0] as f32, d[1] as f32);
         }
     }
-    out.clear();
+    image.sample_bilinear_with_gradient_many(xs, ys, out, gx, gy)?;
     derivative.clear();
-    out.reserve(n);
-    derivative.reserve(n);
-    for &(x, y, d0, d1) in &source {
-        let (value, gx, gy) = image.sample_bilinear_with_gradient(x, y)?;
-        out.push(value);
-        derivative.push(gx * d0 + gy * d1);
-    }
+    derivative.extend(
+        gx.iter()
+            .zip(gy.iter())
+            .zip(d0.iter().zip(d1.iter()))
+            .map(|((gx, gy), (d0, d1))| gx * d0 + gy * d1),
+    );
     Some(())
 }
 
 #[inline]
 fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
-    // Below about 0.5 grey levels of standard deviation there is nothing to correlate.
-    zncc_above(a, b, 0.5)
+    zncc_above(a, b, MIN_STD_GREY)
 }
+
+/// Below about 0.5 grey levels of standard deviation there is nothing to correlate.
+const MIN_STD_GREY: f32 = 0.5;
 
 /// Zero-mean normalised cross-correlation of two equal-size patches (grey levels scaled to
 /// 0-1); `None` when either patch's standard deviation is below `min_std_grey` (0-255 levels).
 #[inline]
 pub(crate) fn zncc_above(a: &[f32], b: &[f32], min_std_grey: f32) -> Option<f32> {
+    zncc_with_mean(a, mean(a), b, min_std_grey)
+}
+
+#[inline]
+fn mean(a: &[f32]) -> f32 {
+    a.iter().sum::<f32>() / a.len() as f32
+}
+
+/// [`zncc_above`] with `a`'s mean `ma` given, for a caller that correlates one patch with many.
+#[inline]
+fn zncc_with_mean(a: &[f32], ma: f32, b: &[f32], min_std_grey: f32) -> Option<f32> {
     let n = a.len() as f32;
-    let ma = a.iter().sum::<f32>() / n;
-    let mb = b.iter().sum::<f32>() / n;
+    let mb = mean(b);
     let (mut sab, mut saa, mut sbb) = (0.0f32, 0.0f32, 0.0f32);
     for (x, y) in a.iter().zip(b) {
         let (dx, dy) = (x - ma, y - mb);
@@ -513,6 +613,7 @@ impl PatchFit<'_> {
         n: usize,
         right_patch: &mut Vec<f32>,
         derivative: &mut Vec<f32>,
+        warp: &mut WarpBuffers,
     ) -> Option<Linearised> {
         let (along, across) = (self.ar + s.delta, self.cl);
         match &self.sampler.local[1] {
@@ -526,6 +627,7 @@ impl PatchFit<'_> {
                 self.h,
                 right_patch,
                 derivative,
+                warp,
             )?,
             None => self.sampler.warped_patch_exact(
                 self.right_image,
@@ -557,7 +659,7 @@ impl PatchFit<'_> {
     /// Converged when the shift step falls below [`SHIFT_TOLERANCE_SIGMAS`] of the shift's
     /// standard deviation; each iteration samples the patch once. Returns the solution and the
     /// right patch sampled there (warped by its disparity gradient), kept from the last
-    /// iteration.
+    /// iteration, in `buffers.current`.
     ///
     /// Returning before that last step (it moves the shift by under the tolerance) would save
     /// one patch more, but it was tried for the cross-check's patch and changed which matches
@@ -566,14 +668,20 @@ impl PatchFit<'_> {
         &self,
         start: Solution,
         with_gradient: bool,
-    ) -> Result<(Solution, Vec<f32>), RefineFailure> {
+        buffers: &mut Buffers,
+    ) -> Result<Solution, RefineFailure> {
         let n = if with_gradient { 5 } else { 3 };
         // The patch at the current solution, and the one at the step tried.
-        let (mut right_patch, mut trial_patch, mut derivative) =
-            (Vec::new(), Vec::new(), Vec::new());
+        let Buffers {
+            current: right_patch,
+            trial: trial_patch,
+            derivative,
+            warp,
+            ..
+        } = buffers;
         let mut current = start;
         let mut at = self
-            .linearise(&current, n, &mut right_patch, &mut derivative)
+            .linearise(&current, n, right_patch, derivative, warp)
             .ok_or(RefineFailure::OutsideImage)?;
         current.gradient_energy = at.gradient_energy;
         let patch_len = self.left_patch.len() as f64;
@@ -623,7 +731,7 @@ impl PatchFit<'_> {
             // it made small says the cost's minimum along the step is within the tolerance.
             let converged = step_delta.abs() < tolerance;
             let next = (candidate.delta.abs() <= self.config.search_px as f64 + 1.0)
-                .then(|| self.linearise(&candidate, n, &mut trial_patch, &mut derivative))
+                .then(|| self.linearise(&candidate, n, trial_patch, derivative, warp))
                 .flatten();
             match next {
                 Some(next) if next.cost <= at.cost => {
@@ -632,9 +740,9 @@ impl PatchFit<'_> {
                         ..candidate
                     };
                     at = next;
-                    std::mem::swap(&mut right_patch, &mut trial_patch);
+                    std::mem::swap(right_patch, trial_patch);
                     if converged {
-                        return Ok((current, right_patch));
+                        return Ok(current);
                     }
                     lambda *= 0.1;
                     if lambda < 1e-6 {
@@ -644,7 +752,7 @@ impl PatchFit<'_> {
                 _ => {
                     // At the minimum a step can fail to lower the cost by rounding alone.
                     if converged {
-                        return Ok((current, right_patch));
+                        return Ok(current);
                     }
                     lambda = if lambda == 0.0 {
                         FIRST_DAMPING
@@ -668,8 +776,9 @@ pub fn refine_match(
     config: &RefineConfig,
 ) -> Result<Refined, RefineFailure> {
     let problem = Problem::new(rect, left_px, right_px)?;
+    let mut buffers = Buffers::default();
     problem
-        .refine(left_image, right_image, config, Start::Search)
+        .refine(left_image, right_image, config, Start::Search, &mut buffers)
         .map(|(refined, _)| refined)
 }
 
@@ -696,13 +805,21 @@ pub fn refine_match_cross_checked(
     cross_tolerance_px: f64,
 ) -> Result<(Refined, f64), RefineFailure> {
     let problem = Problem::new(rect, left_px, right_px)?;
-    let (refined, solution) = problem.refine(left_image, right_image, config, Start::Search)?;
+    let mut buffers = Buffers::default();
+    let (refined, solution) =
+        problem.refine(left_image, right_image, config, Start::Search, &mut buffers)?;
     let other = RefineConfig {
         half_window_px: cross_half_window_px,
         min_shift_tolerance_px: config.min_shift_tolerance_px.max(cross_tolerance_px),
         ..*config
     };
-    let (second, _) = problem.refine(left_image, right_image, &other, Start::Near(solution))?;
+    let (second, _) = problem.refine(
+        left_image,
+        right_image,
+        &other,
+        Start::Near(solution),
+        &mut buffers,
+    )?;
     Ok((refined, second.disparity_px))
 }
 
@@ -771,6 +888,7 @@ impl<'a> Problem<'a> {
         right_image: &GrayImage,
         config: &RefineConfig,
         start: Start,
+        buffers: &mut Buffers,
     ) -> Result<(Refined, Solution), RefineFailure> {
         let Self {
             sampler,
@@ -794,10 +912,19 @@ impl<'a> Problem<'a> {
             h,
             config,
         };
-        let delta0 = integer_search(sampler, right_image, &left_patch, ar, cl, h, config)?;
-        let (solution, right_patch) = match start {
+        let delta0 = integer_search(
+            sampler,
+            right_image,
+            &left_patch,
+            ar,
+            cl,
+            h,
+            config,
+            buffers,
+        )?;
+        let solution = match start {
             Start::Near(near) if (near.delta - delta0).abs() <= 1.0 => {
-                problem.solve(near, config.disparity_gradient)?
+                problem.solve(near, config.disparity_gradient, buffers)?
             }
             _ => problem.solve(
                 Solution {
@@ -808,8 +935,10 @@ impl<'a> Problem<'a> {
                     gradient_energy: 0.0,
                 },
                 config.disparity_gradient,
+                buffers,
             )?,
         };
+        let right_patch = &buffers.current;
         let Solution {
             delta,
             a,
@@ -817,14 +946,14 @@ impl<'a> Problem<'a> {
             gradient_energy,
             ..
         } = solution;
-        let score = zncc(&left_patch, &right_patch).ok_or(RefineFailure::Textureless)?;
+        let score = zncc(&left_patch, right_patch).ok_or(RefineFailure::Textureless)?;
         if score < config.min_zncc {
             return Err(RefineFailure::LowCorrelation);
         }
         let n = left_patch.len() as f64;
         let residual = (left_patch
             .iter()
-            .zip(&right_patch)
+            .zip(right_patch)
             .map(|(l, r)| (*l as f64 - (a * *r as f64 + b)).powi(2))
             .sum::<f64>()
             / n)
@@ -859,6 +988,7 @@ impl<'a> Problem<'a> {
 /// The integer search along the line and a parabola through the ZNCC peak: the first shift.
 /// Compiled for AVX-512 and AVX2 as well as the baseline and chosen at run time (the same
 /// arithmetic, so the same shift, on each).
+#[allow(clippy::too_many_arguments)]
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512bw+avx512vl+avx2+fma",
     "x86_64+avx2+fma",
@@ -871,6 +1001,7 @@ fn integer_search(
     cl: f64,
     h: i64,
     config: &RefineConfig,
+    buffers: &mut Buffers,
 ) -> Result<f64, RefineFailure> {
     // The patches at consecutive shifts share all but one column: the right image is sampled
     // once over the whole range (`2 h + 1 + 2 search` columns) and each patch read from it.
@@ -880,21 +1011,21 @@ fn integer_search(
     // Each sample, and whether it could be taken (inside the map's domain and the image); a
     // patch with any sample missing has no score. Plain loops: the closure that sampled here
     // before was compiled as a function of its own, not inlined.
-    let len = (columns * side).max(0) as usize;
-    let (mut strip, mut taken) = (Vec::with_capacity(len), Vec::with_capacity(len));
-    for j in -h..=h {
-        for m in -(h + search)..=(h + search) {
-            let p = sampler.rect_point(ar + m as f64, cl + j as f64);
-            let value = match sampler.source(Side::Right, &p) {
-                Some(src) => right_image.sample_bilinear(src.x, src.y),
-                None => None,
-            };
-            strip.push(value.unwrap_or(0.0));
-            taken.push(value.is_some());
-        }
-    }
-    let mut right_patch = Vec::with_capacity((side * side) as usize);
-    let mut scores = Vec::new();
+    let Buffers {
+        strip,
+        taken,
+        window: right_patch,
+        scores,
+        ..
+    } = buffers;
+    strip.clear();
+    taken.clear();
+    sampler.sample_grid(right_image, Side::Right, ar, cl, [h + search, h], |value| {
+        strip.push(value.unwrap_or(0.0));
+        taken.push(value.is_some());
+    });
+    scores.clear();
+    let left_mean = mean(left_patch);
     for k in -search..=search {
         right_patch.clear();
         let first = (k + search) as usize;
@@ -906,7 +1037,7 @@ fn integer_search(
             right_patch.extend_from_slice(&strip[window]);
         }
         scores.push(if whole {
-            zncc(left_patch, &right_patch)
+            zncc_with_mean(left_patch, left_mean, right_patch, MIN_STD_GREY)
         } else {
             None
         });
