@@ -437,7 +437,29 @@ pub(crate) fn zncc_above(a: &[f32], b: &[f32], min_std_grey: f32) -> Option<f32>
 
 #[inline]
 fn mean(a: &[f32]) -> f32 {
-    a.iter().sum::<f32>() / a.len() as f32
+    lane_sum(a, |x| x) / a.len() as f32
+}
+
+/// Values summed side by side in [`lane_sum`]: one AVX2 vector of `f32`.
+const ZNCC_LANES: usize = 8;
+
+/// The sum of `f(x)` over `a`, value `k` added to lane `k % ZNCC_LANES` and the lanes added
+/// pairwise at the end: the additions of a vector of values are one instruction, where a
+/// single running sum was a chain of dependent additions (and it rounds less).
+#[inline(always)]
+fn lane_sum(a: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0.0f32; ZNCC_LANES];
+    let chunks = a.chunks_exact(ZNCC_LANES);
+    for (lane, &x) in chunks.remainder().iter().enumerate() {
+        acc[lane] += f(x);
+    }
+    for chunk in chunks {
+        for (acc, &x) in acc.iter_mut().zip(chunk) {
+            *acc += f(x);
+        }
+    }
+    let [a0, a1, a2, a3, a4, a5, a6, a7] = acc;
+    ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
 }
 
 /// [`zncc_above`] with `a`'s mean `ma` given, for a caller that correlates one patch with many.
@@ -445,13 +467,32 @@ fn mean(a: &[f32]) -> f32 {
 fn zncc_with_mean(a: &[f32], ma: f32, b: &[f32], min_std_grey: f32) -> Option<f32> {
     let n = a.len() as f32;
     let mb = mean(b);
-    let (mut sab, mut saa, mut sbb) = (0.0f32, 0.0f32, 0.0f32);
-    for (x, y) in a.iter().zip(b) {
+    // Lane by lane as in `lane_sum`, the three sums side by side.
+    let (mut sab, mut saa, mut sbb) = ([0.0f32; ZNCC_LANES], [0.0; ZNCC_LANES], [0.0; ZNCC_LANES]);
+    let mut add = |lane: usize, x: f32, y: f32| {
         let (dx, dy) = (x - ma, y - mb);
-        sab += dx * dy;
-        saa += dx * dx;
-        sbb += dy * dy;
+        sab[lane] += dx * dy;
+        saa[lane] += dx * dx;
+        sbb[lane] += dy * dy;
+    };
+    let len = a.len().min(b.len());
+    let (a, b) = (&a[..len], &b[..len]);
+    let (chunks_a, chunks_b) = (a.chunks_exact(ZNCC_LANES), b.chunks_exact(ZNCC_LANES));
+    for (lane, (&x, &y)) in chunks_a
+        .remainder()
+        .iter()
+        .zip(chunks_b.remainder())
+        .enumerate()
+    {
+        add(lane, x, y);
     }
+    for (ca, cb) in chunks_a.zip(chunks_b) {
+        for (lane, (&x, &y)) in ca.iter().zip(cb).enumerate() {
+            add(lane, x, y);
+        }
+    }
+    let total = |v: [f32; ZNCC_LANES]| lane_sum(&v, |x| x);
+    let (sab, saa, sbb) = (total(sab), total(saa), total(sbb));
     let floor = n * (min_std_grey / 255.0f32).powi(2);
     (saa > floor && sbb > floor).then(|| sab / (saa * sbb).sqrt())
 }
