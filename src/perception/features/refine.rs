@@ -324,8 +324,9 @@ impl Sampler<'_> {
     }
 }
 
-/// The buffers one refinement reuses from patch to patch, so that sampling a patch allocates
-/// nothing (it was about a twentieth of the refinement's time): the right patches at the current
+/// The buffers one match's refinements reuse from patch to patch, so that sampling a patch
+/// allocates nothing (allocating and freeing took a few per cent of the localisation's time in
+/// a profile of the locate bench): the right patches at the current
 /// solution and at the step tried, their derivatives, the integer search's strip and the local
 /// warp's source points.
 #[derive(Debug, Default)]
@@ -1050,8 +1051,7 @@ fn integer_search(
     let side = 2 * h + 1;
     let columns = side + 2 * search;
     // Each sample, and whether it could be taken (inside the map's domain and the image); a
-    // patch with any sample missing has no score. Plain loops: the closure that sampled here
-    // before was compiled as a function of its own, not inlined.
+    // patch with any sample missing has no score.
     let Buffers {
         strip,
         taken,
