@@ -7,9 +7,11 @@
 //!   experiment's), from the truth boxes, so that detection is not in it: median wall time per
 //!   pair with 1 and 2 threads, and the stage times of the median run; and the fastest run's
 //!   time and stages (`min_ms`, `min_stages_ms`): on a shared or virtual machine the median
-//!   moves by several per cent from one run to the next, the fastest run far less, so compare
-//!   two builds by it. The objects located and the matches refined are printed beside it, so
-//!   that a faster row that locates less shows.
+//!   moves by several per cent from one run to the next. On one thread the fastest run moves
+//!   by a few per cent, so compare two builds by it, in alternating runs. On the 2-core virtual
+//!   machine of README.md's timings, even the fastest 2-thread run of one pair ranged from 29
+//!   to 42 ms. The objects located and the matches refined are printed beside it, so that a
+//!   faster row that locates less shows.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use serde_json::json;
