@@ -438,25 +438,25 @@ pub(crate) fn zncc_above(a: &[f32], b: &[f32], min_std_grey: f32) -> Option<f32>
 
 #[inline]
 fn mean(a: &[f32]) -> f32 {
-    lane_sum(a, |x| x) / a.len() as f32
+    lane_sum(a) / a.len() as f32
 }
 
 /// Values summed side by side in [`lane_sum`]: one AVX2 vector of `f32`.
 const ZNCC_LANES: usize = 8;
 
-/// The sum of `f(x)` over `a`, value `k` added to lane `k % ZNCC_LANES` and the lanes added
+/// The sum of `a`, value `k` added to lane `k % ZNCC_LANES` and the lanes added
 /// pairwise at the end: the additions of a vector of values are one instruction, where a
 /// single running sum was a chain of dependent additions (and it rounds less).
 #[inline(always)]
-fn lane_sum(a: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+fn lane_sum(a: &[f32]) -> f32 {
     let mut acc = [0.0f32; ZNCC_LANES];
     let chunks = a.chunks_exact(ZNCC_LANES);
     for (lane, &x) in chunks.remainder().iter().enumerate() {
-        acc[lane] += f(x);
+        acc[lane] += x;
     }
     for chunk in chunks {
         for (acc, &x) in acc.iter_mut().zip(chunk) {
-            *acc += f(x);
+            *acc += x;
         }
     }
     let [a0, a1, a2, a3, a4, a5, a6, a7] = acc;
@@ -492,7 +492,7 @@ fn zncc_with_mean(a: &[f32], ma: f32, b: &[f32], min_std_grey: f32) -> Option<f3
             add(lane, x, y);
         }
     }
-    let total = |v: [f32; ZNCC_LANES]| lane_sum(&v, |x| x);
+    let total = |v: [f32; ZNCC_LANES]| lane_sum(&v);
     let (sab, saa, sbb) = (total(sab), total(saa), total(sbb));
     let floor = n * (min_std_grey / 255.0f32).powi(2);
     (saa > floor && sbb > floor).then(|| sab / (saa * sbb).sqrt())
