@@ -682,13 +682,15 @@ fn balls_boxed_as_cones_and_cylinders_are_not_located_as_cylinders() {
 /// Balls boxed as cubes (the detector boxes some balls' caps as cubes). A ball's cap passes for
 /// a top face, and where no side face gives the footprint, the top face's rim does;
 /// near the square's corners a round rim lies on the circle through its edges, not on the
-/// corners, and the square is refused. On these seeds 1 of 50 balls was located when this test
-/// was written (7 refused as round), 3 without that check; the test fails if more than 2 are,
-/// or if none is refused as round.
+/// corners, and the square is refused. Where two faces do give it, the points lie on a ball
+/// resting on the table better than on the square column, and the cube is refused as a ball.
+/// On these seeds 1 of 50 balls was located with the rim's check alone (7 refused as round when
+/// that check was written), 3 without it; with the ball check none was (9 refused as round, 7
+/// as balls). The test fails if any is, or if none is refused as round or as a ball.
 #[test]
 fn balls_boxed_as_cubes_are_not_located() {
     let renderer = renderer("tabletop_visible.toml");
-    let (mut tried, mut located, mut as_round) = (0, 0, 0);
+    let (mut tried, mut located, mut as_round, mut as_ball) = (0, 0, 0, 0);
     for seed in 8_870_000..8_870_080u64 {
         let scene = renderer.render(seed).unwrap();
         let balls = balls_seen_by_both(&scene);
@@ -700,17 +702,16 @@ fn balls_boxed_as_cubes_are_not_located() {
         for o in &out[first_ball..] {
             tried += 1;
             located += usize::from(o.status == Status::Located);
-            as_round += usize::from(
-                o.reason
-                    .as_deref()
-                    .is_some_and(|r| r.contains("the top face's rim is round")),
-            );
+            let reason = o.reason.as_deref().unwrap_or_default();
+            as_round += usize::from(reason.contains("the top face's rim is round"));
+            as_ball += usize::from(reason.contains("the points lie on a ball"));
         }
     }
     assert!(tried >= 40, "only {tried} balls in 80 scenes");
     assert!(as_round > 0, "no ball's rim refused as round");
-    assert!(
-        located <= 2,
+    assert!(as_ball > 0, "no ball refused as a ball");
+    assert_eq!(
+        located, 0,
         "{located} of {tried} balls boxed as cubes were located"
     );
 }

@@ -139,6 +139,7 @@ impl LocateFileConfig {
         let l = &self.locate;
         let positive = [
             ("pixel_sigma_px", l.pixel_sigma_px),
+            ("corner_sigma_px", l.corner_sigma_px),
             ("inlier_sigmas", l.inlier_sigmas),
             ("min_inlier_threshold_m", l.min_inlier_threshold_m),
             ("max_reprojection_px", l.max_reprojection_px),

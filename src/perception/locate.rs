@@ -75,7 +75,7 @@ use std::time::Instant;
 use image::RgbImage;
 use nalgebra::{
     Isometry3, Matrix2, Matrix3, Point2, Point3, Rotation3, Translation3, Unit, UnitQuaternion,
-    Vector3,
+    Vector2, Vector3,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -149,7 +149,9 @@ pub struct LocateConfig {
     /// Fewer left keypoints than this in a box: textureless.
     pub min_keypoints: usize,
     /// At most this many left keypoints (the strongest) in each box: bounds the refinement
-    /// time of large, textured objects.
+    /// time of large, textured objects. 600, not 300: in a box that the table fills in part
+    /// (a slanted cylinder) the table's speckles outshine a striped object's fine texture, and
+    /// 300 left the object's matchable keypoints out (README).
     pub max_keypoints_per_region: usize,
     /// At most this many left keypoints (the strongest) in each of the four strips of a box's
     /// table ring. The ring's points only serve the support plane, whose three parameters a
@@ -188,6 +190,11 @@ pub struct LocateConfig {
     pub grasp_height_fraction: f64,
     /// Hull corners of a cube pair left-right when their Sampson distance is below this, pixels.
     pub max_corner_epipolar_px: f64,
+    /// Standard deviation of a hull corner's pixel coordinates, where the corners alone give
+    /// a cube's top level ([`corner_top_level`]). 0.3 px: the robust spread (1.4826 times the
+    /// median absolute deviation) of the heights of corner pairs near the top level, about
+    /// that level where the points give it, on development scenes 9 100 000-9 100 039.
+    pub corner_sigma_px: f64,
     /// The two faces of a cube may differ in length by this share of the longer one (the shorter
     /// is then taken as seen in part, and the longer gives the centre); beyond it, only the
     /// corners place the faces.
@@ -253,7 +260,7 @@ impl Default for LocateConfig {
             max_box_shortfall_px: 12.0,
             max_box_shortfall_fraction: 0.0,
             min_keypoints: 6,
-            max_keypoints_per_region: 300,
+            max_keypoints_per_region: 600,
             max_table_keypoints_per_strip: 20,
             min_points: 8,
             min_inliers: 6,
@@ -269,6 +276,7 @@ impl Default for LocateConfig {
             cone_slope_sigmas: 5.0,
             grasp_height_fraction: 0.5,
             max_corner_epipolar_px: 3.0,
+            corner_sigma_px: 0.3,
             max_face_mismatch: 0.25,
             min_cube_height_to_side: 0.8,
             min_cylinder_height_to_radius: 1.0,
@@ -1948,14 +1956,53 @@ fn cylinder_distance(p: &Point3<f64>, circle: &Circle, h: f64) -> f64 {
     }
 }
 
+/// Distance of `p` (support frame) from the top and the sides of the upright square column
+/// centred on `centre`, its faces' normals `axes`, half its side `half_m` and `h` tall.
+fn column_distance(
+    p: &Point3<f64>,
+    centre: &Point2<f64>,
+    axes: &[Vector2<f64>; 2],
+    half_m: f64,
+    h: f64,
+) -> f64 {
+    let d = Point2::new(p.x, p.y) - centre;
+    let out = Vector3::new(
+        axes[0].dot(&d).abs() - half_m,
+        axes[1].dot(&d).abs() - half_m,
+        p.z - h,
+    );
+    if out.max() <= 0.0 {
+        -out.max()
+    } else {
+        out.map(|x| x.max(0.0)).norm()
+    }
+}
+
+/// A ball resting on the plane (support frame: centre `(cx, cy, R)`) fitted to `points` by
+/// Gauss-Newton from `centre` and `radius` ([`resting_ball`]): its radius and the number of
+/// points within `t` of its surface.
+fn ball_inliers(points: &[Point3<f64>], centre: &Point2<f64>, radius: f64, t: f64) -> (f64, usize) {
+    let ball = resting_ball(points, centre, radius);
+    let on = points
+        .iter()
+        .filter(|p| ball_distance(p, &ball) <= t)
+        .count();
+    (ball.z, on)
+}
+
+/// Distance of `p` from the surface of the ball centred on `ball` with radius `ball.z` (a ball
+/// resting on the plane z = 0).
+fn ball_distance(p: &Point3<f64>, ball: &Vector3<f64>) -> f64 {
+    ((p.coords - ball).norm() - ball.z).abs()
+}
+
 /// A ball resting on the plane (support frame: centre `(cx, cy, R)`) fitted to `points` by
 /// Gauss-Newton from `centre` and `radius`, each step on the points within `BAND_M` of the last
-/// ball (the start, from a cylinder's numbers, may be that far off); its radius and the number
-/// of points within `t` of its surface. The band stays wide: the ball is only the rival
-/// hypothesis, and a fit that outliers pull loose holds fewer points, in the cylinder's favour
-/// (narrowing the band to `3 t` let large balls, 61-69 mm, outscore two true cylinders on the
-/// development scenes).
-fn ball_inliers(points: &[Point3<f64>], centre: &Point2<f64>, radius: f64, t: f64) -> (f64, usize) {
+/// ball (the start, from a cylinder's numbers, may be that far off). The band stays wide: the
+/// ball is only the rival hypothesis, and a fit that outliers pull loose holds fewer points, in
+/// the cylinder's favour (narrowing the band to `3 t` let large balls, 61-69 mm, outscore two
+/// true cylinders on the development scenes).
+fn resting_ball(points: &[Point3<f64>], centre: &Point2<f64>, radius: f64) -> Vector3<f64> {
     const BAND_M: f64 = 0.03;
     let mut ball = Vector3::new(centre.x, centre.y, radius);
     let residual = |p: &Point3<f64>, b: &Vector3<f64>| (p.coords - b).norm() - b.z;
@@ -1979,11 +2026,7 @@ fn ball_inliers(points: &[Point3<f64>], centre: &Point2<f64>, radius: f64, t: f6
         };
         ball -= step;
     }
-    let on = points
-        .iter()
-        .filter(|p| residual(p, &ball).abs() <= t)
-        .count();
-    (ball.z, on)
+    ball
 }
 
 fn circle_points(centre: &Point2<f64>, radius_m: f64, z_m: f64) -> Vec<Point3<f64>> {
@@ -2042,7 +2085,6 @@ fn fit_cube(
         model: "cube",
         detail,
     };
-    let (top_m, top_var, top, level_t) = top_level(data, config).map_err(degenerate)?;
     let (Some(left_rgb), Some(right_rgb)) = (images.left_rgb, images.right_rgb) else {
         return Err(degenerate(
             "no colour images for the HSV segmentation".to_string(),
@@ -2078,12 +2120,9 @@ fn fit_cube(
         min_parallax_deg: config.min_parallax_deg,
         min_depth_m: config.depth_range_m[0],
     };
-    // Every left-right corner pair near each other's epipolar line is a candidate; it is a top
-    // corner (z = top) or a bottom corner (z = 0) if its triangulated height is within the band
-    // of one of the two. Candidates are taken best first (smallest height residual), each corner
-    // used once: corners on one image row (the epipolar lines are nearly horizontal) are told
-    // apart by the heights they would have.
-    let mut candidates: Vec<(f64, usize, usize, f64)> = Vec::new();
+    // Every left-right corner pair near each other's epipolar line, triangulated: its height
+    // above the support plane and that height's standard deviation at `tri`'s pixel noise.
+    let mut corner_pairs: Vec<CornerPair> = Vec::new();
     for (i, a) in sl.corners_px.iter().enumerate() {
         for (j, b) in sr.corners_px.iter().enumerate() {
             if !(cost(a, b) <= config.max_corner_epipolar_px) {
@@ -2098,18 +2137,44 @@ fn fit_cube(
             ) else {
                 continue;
             };
-            let z = (support_from_left * t.p_in_left).z;
-            let sigma_z = (t.covariance_m2.trace() / 3.0).sqrt();
-            // The two levels are a whole object height apart: a corner is told to be on the
-            // nearer one unless it is far from both (a shadow or reflection corner).
-            let band = (config.inlier_sigmas * sigma_z)
-                .max(level_t)
-                .max(0.3 * top_m);
-            for level in [top_m, 0.0] {
-                let r = (z - level).abs();
-                if r <= band {
-                    candidates.push((r / band, i, j, level));
-                }
+            corner_pairs.push(CornerPair {
+                left: i,
+                right: j,
+                p: support_from_left * t.p_in_left,
+                sigma_m: (t.covariance_m2.trace() / 3.0).sqrt(),
+            });
+        }
+    }
+    // The top face's level from its points; where they give none, from the silhouette's
+    // corners (the top corners are the top face's).
+    let (top_m, top_var, top, level_t, top_corners) = match top_level(data, config) {
+        Ok((top_m, var, top, t)) => (top_m, var, top, t, Vec::new()),
+        Err(detail) => corner_top_level(data, &corner_pairs, config)
+            .map_err(|corners| degenerate(format!("{detail}; {corners}")))?,
+    };
+    // Every left-right corner pair near each other's epipolar line is a candidate; it is a top
+    // corner (z = top) or a bottom corner (z = 0) if its triangulated height is within the band
+    // of one of the two. Candidates are taken best first (smallest height residual), each corner
+    // used once: corners on one image row (the epipolar lines are nearly horizontal) are told
+    // apart by the heights they would have.
+    let mut candidates: Vec<(f64, usize, usize, f64)> = Vec::new();
+    for &CornerPair {
+        left: i,
+        right: j,
+        p,
+        sigma_m: sigma_z,
+    } in &corner_pairs
+    {
+        let z = p.z;
+        // The two levels are a whole object height apart: a corner is told to be on the
+        // nearer one unless it is far from both (a shadow or reflection corner).
+        let band = (config.inlier_sigmas * sigma_z)
+            .max(level_t)
+            .max(0.3 * top_m);
+        for level in [top_m, 0.0] {
+            let r = (z - level).abs();
+            if r <= band {
+                candidates.push((r / band, i, j, level));
             }
         }
     }
@@ -2168,6 +2233,7 @@ fn fit_cube(
     let top_face: Vec<Point2<f64>> = top
         .iter()
         .map(|&i| Point2::new(data[i].p.x, data[i].p.y))
+        .chain(top_corners)
         .collect();
     let fit = FacePairFit {
         lines: LinePairFit {
@@ -2282,6 +2348,32 @@ fn fit_cube(
     };
     let [len0, len1] = centre.lengths_m;
     let side_m = len0.max(len1);
+    // A ball boxed as a cube shows a cap that passes for a top face, and its side points fit two
+    // faces as well as a rim; its points lie on a ball resting on the table better than on the
+    // square column (the cylinder's test, `fit_cylinder`). By two points at least: the ball's
+    // three parameters are fitted to the same points, and a cube's points near its faces'
+    // centres also lie on its inscribed ball (one true cube of the development scenes held 14
+    // points on a ball and 13 on its column; scoring by capped squared distances, as MSAC does,
+    // refused three true cubes there).
+    let t = planar_t.max(level_t);
+    let points: Vec<Point3<f64>> = data.iter().map(|p| p.p).collect();
+    let axes = lines.normals();
+    let on_column = points
+        .iter()
+        .filter(|p| column_distance(p, &centre.centre, &axes, 0.5 * side_m, top_m) <= t)
+        .count();
+    let (ball_radius_m, on_ball) = ball_inliers(&points, &centre.centre, 0.5 * top_m, t);
+    if on_ball >= on_column + 2 {
+        return Err(FailureReason::FitRejected {
+            model: "cube",
+            detail: format!(
+                "the points lie on a ball: {on_ball} of {} within {:.1} mm of a ball of radius {:.1} mm on the table, {on_column} of the square column",
+                points.len(),
+                t * 1e3,
+                ball_radius_m * 1e3
+            ),
+        });
+    }
     if top_m < config.min_cube_height_to_side * side_m {
         return Err(FailureReason::FitRejected {
             model: "cube",
@@ -2335,6 +2427,103 @@ fn fit_cube(
         rms_m,
         outline_in_support: outline,
     })
+}
+
+/// A cube's hull corner in the left image and one in the right near its epipolar line,
+/// triangulated: the point in the support frame and its standard deviation (the root mean of
+/// its covariance's diagonal) at the refined matches' pixel noise.
+#[derive(Debug, Clone, Copy)]
+struct CornerPair {
+    left: usize,
+    right: usize,
+    p: Point3<f64>,
+    sigma_m: f64,
+}
+
+/// Fewer silhouette corners than this at one level give no top face ([`corner_top_level`]).
+const MIN_TOP_CORNERS: usize = 2;
+
+/// The top face's level from a cube's silhouette corners, where its points give none (a top
+/// whose texture runs along the epipolar lines, stripes seen edge-on, holds too few matches):
+/// the level that the most corner pairs above the table share (each left and each right
+/// corner once, within `inlier_sigmas` of their height's standard deviation at
+/// `corner_sigma_px`), at least [`MIN_TOP_CORNERS`], the highest of as many. Returns what
+/// [`top_level`] does (the level is the corners' inverse-variance weighted mean) and the top
+/// corners in the plane, which stand in for the top face's points; `Err` says why not.
+/// Nothing of the object lies above its top: the level is refused with as many points above it
+/// as [`top_level`] refuses a level without interior points for.
+#[allow(clippy::type_complexity)]
+fn corner_top_level(
+    data: &[SupportPoint],
+    pairs: &[CornerPair],
+    config: &LocateConfig,
+) -> Result<(f64, f64, Vec<usize>, f64, Vec<Point2<f64>>), String> {
+    let t = threshold(
+        config,
+        data.iter().map(|p| p.cov_m2[(2, 2)].max(0.0).sqrt()),
+    );
+    let scale = config.corner_sigma_px / config.pixel_sigma_px;
+    let sigma = |c: &CornerPair| (c.sigma_m * scale).max(crate::geometry::fit::MIN_SIGMA_M);
+    let raised: Vec<&CornerPair> = pairs
+        .iter()
+        .filter(|c| c.p.z > config.min_object_height_m.max(t))
+        .collect();
+    let mut best: Option<(Vec<&CornerPair>, f64)> = None;
+    for seed in &raised {
+        let band = config.inlier_sigmas * sigma(seed);
+        let mut near: Vec<&CornerPair> = raised
+            .iter()
+            .copied()
+            .filter(|c| (c.p.z - seed.p.z).abs() <= band)
+            .collect();
+        near.sort_by(|a, b| {
+            (a.p.z - seed.p.z)
+                .abs()
+                .total_cmp(&(b.p.z - seed.p.z).abs())
+        });
+        let mut members: Vec<&CornerPair> = Vec::new();
+        for c in near {
+            if members
+                .iter()
+                .all(|m| m.left != c.left && m.right != c.right)
+            {
+                members.push(c);
+            }
+        }
+        let weight = |c: &CornerPair| sigma(c).powi(-2);
+        let level = members.iter().map(|c| weight(c) * c.p.z).sum::<f64>()
+            / members.iter().map(|c| weight(c)).sum::<f64>();
+        let better = best
+            .as_ref()
+            .map_or(true, |(m, l)| (members.len(), level) > (m.len(), *l));
+        if better {
+            best = Some((members, level));
+        }
+    }
+    let Some((members, level)) = best.filter(|(m, _)| m.len() >= MIN_TOP_CORNERS) else {
+        return Err(format!(
+            "nor do the silhouette corners: {} pairs above the table, no {MIN_TOP_CORNERS} at one level",
+            raised.len()
+        ));
+    };
+    let above = data
+        .iter()
+        .filter(|p| p.p.z > level + TOP_FACE_BAND * t)
+        .count();
+    if above > 2usize.max(data.len() / 10) {
+        return Err(format!(
+            "nor do the silhouette corners: {above} points lie more than {:.1} mm above their level ({:.1} mm, {} corners)",
+            TOP_FACE_BAND * t * 1e3,
+            level * 1e3,
+            members.len()
+        ));
+    }
+    let var = 1.0 / members.iter().map(|c| sigma(c).powi(-2)).sum::<f64>();
+    let top: Vec<usize> = (0..data.len())
+        .filter(|&i| (data[i].p.z - level).abs() < t)
+        .collect();
+    let corners = members.iter().map(|c| Point2::new(c.p.x, c.p.y)).collect();
+    Ok((level, var, top, t, corners))
 }
 
 /// Drops from `sides` (`(point, face)` pairs) the points that lie beyond their face's matched
@@ -2956,6 +3145,71 @@ mod tests {
                 cov_m2: Matrix3::identity() * 1e-8,
             })
             .collect()
+    }
+
+    /// A cube 50 mm tall whose top face gave no level (two points on its sides): its hull
+    /// corners, three on the top and two on the table, one left corner also paired with a wrong
+    /// right corner (62 mm high) and one wrong pair alone (81 mm).
+    fn cube_corners() -> (Vec<SupportPoint>, Vec<CornerPair>) {
+        let data = [0.012, 0.031]
+            .iter()
+            .map(|&z| SupportPoint {
+                p: Point3::new(0.0, -0.025, z),
+                cov_m2: Matrix3::identity() * 1e-8,
+            })
+            .collect();
+        // 0.6 mm at `pixel_sigma_px` (0.1 px): 1.8 mm at `corner_sigma_px` (0.3 px).
+        let corner = |left, right, x: f64, y: f64, z_mm: f64| CornerPair {
+            left,
+            right,
+            p: Point3::new(x, y, z_mm * 1e-3),
+            sigma_m: 0.0006,
+        };
+        let pairs = vec![
+            corner(0, 0, -0.025, 0.025, 49.0),
+            corner(1, 1, 0.025, 0.025, 51.5),
+            corner(2, 2, 0.025, -0.025, 50.2),
+            corner(2, 5, 0.030, -0.020, 62.0),
+            corner(3, 3, 0.025, -0.025, 0.3),
+            corner(4, 4, -0.025, -0.025, -0.4),
+            corner(6, 6, 0.0, 0.0, 81.0),
+        ];
+        (data, pairs)
+    }
+
+    #[test]
+    fn a_top_face_the_points_miss_is_the_silhouette_corners_level() {
+        let (data, pairs) = cube_corners();
+        let config = LocateConfig::default();
+        assert!(top_level(&data, &config).is_err());
+        let (level, var, top, _, corners) = corner_top_level(&data, &pairs, &config).unwrap();
+        // The three top corners' mean, each 1.8 mm: the mean's sigma is 1.8 / sqrt(3) mm.
+        assert!((level - 0.0502).abs() < 1e-4, "{level}");
+        assert!((var.sqrt() - 0.0018 / 3f64.sqrt()).abs() < 1e-5, "{var}");
+        assert!(top.is_empty());
+        assert_eq!(corners.len(), 3);
+    }
+
+    #[test]
+    fn a_corner_level_with_points_above_it_is_refused() {
+        let (mut data, pairs) = cube_corners();
+        // The top face's level is right, but the points show an object reaching 20 mm higher.
+        data.extend((0..4).map(|k| SupportPoint {
+            p: Point3::new(0.0, 0.005 * k as f64, 0.070),
+            cov_m2: Matrix3::identity() * 1e-8,
+        }));
+        let err = corner_top_level(&data, &pairs, &LocateConfig::default()).unwrap_err();
+        assert!(err.contains("4 points lie more than"), "{err}");
+        // Two corner pairs at one level are one corner when they share the left one.
+        let shared = [
+            pairs[2],
+            CornerPair {
+                right: 5,
+                ..pairs[2]
+            },
+        ];
+        let err = corner_top_level(&data[..2], &shared, &LocateConfig::default()).unwrap_err();
+        assert!(err.contains("no 2 at one level"), "{err}");
     }
 
     #[test]
