@@ -149,9 +149,9 @@ pub struct LocateConfig {
     /// Fewer left keypoints than this in a box: textureless.
     pub min_keypoints: usize,
     /// At most this many left keypoints (the strongest) in each box: bounds the refinement
-    /// time of large, textured objects. 600, not 300: in a box that the table fills in part
-    /// (a slanted cylinder) the table's speckles outshine a striped object's fine texture, and
-    /// 300 left the object's matchable keypoints out (README).
+    /// time of large, textured objects. In a box that the table fills in part (a slanted
+    /// cylinder) the table's speckles outshine a striped object's fine texture; 600 kept more
+    /// of the object's matchable keypoints but gained little and cost time (README).
     pub max_keypoints_per_region: usize,
     /// At most this many left keypoints (the strongest) in each of the four strips of a box's
     /// table ring. The ring's points only serve the support plane, whose three parameters a
@@ -260,7 +260,7 @@ impl Default for LocateConfig {
             max_box_shortfall_px: 12.0,
             max_box_shortfall_fraction: 0.0,
             min_keypoints: 6,
-            max_keypoints_per_region: 600,
+            max_keypoints_per_region: 300,
             max_table_keypoints_per_strip: 20,
             min_points: 8,
             min_inliers: 6,
