@@ -38,7 +38,8 @@
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
 //!      the edge is its image coordinate, a measurement of its height.
-//!    - cubes: the top face's height, an HSV segmentation of the box in both images
+//!    - cubes: the top face's height (from the hull corners below where the points give none,
+//!      [`corner_top_level`]), an HSV segmentation of the box in both images
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
 //!      triangulated, classified as top or bottom corners and moved onto their plane (the left
 //!      ray intersected with it), together with the side-face feature points projected onto the
@@ -51,7 +52,9 @@
 //!      `max_face_mismatch`, or only one face is seen, from a face with a corner at each end.
 //!      The square is checked against the top face's points. A cube or square column is at
 //!      least as tall as its side: a lower one (a flat box boxed as a cube) is refused
-//!      (`min_cube_height_to_side`).
+//!      (`min_cube_height_to_side`), and so is one whose points lie on a ball resting on the
+//!      table by two points more than on the square column ([`column_distance`]; a ball's cap
+//!      boxed as a cube).
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
