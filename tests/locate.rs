@@ -19,7 +19,7 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
 const MEDIAN_MM_300: f64 = 0.55;
-const LOCATED_SHARE_300: f64 = 0.955;
+const LOCATED_SHARE_300: f64 = 0.957;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -416,6 +416,10 @@ fn bad_locate_input_is_a_clear_error() {
         (
             "[locate]\nmin_cylinder_height_to_radius = -1.0\n",
             "min_cylinder_height_to_radius",
+        ),
+        (
+            "[locate]\nkeypoint_grid_cells = 1000\n",
+            "keypoint_grid_cells",
         ),
     ] {
         std::fs::write(&config, text).unwrap();

@@ -20,6 +20,10 @@ use stereograsp::perception::locate::{
     locate_objects, Localisation, LocateConfig, Status, StereoImages, SupportPrior,
 };
 
+/// The finest keypoint grid a config may ask for: 32 x 32 cells leave a 100-pixel box cells of
+/// about 3 pixels, finer than the detector's smallest filter (9 pixels).
+const MAX_KEYPOINT_GRID_CELLS: usize = 32;
+
 /// The chain's detector: one for each view when they run at once, else one for both.
 pub struct StereoDetector {
     pub left: super::detect::Loaded,
@@ -154,6 +158,12 @@ impl LocateFileConfig {
                 "max_keypoints_per_region and max_table_keypoints_per_strip must be >= 1 (no keypoints: nothing to locate, no support plane), found {} and {}",
                 l.max_keypoints_per_region,
                 l.max_table_keypoints_per_strip
+            );
+        }
+        if l.keypoint_grid_cells > MAX_KEYPOINT_GRID_CELLS {
+            anyhow::bail!(
+                "keypoint_grid_cells must be at most {MAX_KEYPOINT_GRID_CELLS} cells a side (0: off; a box's cells would be a few pixels wide), found {}",
+                l.keypoint_grid_cells
             );
         }
         if !(l.depth_range_m[0] > 0.0 && l.depth_range_m[1] > l.depth_range_m[0]) {

@@ -30,7 +30,8 @@
 //!      circle must hold the top face ([`RimHoldingTop`]). A cylinder lower than its radius (a
 //!      flat box or lid the detector calls a cylinder) is refused
 //!      (`min_cylinder_height_to_radius`). A box
-//!      of class cylinder whose points show a cone is located as a cone; a box of class cone
+//!      of class cylinder whose points show a cone (half of them on it; a third in a box of
+//!      class cone) is located as a cone; a box of class cone
 //!      whose points show no cone is refused, not located as a cylinder: that is also a cone
 //!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
 //!      not have. The detector boxes some cylinders as cones; they are refused as cones, and
@@ -151,12 +152,17 @@ pub struct LocateConfig {
     pub max_box_shortfall_fraction: f64,
     /// Fewer left keypoints than this in a box: textureless.
     pub min_keypoints: usize,
-    /// At most this many left keypoints (the strongest) in each box: bounds the refinement
-    /// time of large, textured objects. In a box that the table fills in part (a slanted
-    /// cylinder) the table's speckles outshine a striped object's fine texture; 600 kept more
-    /// of the object's matchable keypoints but gained little and cost time (README).
+    /// At most this many left keypoints in each box (which ones: `keypoint_grid_cells`): bounds
+    /// the refinement time of large, textured objects. 600 kept more of the object's matchable
+    /// keypoints but gained little and cost time (README).
     pub max_keypoints_per_region: usize,
-    /// At most this many left keypoints (the strongest) in each of the four strips of a box's
+    /// The cap takes the keypoints of a region in rounds over this many cells a side, each
+    /// round the strongest left of every cell (`SurfConfig::grid_cells`; 0: the strongest of
+    /// the region). In a box that the table fills in part (a slanted cylinder) the table's
+    /// speckles outshine a striped object's fine texture, and the strongest of the box are
+    /// mostly the table's. Applies to every left region whose cap binds, the table strips too.
+    pub keypoint_grid_cells: usize,
+    /// At most this many left keypoints (see `keypoint_grid_cells`) in each of the four strips of a box's
     /// table ring. The ring's points only serve the support plane, whose three parameters a
     /// few dozen points per box fix (20 instead of 300 located the same share of objects on
     /// development scenes, with fewer matches to refine).
@@ -264,6 +270,7 @@ impl Default for LocateConfig {
             max_box_shortfall_fraction: 0.0,
             min_keypoints: 6,
             max_keypoints_per_region: 300,
+            keypoint_grid_cells: 0,
             max_table_keypoints_per_strip: 20,
             min_points: 8,
             min_inliers: 6,
@@ -733,6 +740,7 @@ pub fn locate_objects(
             max_left_keypoints_per_roi: Some(config.max_keypoints_per_region),
             ..StereoFeatureConfig::default()
         };
+        feature_config.surf.grid_cells = config.keypoint_grid_cells;
         if let Some(m) = config.matcher {
             feature_config.matcher = m;
         }
@@ -1542,10 +1550,16 @@ fn fit_round(
                     // Whether the points show a cone is the fit's own answer: the box edges
                     // below say where the apex is if this is a cone, not whether it is one.
                     let slope_sigma = fitted_cov[(3, 3)].max(0.0).sqrt();
+                    // The cone must hold a share of the points: a third in a box of class cone
+                    // (a striped cone seen close has many matches a period off: 9 200 010, 9
+                    // of 21 on the cone), half in one of class cylinder, whose points would
+                    // otherwise show a cone where a few wrong ones lean (a third for both
+                    // classes refused 8 cylinders on the development and validation seeds).
+                    let share = if class == "cone" { 3 } else { 2 };
                     let is_cone = fitted.slope < -config.min_cone_slope
                         && -fitted.slope > config.cone_slope_sigmas * slope_sigma
                         && inliers.len() >= config.min_inliers
-                        && 2 * inliers.len() >= data.len();
+                        && share * inliers.len() >= data.len();
                     cone_detail = format!(
                         "slope {:.3} +- {:.3}, {} of {} points",
                         fitted.slope,

@@ -49,6 +49,13 @@ pub struct SurfConfig {
     /// Gaussian derivatives (isotropic; see [`SecondDerivatives`]).
     #[serde(default)]
     pub derivatives: SecondDerivatives,
+    /// Spread the kept keypoints over the region: with `n` > 0 the region is cut into `n x n`
+    /// cells and, when `max_keypoints` binds, the keypoints are taken in rounds, each round the
+    /// strongest not yet taken of every cell (0: the strongest of the whole region). Where one
+    /// texture outshines another (a speckled table behind a striped object), the weaker one
+    /// still gets its cells' share.
+    #[serde(default)]
+    pub grid_cells: usize,
 }
 
 /// The second derivatives of the detector's scale space.
@@ -85,6 +92,7 @@ impl SurfConfig {
             extended: false,
             max_keypoints: 2000,
             derivatives: SecondDerivatives::Box,
+            grid_cells: 0,
         }
     }
 
@@ -542,6 +550,9 @@ pub fn detect_and_describe(
             .then(a.y_px.total_cmp(&b.y_px))
             .then(a.x_px.total_cmp(&b.x_px))
     });
+    if config.grid_cells > 0 && keypoints.len() > config.max_keypoints {
+        keypoints = spread_over_grid(keypoints, &roi, config.grid_cells);
+    }
     let mut described = Vec::with_capacity(keypoints.len().min(config.max_keypoints));
     for mut kp in keypoints {
         if described.len() >= config.max_keypoints {
@@ -556,6 +567,29 @@ pub fn detect_and_describe(
         }
     }
     described
+}
+
+/// `sorted` (strongest first) reordered in rounds over an `n x n` grid of `roi`: round `k`
+/// holds the `k`-th strongest keypoint of every cell that has one, strongest first.
+fn spread_over_grid(sorted: Vec<Keypoint>, roi: &PixelRect, n: usize) -> Vec<Keypoint> {
+    // Pixel centres are integers: the region spans [x - 0.5, x + width - 0.5).
+    let cell = |v: f64, origin: i64, size: i64| {
+        let f = (v - origin as f64 + 0.5) / size as f64;
+        ((f * n as f64).floor().max(0.0) as usize).min(n - 1)
+    };
+    let mut taken = vec![0usize; n * n];
+    let mut ranked: Vec<(usize, Keypoint)> = sorted
+        .into_iter()
+        .map(|kp| {
+            let c = cell(kp.y_px, roi.y, roi.height) * n + cell(kp.x_px, roi.x, roi.width);
+            let round = taken[c];
+            taken[c] += 1;
+            (round, kp)
+        })
+        .collect();
+    // Stable: within a round the order stays strongest first.
+    ranked.sort_by_key(|(round, _)| *round);
+    ranked.into_iter().map(|(_, kp)| kp).collect()
 }
 
 /// Fast-Hessian detection over the region `roi` of the integral image.
@@ -1365,6 +1399,61 @@ mod tests {
             height,
             data,
         }
+    }
+
+    /// When the cap binds, the grid takes keypoints from a weak texture that the strongest-first
+    /// cap leaves to a strong one: the left half of the image at full contrast, the right half
+    /// at a quarter (a sixteenth of the Hessian response).
+    #[test]
+    fn grid_selection_spreads_kept_keypoints_over_the_region() {
+        let mut img = texture(640, 480, 7);
+        for y in 0..480 {
+            for x in 320..640 {
+                let v = &mut img.data[y * 640 + x];
+                *v = 0.5 + 0.25 * (*v - 0.5);
+            }
+        }
+        let roi = PixelRect::full(640, 480);
+        let base = SurfConfig {
+            hessian_threshold: 1.0,
+            max_keypoints: 100,
+            ..SurfConfig::stereo()
+        };
+        let all = detect_and_describe(
+            &img,
+            &roi,
+            &SurfConfig {
+                max_keypoints: 100_000,
+                ..base
+            },
+        );
+        let weak_found = all.iter().filter(|k| k.x_px >= 319.5).count();
+        assert!(
+            weak_found >= 100 && all.len() - weak_found >= 100,
+            "both halves need more keypoints than the cap: {} weak of {}",
+            weak_found,
+            all.len()
+        );
+        let weak = |config: &SurfConfig| {
+            let kept = detect_and_describe(&img, &roi, config);
+            assert_eq!(kept.len(), 100);
+            kept.iter().filter(|k| k.x_px >= 319.5).count()
+        };
+        let strongest = weak(&base);
+        let spread = weak(&SurfConfig {
+            grid_cells: 4,
+            ..base
+        });
+        // Half the cells lie on the weak half, each with more keypoints than the 7 rounds the
+        // cap takes: about half the kept ones (46 here; strongest first: none).
+        assert!(
+            strongest <= 10,
+            "strongest first kept {strongest} weak keypoints"
+        );
+        assert!(
+            (40..=60).contains(&spread),
+            "the grid kept {spread} weak keypoints"
+        );
     }
 
     /// The vectorised layer loops (step 1 with shared corners, steps 2, 4, 8 specialised, 3
