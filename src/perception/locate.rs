@@ -30,12 +30,11 @@
 //!      top face's extent when that first circle fails), and through the side points; the rim's
 //!      circle must hold the top face ([`RimHoldingTop`]). A cylinder lower than its radius (a
 //!      flat box or lid the detector calls a cylinder) is refused
-//!      (`min_cylinder_height_to_radius`). A box
-//!      of class cylinder whose points show a cone (half of them on it; a third in a box of
-//!      class cone) is located as a cone; a box of class cone
-//!      whose points show no cone is refused, not located as a cylinder: that is also a cone
-//!      seen with few points, or a ball, which as cylinders got grasp points at heights they do
-//!      not have. The detector boxes some cylinders as cones; they are refused as cones, and
+//!      (`min_cylinder_height_to_radius`). A box of class cylinder whose points show a cone
+//!      (half of them on it) is located as a cone; a box of class cone whose points show no
+//!      cone (a third of them on it suffices there) is refused, not located as a cylinder:
+//!      that is also a cone seen with few points, or a ball, which as cylinders got grasp
+//!      points at heights they do not have. The detector boxes some cylinders as cones; they are refused as cones, and
 //!      located as cylinders only where the detector also boxed them as cylinders (step 0).
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
@@ -163,8 +162,8 @@ pub struct LocateConfig {
     /// speckles outshine a striped object's fine texture, and the strongest of the box are
     /// mostly the table's. Applies to every left region whose cap binds, the table strips too.
     pub keypoint_grid_cells: usize,
-    /// At most this many left keypoints (see `keypoint_grid_cells`) in each of the four strips of a box's
-    /// table ring. The ring's points only serve the support plane, whose three parameters a
+    /// At most this many left keypoints (see `keypoint_grid_cells`) in each of the four strips
+    /// of a box's table ring. The ring's points only serve the support plane, whose three parameters a
     /// few dozen points per box fix (20 instead of 300 located the same share of objects on
     /// development scenes, with fewer matches to refine).
     pub max_table_keypoints_per_strip: usize,

@@ -119,7 +119,8 @@ pub fn detect_in_rois(image: &GrayImage, rois: &[PixelRect], config: &SurfConfig
 }
 
 /// As [`detect_in_rois`], with a cap of its own for each region: at most that many keypoints of
-/// the region, the strongest (`None`: all).
+/// the region, the strongest or, with `config.grid_cells`, the strongest of each cell in turn
+/// (`None`: all).
 pub fn detect_in_regions(
     image: &GrayImage,
     regions: &[(PixelRect, Option<usize>)],
