@@ -34,8 +34,9 @@
 //!      (half of them on it) is located as a cone; a box of class cone whose points show no
 //!      cone (a third of them on it suffices there) is refused, not located as a cylinder:
 //!      that is also a cone seen with few points, or a ball, which as cylinders got grasp
-//!      points at heights they do not have. The detector boxes some cylinders as cones; they are refused as cones, and
-//!      located as cylinders only where the detector also boxed them as cylinders (step 0).
+//!      points at heights they do not have. The detector boxes some cylinders as cones; they
+//!      are refused as cones, and located as cylinders only where the detector also boxed them
+//!      as cylinders (step 0).
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
 //!      the edge is its image coordinate, a measurement of its height.
@@ -163,9 +164,9 @@ pub struct LocateConfig {
     /// mostly the table's. Applies to every left region whose cap binds, the table strips too.
     pub keypoint_grid_cells: usize,
     /// At most this many left keypoints (see `keypoint_grid_cells`) in each of the four strips
-    /// of a box's table ring. The ring's points only serve the support plane, whose three parameters a
-    /// few dozen points per box fix (20 instead of 300 located the same share of objects on
-    /// development scenes, with fewer matches to refine).
+    /// of a box's table ring. The ring's points only serve the support plane, whose three
+    /// parameters a few dozen points per box fix (20 instead of 300 located the same share of
+    /// objects on development scenes, with fewer matches to refine).
     pub max_table_keypoints_per_strip: usize,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
     /// corners, matched left-right and triangulated, count with its points (its top face still
@@ -3070,26 +3071,8 @@ mod tests {
             })
             .collect();
         hull.push(Point3::new(0.0, 0.0, 0.1));
-        let extent = |camera: &crate::geometry::PinholeCamera, from_left: Isometry3<f64>| {
-            hull.iter().fold(
-                [
-                    f64::INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::NEG_INFINITY,
-                ],
-                |e, p| {
-                    let px = camera
-                        .project(&(from_left * (left_from_support * p)))
-                        .unwrap();
-                    [
-                        e[0].min(px.x),
-                        e[1].min(px.y),
-                        e[2].max(px.x),
-                        e[3].max(px.y),
-                    ]
-                },
-            )
+        let extent = |camera: &PinholeCamera, from_left: Isometry3<f64>| {
+            projected_extent(camera, &from_left, &plane, &hull).unwrap()
         };
         let pair = StereoPair {
             class_name: "cone".to_string(),
