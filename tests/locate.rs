@@ -608,8 +608,11 @@ fn balls_seen_by_both(scene: &RenderedScene) -> Vec<&stereograsp::io::truth::Tru
 /// Boxes on balls labelled cone, as the detector labels them (all 7 balls it boxed and the chain
 /// located in the 300-scene run were boxed as cones). The fitted cone's base is wider than the
 /// ball and does not fit in the box, so most are refused. Not all: a ball can pass as a
-/// cylinder (on these seeds 3 of the 27 balls were located when this test was written); the
-/// test fails if more than a quarter are (the binomial 95 % upper limit of 3 in 27 is 0.29).
+/// cylinder (on these seeds 3 of the 27 balls were located when this test was written; 0 in
+/// the later builds, also once a box of class cone whose points show no cone was fitted as a
+/// cylinder with the cylinder's checks, the rival ball among them: `cylinder_in_cone_box`);
+/// the test fails if more than a quarter are (the binomial 95 % upper limit of 3 in 27 is
+/// 0.29).
 #[test]
 fn most_balls_boxed_as_cones_are_not_located() {
     let renderer = renderer("tabletop_visible.toml");
@@ -720,17 +723,20 @@ fn balls_boxed_as_cubes_are_not_located() {
     );
 }
 
-/// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in the
-/// 300-scene run). A box of class cone whose points show no cone is refused with that reason,
-/// never located as a cylinder: a cone seen with few points, or a ball, passed as one with a
-/// grasp point at a height it does not have, and nothing in the points told them from a true
-/// cylinder (a rim and wall check let 8 balls through in 300 scenes). A cylinder located with
-/// its own class is refused, or located as a cone (its points showing a cone), when boxed as a
-/// cone.
+/// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in a
+/// 300-scene run). A box of class cone whose points show no cone is fitted as a cylinder: a
+/// cylinder located with its own class is located at the same grasp point when boxed as a
+/// cone, or as a cone (a third of the points on a cone suffices in a box of class cone), or
+/// refused with a reason. With `cylinder_in_cone_box` off, such boxes are refused ("boxed as a
+/// cone"), never located as cylinders: it is the option that locates them.
 #[test]
-fn a_box_of_class_cone_is_never_located_as_a_cylinder() {
+fn a_cylinder_boxed_as_a_cone_is_located_as_a_cylinder() {
     let renderer = renderer("tabletop_visible.toml");
-    let (mut tried, mut refused_as_no_cone) = (0, 0);
+    let refusing = LocateConfig {
+        cylinder_in_cone_box: false,
+        ..LocateConfig::default()
+    };
+    let (mut tried, mut as_cylinder, mut refused_as_no_cone) = (0, 0, 0);
     for seed in 8_840_000..8_840_020u64 {
         let scene = renderer.render(seed).unwrap();
         let truth = graspable_objects(&scene.truth);
@@ -741,22 +747,40 @@ fn a_box_of_class_cone_is_never_located_as_a_cylinder() {
             p.class_name = "cone".to_string();
         }
         let out = locate(&scene, &relabelled, &LocateConfig::default());
+        let off = locate(&scene, &relabelled, &refusing);
         for (k, o) in out.iter().enumerate() {
-            assert_ne!(o.shape, Some("cylinder"), "seed {seed}: {o:?}");
+            assert_ne!(off[k].shape, Some("cylinder"), "seed {seed}: {:?}", off[k]);
             if pairs[k].class_name != "cylinder" || own[k].shape != Some("cylinder") {
                 continue;
             }
             tried += 1;
-            if o.status != Status::Located {
-                let reason = o.reason.as_deref().unwrap();
+            if let Some(reason) = off[k].reason.as_deref() {
                 refused_as_no_cone += usize::from(reason.contains("boxed as a cone"));
+            }
+            match o.shape {
+                Some("cylinder") => {
+                    assert_eq!(o.status, Status::Located);
+                    assert_eq!(
+                        o.grasp_point_in_left_m, own[k].grasp_point_in_left_m,
+                        "seed {seed}"
+                    );
+                    as_cylinder += 1;
+                }
+                Some(_) => assert_eq!(o.shape, Some("cone"), "seed {seed}: {o:?}"),
+                None => assert!(o.reason.is_some(), "seed {seed}: {o:?}"),
             }
         }
     }
     assert!(tried >= 20, "only {tried} located cylinders in 20 scenes");
     assert!(
         refused_as_no_cone > 0,
-        "{tried} cylinders, none refused as no cone"
+        "with the option off, none of {tried} cylinders was refused as no cone"
+    );
+    // 25 of 26 when this test was written (the other located as a cone); the fits are the
+    // cylinder box's own, so a change here is a change in how a cone box is fitted.
+    assert!(
+        10 * as_cylinder >= 9 * tried,
+        "{as_cylinder} of {tried} cylinders boxed as cones were located as cylinders"
     );
 }
 
@@ -764,10 +788,16 @@ fn a_box_of_class_cone_is_never_located_as_a_cylinder() {
 /// boxed as a cone (confidence 0.9) that also has a cylinder box on it (0.4, the same boxes) is
 /// refused as a cone ("boxed as a cone"), and the cylinder box then locates it exactly as it
 /// locates alone; the cone box fails as refuted, naming the cylinder box. One located as a cone
-/// (its points showing a cone) keeps the cylinder box as a duplicate.
+/// (its points showing a cone) keeps the cylinder box as a duplicate. With
+/// `cylinder_in_cone_box` on (the default) the cone box is fitted as a cylinder itself (the
+/// test above); it is off here, so that every such cone box is refuted and the twin is tried.
 #[test]
 fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
     let renderer = renderer("tabletop_visible.toml");
+    let refusing = LocateConfig {
+        cylinder_in_cone_box: false,
+        ..LocateConfig::default()
+    };
     let mut refuted = 0;
     for seed in 8_840_000..8_840_020u64 {
         let scene = renderer.render(seed).unwrap();
@@ -787,7 +817,7 @@ fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
                 hypotheses.push(twin);
             }
         }
-        let out = locate(&scene, &hypotheses, &LocateConfig::default());
+        let out = locate(&scene, &hypotheses, &refusing);
         for (k, t) in twin_of {
             let (first, twin) = (&out[k], &out[t]);
             match &first.failure {

@@ -32,11 +32,10 @@
 //!      flat box or lid the detector calls a cylinder) is refused
 //!      (`min_cylinder_height_to_radius`). A box of class cylinder whose points show a cone
 //!      (half of them on it) is located as a cone; a box of class cone whose points show no
-//!      cone (a third of them on it suffices there) is refused, not located as a cylinder:
-//!      that is also a cone seen with few points, or a ball, which as cylinders got grasp
-//!      points at heights they do not have. The detector boxes some cylinders as cones; they
-//!      are refused as cones, and located as cylinders only where the detector also boxed them
-//!      as cylinders (step 0).
+//!      cone (a third of them on it suffices there) is fitted as a cylinder, with the same
+//!      checks (`cylinder_in_cone_box`): the detector boxes some cylinders as cones. A ball
+//!      boxed as a cone is refused by the rival-ball check, a pointed cone seen with few
+//!      points shows no top face.
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
 //!      the edge is its image coordinate, a measurement of its height.
@@ -253,6 +252,11 @@ pub struct LocateConfig {
     /// Fit cones with the cone model; `false` fits every round object as a cylinder (circle),
     /// the biased baseline the experiment shows.
     pub cone_model: bool,
+    /// A box of class cone whose points show no cone is fitted as a cylinder, with all of the
+    /// cylinder's checks (its top face and rim, the rival ball, the box excess and shortfall),
+    /// instead of being refused: the detector boxes some cylinders as cones. `false` refuses
+    /// them ("boxed as a cone, the points show no cone"), as builds before this option did.
+    pub cylinder_in_cone_box: bool,
     /// Epipolar (default) or brute-force matching.
     #[serde(skip)]
     pub matcher: Option<MatcherKind>,
@@ -310,6 +314,7 @@ impl Default for LocateConfig {
             rig_model: RigModel::Full,
             fit_method: FitMethod::Ransac,
             cone_model: true,
+            cylinder_in_cone_box: true,
             matcher: None,
         }
     }
@@ -1683,22 +1688,26 @@ fn fit_round(
                 }
             }
         }
-        // A cylinder is the answer when the slope is not significant, but not for a box the
-        // detector calls a cone: that is also a cone seen with few points, or a ball, which as
-        // a cylinder get a grasp point at a height they do not have. The detector does box
-        // some cylinders as cones (24 of 417 in the 300-scene run); those are refused too,
-        // unless the detector also boxed them as cylinders (a twin, see `locate_objects`). A
-        // check that such a cylinder shows its rim and a wall no wider than it let them
-        // through, and 8 balls with them.
-        if class == "cone" {
+        // A cylinder is the answer when the slope is not significant, also in a box the
+        // detector calls a cone (it boxes some cylinders as cones: 24 of 417 in a 300-scene
+        // run), unless `cylinder_in_cone_box` is off. Such a box may also hold a cone seen with
+        // few points, or a ball: a pointed cone shows no top face, and a ball is refused by the
+        // cylinder's rival-ball check ([`ball_inliers`]). Before that check, a rim and wall
+        // check let 8 balls boxed as cones through in 300 scenes, and such boxes were refused.
+        if class == "cone" && !config.cylinder_in_cone_box {
             return Err(FailureReason::FitRejected {
                 model: "cone",
                 detail: format!("boxed as a cone, the points show no cone: {cone_detail}"),
             });
         }
     }
+    let boxed_as_cone = class == "cone";
     fit_cylinder(images, rig, pair, plane, data, config, planar_t).map_err(|e| match e {
         FailureReason::FitRejected { model, detail } => FailureReason::FitRejected {
+            model,
+            detail: format!("{detail}; as a cone: {cone_detail}"),
+        },
+        FailureReason::Degenerate { model, detail } if boxed_as_cone => FailureReason::Degenerate {
             model,
             detail: format!("{detail}; as a cone: {cone_detail}"),
         },
