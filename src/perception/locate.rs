@@ -34,8 +34,8 @@
 //!      (half of them on it) is located as a cone; a box of class cone whose points show no
 //!      cone (a third of them on it suffices there) is fitted as a cylinder, with the same
 //!      checks (`cylinder_in_cone_box`): the detector boxes some cylinders as cones. A ball
-//!      boxed as a cone is refused by the rival-ball check, a pointed cone seen with few
-//!      points shows no top face.
+//!      boxed as a cone meets the rival-ball check (none of the tests' 27 is located), and a
+//!      pointed cone has no top face (README.md).
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
 //!      the edge is its image coordinate, a measurement of its height.
@@ -1691,7 +1691,7 @@ fn fit_round(
         // A cylinder is the answer when the slope is not significant, also in a box the
         // detector calls a cone (it boxes some cylinders as cones: 24 of 417 in a 300-scene
         // run), unless `cylinder_in_cone_box` is off. Such a box may also hold a cone seen with
-        // few points, or a ball: a pointed cone shows no top face, and a ball is refused by the
+        // few points, or a ball: a pointed cone has no top face, and a ball meets the
         // cylinder's rival-ball check ([`ball_inliers`]). Before that check, a rim and wall
         // check let 8 balls boxed as cones through in 300 scenes, and such boxes were refused.
         if class == "cone" && !config.cylinder_in_cone_box {
