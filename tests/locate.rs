@@ -790,7 +790,9 @@ fn a_cylinder_boxed_as_a_cone_is_located_as_a_cylinder() {
 /// locates alone; the cone box fails as refuted, naming the cylinder box. One located as a cone
 /// (its points showing a cone) keeps the cylinder box as a duplicate. With
 /// `cylinder_in_cone_box` on (the default) the cone box is fitted as a cylinder itself (the
-/// test above); it is off here, so that every such cone box is refuted and the twin is tried.
+/// test above), so it is off for these checks, where every such cone box is refuted and the
+/// twin is tried; with it on, at most one of the two boxes is located, a cylinder at its own
+/// box's grasp point.
 #[test]
 fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
     let renderer = renderer("tabletop_visible.toml");
@@ -798,7 +800,7 @@ fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
         cylinder_in_cone_box: false,
         ..LocateConfig::default()
     };
-    let mut refuted = 0;
+    let (mut refuted, mut located_on) = (0, 0);
     for seed in 8_840_000..8_840_020u64 {
         let scene = renderer.render(seed).unwrap();
         let pairs = truth_pairs(&graspable_objects(&scene.truth));
@@ -818,6 +820,22 @@ fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
             }
         }
         let out = locate(&scene, &hypotheses, &refusing);
+        // With the option on, either box gives the cylinder its own box's grasp point (the
+        // cone box itself, the twin then a duplicate, or the twin after the cone box).
+        let on = locate(&scene, &hypotheses, &LocateConfig::default());
+        for &(k, t) in &twin_of {
+            let located: Vec<_> = [&on[k], &on[t]]
+                .into_iter()
+                .filter(|o| o.status == Status::Located)
+                .collect();
+            assert!(located.len() <= 1, "seed {seed}: both boxes located");
+            if let [o] = located[..] {
+                if o.shape == Some("cylinder") {
+                    assert_eq!(o.grasp_point_in_left_m, own[k].grasp_point_in_left_m);
+                    located_on += 1;
+                }
+            }
+        }
         for (k, t) in twin_of {
             let (first, twin) = (&out[k], &out[t]);
             match &first.failure {
@@ -847,6 +865,12 @@ fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
     assert!(
         refuted >= 20,
         "only {refuted} cone boxes refuted in favour of their twins"
+    );
+    // With the option on, 26 located as cylinders at their own boxes' grasp points when this
+    // test was written.
+    assert!(
+        located_on >= 20,
+        "only {located_on} cylinders boxed twice located with the option on"
     );
 }
 
