@@ -776,8 +776,9 @@ fn a_cylinder_boxed_as_a_cone_is_located_as_a_cylinder() {
         refused_as_no_cone > 0,
         "with the option off, none of {tried} cylinders was refused as no cone"
     );
-    // 25 of 26 when this test was written (the other located as a cone); the fits are the
-    // cylinder box's own, so a change here is a change in how a cone box is fitted.
+    // 25 of 26 when this test was written (the other's points fitted a cone, a third of
+    // them, that projects beyond its box: refused); the fits are the cylinder box's own, so
+    // a change here is a change in how a cone box is fitted.
     assert!(
         10 * as_cylinder >= 9 * tried,
         "{as_cylinder} of {tried} cylinders boxed as cones were located as cylinders"
