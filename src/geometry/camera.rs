@@ -239,6 +239,30 @@ impl PinholeCamera {
         Some(self.pixel_from_normalized(&xn))
     }
 
+    /// The box `[x_min, y_min, x_max, y_max]` (pixel coordinates) of the projections of
+    /// `points_in_camera`; `None` when a point does not project ([`PinholeCamera::project`]).
+    pub fn projected_box(
+        &self,
+        points_in_camera: impl IntoIterator<Item = Point3<f64>>,
+    ) -> Option<[f64; 4]> {
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for p in points_in_camera {
+            let uv = self.project(&p)?;
+            b = [
+                b[0].min(uv.x),
+                b[1].min(uv.y),
+                b[2].max(uv.x),
+                b[3].max(uv.y),
+            ];
+        }
+        Some(b)
+    }
+
     /// Projects a point and returns the 2x3 Jacobian `d uv_px / d p_in_camera` (px per metre),
     /// distortion included.
     pub fn project_with_jacobian(
@@ -343,6 +367,29 @@ mod tests {
         let cam = opencv_left_camera();
         assert!(cam.project(&Point3::new(0.0, 0.0, -1.0)).is_none());
         assert!(cam.project(&Point3::new(0.0, 0.0, 0.0)).is_none());
+    }
+
+    /// The box of projected points is that of their pixels, and no box when one is behind.
+    #[test]
+    fn projected_box_bounds_the_projections() {
+        let cam = opencv_left_camera();
+        let points = [
+            Point3::new(-0.1, 0.05, 1.0),
+            Point3::new(0.2, -0.1, 2.0),
+            Point3::new(0.0, 0.2, 0.5),
+        ];
+        let uv: Vec<Point2<f64>> = points.iter().map(|p| cam.project(p).unwrap()).collect();
+        let b = cam.projected_box(points).unwrap();
+        let fold = |f: fn(f64, f64) -> f64, c: fn(&Point2<f64>) -> f64| {
+            uv.iter().map(c).reduce(f).unwrap()
+        };
+        assert_eq!(b[0], fold(f64::min, |p| p.x));
+        assert_eq!(b[1], fold(f64::min, |p| p.y));
+        assert_eq!(b[2], fold(f64::max, |p| p.x));
+        assert_eq!(b[3], fold(f64::max, |p| p.y));
+        assert!(cam
+            .projected_box([points[0], Point3::new(0.0, 0.0, -1.0)])
+            .is_none());
     }
 
     proptest! {

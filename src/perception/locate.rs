@@ -1384,22 +1384,11 @@ fn projected_extent(
     plane: &SupportPlane,
     solid: &[Point3<f64>],
 ) -> Option<[f64; 4]> {
-    let mut extent = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for p in solid {
-        let px = camera.project(&(from_left * (plane.left_from_support * p)))?;
-        extent = [
-            extent[0].min(px.x),
-            extent[1].min(px.y),
-            extent[2].max(px.x),
-            extent[3].max(px.y),
-        ];
-    }
-    Some(extent)
+    camera.projected_box(
+        solid
+            .iter()
+            .map(|p| from_left * (plane.left_from_support * p)),
+    )
 }
 
 /// How far `extent` reaches beyond each edge of box `b` (negative: short of it), with the

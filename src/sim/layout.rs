@@ -8,7 +8,7 @@
 //! one ChaCha8 stream seeded with the scene seed, so a seed always gives the same scene.
 
 use nalgebra::{
-    Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
+    Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
 };
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -399,29 +399,14 @@ pub(crate) fn box_edge_points(object: &PlacedObject, per_edge: usize) -> Vec<Poi
     points
 }
 
-/// The box `[x_min, y_min, x_max, y_max]` (pixel coordinates) of the projection of `points`;
-/// `None` when a point is behind the camera.
+/// The box `[x_min, y_min, x_max, y_max]` (pixel coordinates) of the projection of `points`
+/// (world frame); `None` when a point is behind the camera.
 pub(crate) fn projected_box(
     camera: &PinholeCamera,
     camera_from_world: &Isometry3<f64>,
     points: &[Point3<f64>],
 ) -> Option<[f64; 4]> {
-    let mut b = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for p in points {
-        let uv: Point2<f64> = camera.project(&(camera_from_world * p))?;
-        b = [
-            b[0].min(uv.x),
-            b[1].min(uv.y),
-            b[2].max(uv.x),
-            b[3].max(uv.y),
-        ];
-    }
-    Some(b)
+    camera.projected_box(points.iter().map(|p| camera_from_world * p))
 }
 
 /// Checks a candidate placement; returns its left-image box when acceptable.
