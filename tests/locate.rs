@@ -421,6 +421,10 @@ fn bad_locate_input_is_a_clear_error() {
             "[locate]\nkeypoint_grid_cells = 1000\n",
             "keypoint_grid_cells",
         ),
+        (
+            "detector_confidence_threshold = 1.5\n",
+            "detector_confidence_threshold",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -432,6 +436,52 @@ fn bad_locate_input_is_a_clear_error() {
         );
     }
     assert!(!json.exists());
+}
+
+/// The chain's own detector threshold (`detector_confidence_threshold` in the localisation
+/// config) replaces the detector config's: at 1 no box is kept on a pair where the shipped
+/// config finds objects.
+#[test]
+fn the_chains_detector_threshold_replaces_the_detector_configs() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    render(&scene, 8_900_001);
+    let strict = dir.path().join("strict locate.toml");
+    std::fs::write(
+        &strict,
+        format!(
+            "detect_config = {:?}\ndetector_model = {:?}\ndetector_confidence_threshold = 1.0\n",
+            root().join("config/detect.toml"),
+            root().join("models/shapes_yolov8n_int8.onnx")
+        ),
+    )
+    .unwrap();
+    for (config, finds) in [(root().join("config/locate.toml"), true), (strict, false)] {
+        let json = dir.path().join("out.json");
+        let out = bin()
+            .current_dir(root())
+            .arg("locate")
+            .arg("--left")
+            .arg(scene.join("left.png"))
+            .arg("--right")
+            .arg(scene.join("right.png"))
+            .arg("--calib")
+            .arg(scene.join("rig.toml"))
+            .arg("--config")
+            .arg(&config)
+            .arg("--json")
+            .arg(&json)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let objects = v["objects"].as_array().unwrap();
+        assert_eq!(!objects.is_empty(), finds, "{}: {v}", config.display());
+    }
 }
 
 /// `stereograsp experiment locate`: the shipped chain and the four ablations on the same

@@ -61,6 +61,11 @@ pub struct LocateFileConfig {
     /// settings stay). Shipped: the int8 quantisation of the shipped model (models/README.md),
     /// about half the inference time.
     pub detector_model: Option<PathBuf>,
+    /// The chain's confidence threshold, in place of the detector config's (0 to 1). The
+    /// detector config's threshold is chosen for detection's recall and precision; the chain
+    /// refuses a box whose points do not fit its shape, so it can take fainter boxes (shipped:
+    /// 0.15, README.md).
+    pub detector_confidence_threshold: Option<f32>,
     /// Run the detector's mirror pass (twice the detection time); `false` overrides the
     /// detector config's `flip_test` for the localisation chain.
     pub mirror_pass: bool,
@@ -78,6 +83,7 @@ impl Default for LocateFileConfig {
         Self {
             detect_config: PathBuf::from("detect.toml"),
             detector_model: None,
+            detector_confidence_threshold: None,
             mirror_pass: false,
             parallel_views: true,
             locate: LocateConfig::default(),
@@ -99,6 +105,15 @@ impl LocateFileConfig {
         if let Some(model) = config.detector_model.as_mut().filter(|m| m.is_relative()) {
             *model = folder.join(&*model);
         }
+        if let Some(t) = config
+            .detector_confidence_threshold
+            .filter(|t| !(0.0..=1.0).contains(t))
+        {
+            anyhow::bail!(
+                "{}: detector_confidence_threshold must be within 0..=1, found {t}",
+                path.display()
+            );
+        }
         config
             .validate()
             .with_context(|| format!("{}: [locate]", path.display()))?;
@@ -114,6 +129,9 @@ impl LocateFileConfig {
         let mut detect = super::detect::DetectFileConfig::read(&self.detect_config)?;
         if !self.mirror_pass {
             detect.detector.flip_test = false;
+        }
+        if let Some(t) = self.detector_confidence_threshold {
+            detect.detector.confidence_threshold = t;
         }
         // The localisation after detection runs on the same cores: no thread may spin there.
         detect.detector.spinning = false;
