@@ -19,7 +19,7 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
 const MEDIAN_MM_300: f64 = 0.56;
-const LOCATED_SHARE_300: f64 = 0.964;
+const LOCATED_SHARE_300: f64 = 0.965;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -2721,9 +2721,24 @@ impl<'a> SquareFootprint<'a> {
             .filter(|f| f.lengths_m[0] >= self.min_side_m)
     }
 
+    /// Whether the square `f` (faces along `lines`, side the longer of its lengths) covers the
+    /// top face's centroid (true without a top face). Looser than the nine tenths of the top
+    /// face's points that [`Self::complete_one_face`] asks of its square: a top face known by
+    /// its silhouette corners alone lies on the square's outline, where the points' threshold
+    /// is finer than the faces' length errors (9 100 016: a 42 mm cube located 0.25 mm off,
+    /// whose top face is three silhouette corners, failed the nine tenths).
+    fn covers_top_centroid(&self, lines: &OrthogonalLines, f: &FaceCentre) -> bool {
+        let half = 0.5 * f.lengths_m[0].max(f.lengths_m[1]);
+        let d = self.top_centroid - f.centre.coords;
+        self.top_face.is_empty() || lines.normals().iter().all(|n| n.dot(&d).abs() <= half)
+    }
+
     /// The centre from both faces of a refined pair, and the two faces' lengths:
     /// - two faces of one length (within twice the threshold) are both seen whole: their
-    ///   mid-perpendiculars cross at the centre ([`face_centre`]);
+    ///   mid-perpendiculars cross at the centre ([`face_centre`]), if that square covers the
+    ///   top face's centroid ([`Self::covers_top_centroid`]: a face whose inliers are wrong
+    ///   matches or shadow corners beyond the object can be as long as the other and lie off
+    ///   the top);
     /// - two faces that differ more, but by no more than `max_face_mismatch`: the shorter is seen
     ///   only in part (its far end has no points), and crossing the mid-perpendiculars would
     ///   move the centre by half the part not seen (4-14 mm on development scenes, with a
@@ -2747,7 +2762,7 @@ impl<'a> SquareFootprint<'a> {
         let centre = if gap > self.max_face_mismatch * lengths[0].max(lengths[1]) {
             None
         } else if gap <= 2.0 * self.tolerance_m {
-            Some(face_centre(lines, sides, inliers))
+            Some(face_centre(lines, sides, inliers)).filter(|f| self.covers_top_centroid(lines, f))
         } else {
             self.complete_one_face(lines, sides, inliers, offsets_var)
         };
@@ -3479,6 +3494,26 @@ mod tests {
         }
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
         let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!(centre.is_none());
+    }
+
+    #[test]
+    fn two_whole_faces_must_cover_the_top_face() {
+        // Two faces of one length whose square lies 25 mm off the top face along both normals
+        // (a face carried by wrong matches or shadow corners beyond the object), so that the
+        // top face's centroid is outside it: no centre, the corners decide. In place, the same
+        // faces give it.
+        let (lines, points, sides, mut top, truth) = square_scene(1.0, 1.0);
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!((centre.unwrap().centre - truth).norm() < 1e-9);
+        let [n0, n1] = lines.normals();
+        for p in top.iter_mut() {
+            *p += (n0 + n1) * 0.025;
+        }
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!((lengths[0] - lengths[1]).abs() < 1e-9, "{lengths:?}");
         assert!(centre.is_none());
     }
 
