@@ -353,6 +353,27 @@ fn locate_command_writes_objects_and_an_overlay() {
     assert_eq!((img.width(), img.height()), (1280, 720));
 }
 
+/// `stereograsp locate` on the rendered pair in `scene` with `config` and `extra` arguments,
+/// writing `json`.
+fn locate_pair(scene: &Path, config: &Path, extra: &[&str], json: &Path) -> std::process::Output {
+    bin()
+        .current_dir(root())
+        .arg("locate")
+        .arg("--left")
+        .arg(scene.join("left.png"))
+        .arg("--right")
+        .arg(scene.join("right.png"))
+        .arg("--calib")
+        .arg(scene.join("rig.toml"))
+        .arg("--config")
+        .arg(config)
+        .args(extra)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .unwrap()
+}
+
 /// A config with an unknown key, and a camera pose with too few numbers, are refused with the
 /// file, the field and what was expected; nothing is written.
 #[test]
@@ -363,24 +384,7 @@ fn bad_locate_input_is_a_clear_error() {
     let config = dir.path().join("bad locate.toml");
     std::fs::write(&config, "[locate]\npixel_sigma = 0.1\n").unwrap();
     let json = dir.path().join("out.json");
-    let run = |extra: &[&str], config: &Path| {
-        bin()
-            .current_dir(root())
-            .arg("locate")
-            .arg("--left")
-            .arg(scene.join("left.png"))
-            .arg("--right")
-            .arg(scene.join("right.png"))
-            .arg("--calib")
-            .arg(scene.join("rig.toml"))
-            .arg("--config")
-            .arg(config)
-            .args(extra)
-            .arg("--json")
-            .arg(&json)
-            .output()
-            .unwrap()
-    };
+    let run = |extra: &[&str], config: &Path| locate_pair(&scene, config, extra, &json);
     let out = run(&[], &config);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -458,21 +462,7 @@ fn the_chains_detector_threshold_replaces_the_detector_configs() {
     .unwrap();
     for (config, finds) in [(root().join("config/locate.toml"), true), (strict, false)] {
         let json = dir.path().join("out.json");
-        let out = bin()
-            .current_dir(root())
-            .arg("locate")
-            .arg("--left")
-            .arg(scene.join("left.png"))
-            .arg("--right")
-            .arg(scene.join("right.png"))
-            .arg("--calib")
-            .arg(scene.join("rig.toml"))
-            .arg("--config")
-            .arg(&config)
-            .arg("--json")
-            .arg(&json)
-            .output()
-            .unwrap();
+        let out = locate_pair(&scene, &config, &[], &json);
         assert!(
             out.status.success(),
             "{}",
