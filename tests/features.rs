@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use stereograsp::experiment::features::evaluate_rendered;
+use stereograsp::experiment::features::{evaluate_rendered, evaluate_rendered_wide, MatchCounts};
 use stereograsp::experiment::repeatability::{
     left_view_square, repeatability as repeatability_share, warp, Turn,
 };
@@ -330,5 +330,44 @@ fn features_command_writes_matches_and_overlay() {
     assert!(
         msg.contains("small.png") && msg.contains("64x48") && msg.contains("1280x720"),
         "{msg}"
+    );
+}
+
+/// Dark and low-contrast surfaces give 9x9 patches in which the sensor noise rivals the
+/// texture, and the refinement refuses their matches (ZNCC below its minimum, or a disparity too
+/// uncertain). The localisation refines those of a box it cannot locate again with the shipped
+/// config's wide patch (`wide_refine_half_window_px`). The matches that patch keeps must be right
+/// about as often as the 9x9 patch's, and the config's noise model for them
+/// (`wide_refine_pixel_sigma_px` over `pixel_sigma_px`) must be the measured ratio of the two
+/// patches' median errors, within the median's own sampling error (about 10 % for 150 matches;
+/// three times that allowed).
+#[test]
+fn the_wide_patch_refines_as_its_noise_model_says() {
+    let shipped: toml::Value = toml::from_str(
+        &std::fs::read_to_string(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/locate.toml"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let key = |key: &str| shipped["locate"][key].clone();
+    let half_window =
+        usize::try_from(key("wide_refine_half_window_px").as_integer().unwrap()).unwrap();
+    let mut with = MatchCounts::default();
+    for seed in 1..9 {
+        let s = scene("tabletop_visible", seed);
+        with.add(
+            &evaluate_rendered_wide(&s, &StereoFeatureConfig::default(), half_window).unwrap(),
+        );
+    }
+    let w = with.summary();
+    assert!(w.wide_matches >= 150, "{w:?}");
+    assert!(w.precision_wide >= 0.9, "{w:?}");
+    let sigma = |k: &str| key(k).as_float().unwrap();
+    let modelled = sigma("wide_refine_pixel_sigma_px") / sigma("pixel_sigma_px");
+    let measured = w.median_error_wide_px / w.median_error_refined_px;
+    assert!(
+        (measured / modelled - 1.0).abs() <= 0.3,
+        "measured ratio {measured:.2}, modelled {modelled:.2}: {w:?}"
     );
 }

@@ -18,8 +18,8 @@ use stereograsp::sim::{RenderedScene, Renderer, SceneConfig};
 /// What `stereograsp experiment locate --truth-boxes --scenes 300` measured with the shipped
 /// settings (README.md, "Locating objects"): the median 3-D grasp-point error and the share of
 /// objects located.
-const MEDIAN_MM_300: f64 = 0.56;
-const LOCATED_SHARE_300: f64 = 0.965;
+const MEDIAN_MM_300: f64 = 0.566;
+const LOCATED_SHARE_300: f64 = 0.975;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -49,6 +49,43 @@ fn locate(
     locate_objects(&images, &scene.rig, pairs, &[], &SupportPrior::None, config)
         .unwrap()
         .objects
+}
+
+/// The chi-square distribution's 99.9 % point for 3 degrees of freedom.
+const CHI2_3_999: f64 = 16.27;
+
+/// Two grasp points of one object from two boxes: the same when both boxes were located from
+/// the same points (`wide_patch_matches` 0 for both: the fits are the same); when one needed the
+/// wide patch's second attempt (more points, refined by a less precise patch) the two must
+/// agree within the covariance of `reference`: their normalised difference below
+/// [`CHI2_3_999`].
+fn assert_same_grasp(
+    located: &stereograsp::perception::locate::LocatedObject,
+    reference: &stereograsp::perception::locate::LocatedObject,
+    context: &str,
+) {
+    if located.wide_patch_matches == reference.wide_patch_matches {
+        assert_eq!(
+            located.grasp_point_in_left_m, reference.grasp_point_in_left_m,
+            "{context}"
+        );
+        return;
+    }
+    let (Some(a), Some(b), Some(c)) = (
+        located.grasp_point_in_left_m,
+        reference.grasp_point_in_left_m,
+        reference.covariance_m2,
+    ) else {
+        panic!("{context}: {located:?} against {reference:?}");
+    };
+    let e = Point3::from(a) - Point3::from(b);
+    let c = Matrix3::from_fn(|i, j| c[i][j]);
+    let q = (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+    assert!(
+        q <= CHI2_3_999,
+        "{context}: {:.2} mm apart, normalised {q:.1}",
+        e.norm() * 1e3
+    );
 }
 
 /// Fresh scenes (seeds no experiment or calibration used), truth boxes: the median error and
@@ -429,6 +466,15 @@ fn bad_locate_input_is_a_clear_error() {
             "detector_confidence_threshold = 1.5\n",
             "detector_confidence_threshold",
         ),
+        // A wide patch no wider than the refinement's own, and a wide patch without noise.
+        (
+            "[locate]\nwide_refine_half_window_px = 4\n",
+            "wide_refine_half_window_px",
+        ),
+        (
+            "[locate]\nwide_refine_pixel_sigma_px = 0.0\n",
+            "wide_refine_pixel_sigma_px",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -766,7 +812,8 @@ fn balls_boxed_as_cubes_are_not_located() {
 /// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in a
 /// 300-scene run). A box of class cone whose points show no cone is fitted as a cylinder: a
 /// cylinder located with its own class is located at the same grasp point when boxed as a
-/// cone, or as a cone (a third of the points on a cone suffices in a box of class cone), or
+/// cone (within its covariance where the cone box needed the wide patch's second attempt:
+/// [`assert_same_grasp`]), or as a cone (a third of the points on a cone suffices in a box of class cone), or
 /// refused with a reason. With `cylinder_in_cone_box` off, such boxes are refused ("boxed as a
 /// cone"), never located as cylinders: it is the option that locates them.
 #[test]
@@ -800,10 +847,7 @@ fn a_cylinder_boxed_as_a_cone_is_located_as_a_cylinder() {
             match o.shape {
                 Some("cylinder") => {
                     assert_eq!(o.status, Status::Located);
-                    assert_eq!(
-                        o.grasp_point_in_left_m, own[k].grasp_point_in_left_m,
-                        "seed {seed}"
-                    );
+                    assert_same_grasp(o, &own[k], &format!("seed {seed}"));
                     as_cylinder += 1;
                 }
                 Some(_) => assert_eq!(o.shape, Some("cone"), "seed {seed}: {o:?}"),
@@ -833,7 +877,7 @@ fn a_cylinder_boxed_as_a_cone_is_located_as_a_cylinder() {
 /// `cylinder_in_cone_box` on (the default) the cone box is fitted as a cylinder itself (the
 /// test above), so it is off for these checks, where every such cone box is refuted and the
 /// twin is tried; with it on, at most one of the two boxes is located, a cylinder at its own
-/// box's grasp point.
+/// box's grasp point ([`assert_same_grasp`]).
 #[test]
 fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
     let renderer = renderer("tabletop_visible.toml");
@@ -872,7 +916,7 @@ fn a_cone_box_refuted_by_the_geometry_gives_way_to_its_cylinder_twin() {
             assert!(located.len() <= 1, "seed {seed}: both boxes located");
             if let [o] = located[..] {
                 if o.shape == Some("cylinder") {
-                    assert_eq!(o.grasp_point_in_left_m, own[k].grasp_point_in_left_m);
+                    assert_same_grasp(o, &own[k], &format!("seed {seed}"));
                     located_on += 1;
                 }
             }
@@ -1048,4 +1092,50 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
     }
     eprintln!("{tried} objects in boxes too wide refused");
     assert!(tried >= 10, "only {tried} objects tried");
+}
+
+/// The wide patch's second attempt (`wide_refine_half_window_px`) only ever adds: an object
+/// that the small patch's points locate is located exactly as with the wide patch off, without
+/// wide-patch matches, and an object located with them was refused with it off. Over 30 fresh
+/// scenes it rescues at least one object (2 when this test was written; 13 of 1311 on the 300
+/// held-out scenes, README), each within 20 mm of its truth (not a wrong object).
+#[test]
+fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
+    let renderer = renderer("tabletop_visible.toml");
+    let off = LocateConfig {
+        wide_refine_half_window_px: 0,
+        ..LocateConfig::default()
+    };
+    let mut rescued = 0;
+    for seed in 8_890_000..8_890_030u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let on = locate(&scene, &pairs, &LocateConfig::default());
+        let without = locate(&scene, &pairs, &off);
+        for (k, (a, b)) in on.iter().zip(&without).enumerate() {
+            assert_eq!(b.wide_patch_matches, 0, "seed {seed}: {b:?}");
+            if b.status == Status::Located {
+                assert_eq!(a.wide_patch_matches, 0, "seed {seed}: {a:?}");
+                assert_eq!(
+                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                    "seed {seed}"
+                );
+            } else if a.status == Status::Located {
+                assert!(a.wide_patch_matches > 0, "seed {seed}: {a:?}");
+                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
+                let t = Point3::from(truth[k].grasp_point_in_left_m);
+                assert!(
+                    (g - t).norm() < 0.02,
+                    "seed {seed}: rescued {:.1} mm off",
+                    (g - t).norm() * 1e3
+                );
+                rescued += 1;
+            }
+        }
+    }
+    assert!(
+        rescued >= 1,
+        "the wide patch rescued no object in 30 scenes"
+    );
 }

@@ -23,6 +23,9 @@ use stereograsp::perception::locate::{
 /// The finest keypoint grid a config may ask for: 32 x 32 cells leave a 100-pixel box cells of
 /// about 3 pixels, finer than the detector's smallest filter (9 pixels).
 const MAX_KEYPOINT_GRID_CELLS: usize = 32;
+/// The widest refinement patch accepted, half-size in pixels: a 33 x 33 patch already spans
+/// most of a far object's box.
+const MAX_WIDE_REFINE_HALF_WINDOW_PX: usize = 16;
 
 /// The chain's detector: one for each view when they run at once, else one for both.
 pub struct StereoDetector {
@@ -162,6 +165,7 @@ impl LocateFileConfig {
         let positive = [
             ("pixel_sigma_px", l.pixel_sigma_px),
             ("corner_sigma_px", l.corner_sigma_px),
+            ("wide_refine_pixel_sigma_px", l.wide_refine_pixel_sigma_px),
             ("inlier_sigmas", l.inlier_sigmas),
             ("min_inlier_threshold_m", l.min_inlier_threshold_m),
             ("max_reprojection_px", l.max_reprojection_px),
@@ -182,6 +186,14 @@ impl LocateFileConfig {
             anyhow::bail!(
                 "keypoint_grid_cells must be at most {MAX_KEYPOINT_GRID_CELLS} cells a side (0: off; a box's cells would be a few pixels wide), found {}",
                 l.keypoint_grid_cells
+            );
+        }
+        let small =
+            stereograsp::perception::features::refine::RefineConfig::default().half_window_px;
+        let wide = l.wide_refine_half_window_px;
+        if wide != 0 && !(wide > small && wide <= MAX_WIDE_REFINE_HALF_WINDOW_PX) {
+            anyhow::bail!(
+                "wide_refine_half_window_px must be 0 (off) or larger than the refinement's own half-size ({small}) and at most {MAX_WIDE_REFINE_HALF_WINDOW_PX}, found {wide}"
             );
         }
         if !(l.depth_range_m[0] > 0.0 && l.depth_range_m[1] > l.depth_range_m[0]) {

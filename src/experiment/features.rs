@@ -10,8 +10,11 @@
 use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
+use crate::geometry::rectify::Rectification;
 use crate::geometry::{Distortion, ImageSize, PinholeCamera, RigError, StereoRig};
-use crate::perception::features::pipeline::{stereo_features, StereoFeatureConfig, StereoFeatures};
+use crate::perception::features::pipeline::{
+    refine_wide, stereo_features, StereoFeatureConfig, StereoFeatures, StereoMatch,
+};
 use crate::perception::image::{DisparityMap, GrayImage};
 use crate::sim::render::RenderedScene;
 
@@ -31,6 +34,11 @@ pub struct MatchCounts {
     pub correct_refined: usize,
     pub refined_errors_px: Vec<f64>,
     pub raw_errors_px: Vec<f64>,
+    /// The wide patch's matches ([`evaluate_rendered_wide`]) whose left point has a ground
+    /// truth, and of those the refined right point within 1 px of it.
+    pub wide_with_truth: usize,
+    pub correct_wide: usize,
+    pub wide_errors_px: Vec<f64>,
     pub match_ms: f64,
     pub detect_ms: f64,
     pub refine_ms: f64,
@@ -50,6 +58,9 @@ pub struct MatchSummary {
     pub median_error_raw_px: f64,
     pub median_error_refined_px: f64,
     pub p90_error_refined_px: f64,
+    pub wide_matches: usize,
+    pub precision_wide: f64,
+    pub median_error_wide_px: f64,
     pub detect_ms: f64,
     pub match_ms: f64,
     pub refine_ms: f64,
@@ -73,6 +84,9 @@ impl MatchCounts {
         self.correct_refined += other.correct_refined;
         self.refined_errors_px.extend(&other.refined_errors_px);
         self.raw_errors_px.extend(&other.raw_errors_px);
+        self.wide_with_truth += other.wide_with_truth;
+        self.correct_wide += other.correct_wide;
+        self.wide_errors_px.extend(&other.wide_errors_px);
         self.match_ms += other.match_ms;
         self.detect_ms += other.detect_ms;
         self.refine_ms += other.refine_ms;
@@ -83,6 +97,8 @@ impl MatchCounts {
         refined.sort_by(f64::total_cmp);
         let mut raw = self.raw_errors_px.clone();
         raw.sort_by(f64::total_cmp);
+        let mut wide = self.wide_errors_px.clone();
+        wide.sort_by(f64::total_cmp);
         let ratio = |a: usize, b: usize| {
             if b == 0 {
                 f64::NAN
@@ -102,6 +118,9 @@ impl MatchCounts {
             median_error_raw_px: quantile(&raw, 0.5),
             median_error_refined_px: quantile(&refined, 0.5),
             p90_error_refined_px: quantile(&refined, 0.9),
+            wide_matches: self.wide_with_truth,
+            precision_wide: ratio(self.correct_wide, self.wide_with_truth),
+            median_error_wide_px: quantile(&wide, 0.5),
             detect_ms: self.detect_ms,
             match_ms: self.match_ms,
             refine_ms: self.refine_ms,
@@ -135,17 +154,24 @@ pub fn count(
             }
         }
     }
-    for m in &result.matches {
-        if let Some(t) = truth(&Point2::new(m.left_px[0], m.left_px[1])) {
-            c.refined_with_truth += 1;
-            let e = (Point2::new(m.right_px[0], m.right_px[1]) - t).norm();
-            c.refined_errors_px.push(e);
-            if e < 1.0 {
-                c.correct_refined += 1;
-            }
+    for e in result.matches.iter().filter_map(|m| match_error(m, &truth)) {
+        c.refined_with_truth += 1;
+        c.refined_errors_px.push(e);
+        if e < 1.0 {
+            c.correct_refined += 1;
         }
     }
     c
+}
+
+/// A refined match's distance from the true right pixel of its left point, pixels (`None`: no
+/// truth there).
+fn match_error(
+    m: &StereoMatch,
+    truth: &impl Fn(&Point2<f64>) -> Option<Point2<f64>>,
+) -> Option<f64> {
+    let t = truth(&Point2::new(m.left_px[0], m.left_px[1]))?;
+    Some((Point2::new(m.right_px[0], m.right_px[1]) - t).norm())
 }
 
 /// The true right pixel of a left pixel in a rendered scene (see the module doc).
@@ -194,6 +220,38 @@ pub fn evaluate_rendered(
     let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
     let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
     Ok(count(&result, |p| rendered_truth(scene, p)))
+}
+
+/// As [`evaluate_rendered`], and the matches refused for want of texture refined again with a
+/// patch of half-size `wide_half_window_px` ([`refine_wide`]), counted apart (`wide_*`).
+pub fn evaluate_rendered_wide(
+    scene: &RenderedScene,
+    config: &StereoFeatureConfig,
+    wide_half_window_px: usize,
+) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
+    let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
+    let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
+    let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
+    let truth = |p: &Point2<f64>| rendered_truth(scene, p);
+    let mut c = count(&result, truth);
+    let rect = Rectification::new(&scene.rig)?;
+    let wide = refine_wide(
+        &left,
+        &right,
+        &rect,
+        &result,
+        &result.texture_refused,
+        config,
+        wide_half_window_px,
+    );
+    for e in wide.iter().filter_map(|m| match_error(m, &truth)) {
+        c.wide_with_truth += 1;
+        c.wide_errors_px.push(e);
+        if e < 1.0 {
+            c.correct_wide += 1;
+        }
+    }
+    Ok(c)
 }
 
 /// An ideal rectified rig for a pair known only by its disparity (Middlebury 2006 gives no

@@ -200,6 +200,9 @@ pub struct ObjectOutcome {
     /// The object's triangulated points and the fit's inliers among them, when located.
     pub points: Option<usize>,
     pub inliers: Option<usize>,
+    /// The box's matches that only the wide refinement patch refined, added on a second
+    /// attempt (0 when the first located the object without them).
+    pub wide_patch_matches: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -226,6 +229,7 @@ impl ObjectOutcome {
             yaw_error_deg: None,
             points: None,
             inliers: None,
+            wide_patch_matches: None,
             reason: Some(reason),
             detail,
         }
@@ -592,6 +596,7 @@ pub fn evaluate(
                             up_in_left: Some([up.x, up.y, up.z]),
                             points: Some(o.points),
                             inliers: Some(o.inliers),
+                            wide_patch_matches: Some(o.wide_patch_matches),
                             reason: None,
                             detail: None,
                         });

@@ -86,7 +86,9 @@ use serde::{Deserialize, Serialize};
 
 use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
-use super::features::pipeline::{stereo_features_capped, MatcherKind, StereoFeatureConfig};
+use super::features::pipeline::{
+    refine_wide, stereo_features_capped, MatcherKind, StereoFeatureConfig, StereoMatch,
+};
 use super::features::PixelRect;
 use super::image::GrayImage;
 use super::rim::{sweep_rim, RimConfig};
@@ -99,7 +101,7 @@ use crate::geometry::fit::{
 use crate::geometry::ransac::{
     least_squares, ransac, Admissible, Consensus, Estimator, RansacConfig,
 };
-use crate::geometry::rectify::RectifyError;
+use crate::geometry::rectify::{Rectification, RectifyError};
 use crate::geometry::triangulate::triangulate_parallel_closed_form;
 use crate::geometry::{triangulate_in_left, Method, PinholeCamera, StereoRig, TriangulationConfig};
 
@@ -167,6 +169,20 @@ pub struct LocateConfig {
     /// parameters a few dozen points per box fix (20 instead of 300 located the same share of
     /// objects on development scenes, with fewer matches to refine).
     pub max_table_keypoints_per_strip: usize,
+    /// A box whose points do not locate it (too few matches, a fit rejected or degenerate) is
+    /// tried again with its matches that the 9 x 9 refinement patch refused for want of texture
+    /// (ZNCC below the minimum, or a disparity too uncertain), refined again with a patch of
+    /// this half-size, pixels ([`refine_wide`]; 0: off). Dark and low-contrast objects (a black
+    /// cone with purple speckles) give patches in which the sensor noise rivals the texture; a
+    /// larger patch holds more of it, but is less local and less precise, so it is used only
+    /// where the small patch's matches do not suffice.
+    pub wide_refine_half_window_px: usize,
+    /// Standard deviation of each pixel coordinate that the wide patch refined, pixels: the
+    /// noise model of those points' covariances, in place of `pixel_sigma_px`. On rendered
+    /// tabletop scenes (`tests/features.rs`, seeds 1-8) the wide patch's refined matches are
+    /// 0.155 px off at the median against 0.055 px for the 9 x 9 patch's: 2.8 times
+    /// `pixel_sigma_px`.
+    pub wide_refine_pixel_sigma_px: f64,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
     /// corners, matched left-right and triangulated, count with its points (its top face still
     /// needs `min_top_points` of them): its faces are fitted to both.
@@ -277,6 +293,8 @@ impl Default for LocateConfig {
             max_keypoints_per_region: 300,
             keypoint_grid_cells: 0,
             max_table_keypoints_per_strip: 20,
+            wide_refine_half_window_px: 7,
+            wide_refine_pixel_sigma_px: 0.28,
             min_points: 8,
             min_inliers: 6,
             min_top_points: 3,
@@ -473,6 +491,10 @@ pub struct LocatedObject {
     /// used them (so a cylinder can have more inliers than points).
     pub points: usize,
     pub inliers: usize,
+    /// The box's matches that only the wide refinement patch refined
+    /// (`LocateConfig::wide_refine_half_window_px`), added to `points` on a second attempt when
+    /// the first, without them, found too few matches or no fit; 0 when the first decided.
+    pub wide_patch_matches: usize,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -737,20 +759,53 @@ pub fn locate_objects(
             rect_of(&pairs[k].box_right_px, ring).clip(images.right.width, images.right.height)
         })
         .collect();
+    let mut feature_config = StereoFeatureConfig {
+        min_depth_m: config.depth_range_m[0],
+        max_depth_m: config.depth_range_m[1],
+        max_left_keypoints_per_roi: Some(config.max_keypoints_per_region),
+        ..StereoFeatureConfig::default()
+    };
+    feature_config.surf.grid_cells = config.keypoint_grid_cells;
+    if let Some(m) = config.matcher {
+        feature_config.matcher = m;
+    }
+    let tri = TriangulationConfig {
+        pixel_sigma_px: config.pixel_sigma_px,
+        min_parallax_deg: config.min_parallax_deg,
+        min_depth_m: config.depth_range_m[0],
+    };
+    // A match's point, its covariance at `sigma_px` (triangulation's is at `pixel_sigma_px`,
+    // and scales with its square).
+    let scene_point = |m: &StereoMatch, sigma_px: f64| {
+        let (l, r) = (Point2::from(m.left_px), Point2::from(m.right_px));
+        let t = triangulate_in_left(rig, &l, &r, Method::Optimal, &tri).ok()?;
+        if t.reprojection_px[0].max(t.reprojection_px[1]) > config.max_reprojection_px
+            || t.depth_m[0] > config.depth_range_m[1]
+        {
+            return None;
+        }
+        let p_in_left = match config.rig_model {
+            RigModel::Full => t.p_in_left,
+            RigModel::Parallel => triangulate_parallel_closed_form(
+                rig.left.fx_px,
+                rig.baseline_m(),
+                &Point2::new(rig.left.cx_px, rig.left.cy_px),
+                &l,
+                &r,
+            )?,
+        };
+        Some(ScenePoint {
+            left_px: m.left_px,
+            right_px: m.right_px,
+            p_in_left,
+            cov_m2: t.covariance_m2 * (sigma_px / config.pixel_sigma_px).powi(2),
+        })
+    };
     let mut points = Vec::new();
     let mut keypoints_left = Vec::new();
+    let mut features = None;
     if !rois_left.is_empty() {
-        let mut feature_config = StereoFeatureConfig {
-            min_depth_m: config.depth_range_m[0],
-            max_depth_m: config.depth_range_m[1],
-            max_left_keypoints_per_roi: Some(config.max_keypoints_per_region),
-            ..StereoFeatureConfig::default()
-        };
-        feature_config.surf.grid_cells = config.keypoint_grid_cells;
-        if let Some(m) = config.matcher {
-            feature_config.matcher = m;
-        }
-        let features = stereo_features_capped(
+        let found = stereo_features_capped(
             images.left,
             images.right,
             rig,
@@ -760,54 +815,57 @@ pub fn locate_objects(
             &feature_config,
         )?;
         times.features_ms = t0.elapsed().as_secs_f64() * 1e3;
-        times.surf_ms = features.detect_ms;
-        times.matching_ms = features.match_ms;
-        times.refinement_ms = features.refine_ms;
-        keypoints_left = features
+        times.surf_ms = found.detect_ms;
+        times.matching_ms = found.match_ms;
+        times.refinement_ms = found.refine_ms;
+        keypoints_left = found
             .keypoints_left
             .iter()
             .map(|k| [k.x_px, k.y_px])
             .collect();
         let t1 = Instant::now();
-        let tri = TriangulationConfig {
-            pixel_sigma_px: config.pixel_sigma_px,
-            min_parallax_deg: config.min_parallax_deg,
-            min_depth_m: config.depth_range_m[0],
-        };
-        for m in &features.matches {
-            let (l, r) = (Point2::from(m.left_px), Point2::from(m.right_px));
-            let Ok(t) = triangulate_in_left(rig, &l, &r, Method::Optimal, &tri) else {
-                continue;
-            };
-            if t.reprojection_px[0].max(t.reprojection_px[1]) > config.max_reprojection_px
-                || t.depth_m[0] > config.depth_range_m[1]
-            {
-                continue;
-            }
-            let p_in_left = match config.rig_model {
-                RigModel::Full => t.p_in_left,
-                RigModel::Parallel => {
-                    match triangulate_parallel_closed_form(
-                        rig.left.fx_px,
-                        rig.baseline_m(),
-                        &Point2::new(rig.left.cx_px, rig.left.cy_px),
-                        &l,
-                        &r,
-                    ) {
-                        Some(p) => p,
-                        None => continue,
-                    }
-                }
-            };
-            points.push(ScenePoint {
-                left_px: m.left_px,
-                right_px: m.right_px,
-                p_in_left,
-                cov_m2: t.covariance_m2,
-            });
-        }
+        points = found
+            .matches
+            .iter()
+            .filter_map(|m| scene_point(m, config.pixel_sigma_px))
+            .collect();
         times.triangulation_ms = t1.elapsed().as_secs_f64() * 1e3;
+        features = Some((found, Rectification::new(rig)?));
     }
+    // The points of a box's matches that its refinement refused for want of texture, refined
+    // again with the wide patch: only for a box whose own points do not locate it.
+    let wide_points = |pair: &StereoPair| -> Vec<ScenePoint> {
+        let (Some((found, rectification)), true) =
+            (&features, config.wide_refine_half_window_px > 0)
+        else {
+            return Vec::new();
+        };
+        // The left point is the keypoint; both points are checked against the boxes below.
+        let which: Vec<usize> = found
+            .texture_refused
+            .iter()
+            .copied()
+            .filter(|&k| {
+                let l = &found.keypoints_left[found.descriptor_matches[k].left];
+                inside(&pair.box_left_px, config.box_margin_px, &[l.x_px, l.y_px])
+            })
+            .collect();
+        if which.is_empty() {
+            return Vec::new();
+        }
+        refine_wide(
+            images.left,
+            images.right,
+            rectification,
+            found,
+            &which,
+            &feature_config,
+            config.wide_refine_half_window_px,
+        )
+        .iter()
+        .filter_map(|m| scene_point(m, config.wide_refine_pixel_sigma_px))
+        .collect()
+    };
 
     // 2. The support plane.
     let t2 = Instant::now();
@@ -855,18 +913,40 @@ pub fn locate_objects(
         }
         Some(Ok(plane)) => {
             let locate_box = |pair: &StereoPair| {
-                let mine: Vec<&ScenePoint> = points
-                    .iter()
-                    .filter(|p| {
-                        inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
-                            && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
-                    })
-                    .collect();
+                let in_box = |p: &&ScenePoint| {
+                    inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
+                        && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
+                };
+                let mine: Vec<&ScenePoint> = points.iter().filter(in_box).collect();
                 let keypoints = keypoints_left
                     .iter()
                     .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
                     .count();
-                locate_one(images, rig, pair, &mine, keypoints, &plane, config)
+                let first = locate_one(images, rig, pair, &mine, keypoints, &plane, config);
+                // Too few matches, or none that fit: a second attempt with the box's matches
+                // that only the wide patch refined (dark, low-contrast surfaces).
+                let retry = matches!(
+                    first.failure,
+                    Some(
+                        FailureReason::TooFewMatches { .. }
+                            | FailureReason::FitRejected { .. }
+                            | FailureReason::Degenerate { .. }
+                    )
+                );
+                if !retry {
+                    return first;
+                }
+                let wide_all = wide_points(pair);
+                let wide: Vec<&ScenePoint> = wide_all.iter().filter(in_box).collect();
+                if wide.is_empty() {
+                    return first;
+                }
+                let all: Vec<&ScenePoint> =
+                    mine.iter().copied().chain(wide.iter().copied()).collect();
+                LocatedObject {
+                    wide_patch_matches: wide.len(),
+                    ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
+                }
             };
             // The objects are independent (each fit seeds its own generator): in parallel.
             // A box whose class the geometry refutes (its fit rejected or degenerate) gives way
@@ -982,6 +1062,7 @@ impl LocatedObject {
             height_m: None,
             points: 0,
             inliers: 0,
+            wide_patch_matches: 0,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),

@@ -16,7 +16,7 @@ use super::refine::{
 };
 use super::surf::{detect_and_describe, Keypoint, SurfConfig};
 use crate::geometry::epipolar::sampson_distance_px;
-use crate::geometry::rectify::{RectifyError, Side};
+use crate::geometry::rectify::{Rectification, RectifyError, Side};
 use crate::geometry::StereoRig;
 use crate::perception::image::GrayImage;
 
@@ -92,6 +92,8 @@ pub struct StereoMatch {
     pub zncc: f32,
     /// How far refinement moved the right point along the line, pixels.
     pub refinement_shift_px: f64,
+    /// Half-size of the patch that refined it: `refine`'s, or a wider one ([`refine_wide`]).
+    pub half_window_px: usize,
 }
 
 /// Everything the pipeline found.
@@ -107,6 +109,10 @@ pub struct StereoFeatures {
     pub matches: Vec<StereoMatch>,
     /// Descriptor matches refused by the refinement, by reason.
     pub refinement_rejected: BTreeMap<String, usize>,
+    /// The descriptor matches (indices into `descriptor_matches`) that the refinement refused
+    /// for want of texture: the patches' ZNCC below the minimum, or the disparity too uncertain.
+    /// [`refine_wide`] can try them again with a larger patch.
+    pub texture_refused: Vec<usize>,
     pub detect_ms: f64,
     pub match_ms: f64,
     pub refine_ms: f64,
@@ -299,75 +305,46 @@ pub fn stereo_features_capped(
     let match_ms = t1.elapsed().as_secs_f64() * 1e3;
     let t2 = Instant::now();
     let f = rig.fundamental();
+    let rect = &matcher.rectification;
     // Each match is refined on its own: in parallel, collected in the matches' order.
-    type Refinement = (Point2<f64>, Point2<f64>, Result<Refined, RefineFailure>);
-    let refined: Vec<Refinement> = descriptor_matches
+    let refined: Vec<Result<Refined, RefineFailure>> = descriptor_matches
         .par_iter()
         .map(|m| {
-            let (l, r) = (&keypoints_left[m.left], &keypoints_right[m.right]);
-            let lp = Point2::new(l.x_px, l.y_px);
-            let rp = Point2::new(r.x_px, r.y_px);
-            let rect = &matcher.rectification;
-            let result = match config.cross_check_half_window_px {
-                None => refine_match(rect, left, right, &lp, &rp, &config.refine),
-                Some(h) => {
-                    // A tenth of the threshold: the comparison moves by at most that.
-                    let tolerance = 0.1 * config.max_cross_check_px;
-                    refine_match_cross_checked(
-                        rect,
-                        left,
-                        right,
-                        &lp,
-                        &rp,
-                        &config.refine,
-                        h,
-                        tolerance,
-                    )
-                    .and_then(|(refined, second_disparity_px)| {
-                        if (second_disparity_px - refined.disparity_px).abs()
-                            > config.max_cross_check_px
-                        {
-                            Err(RefineFailure::WindowsDisagree)
-                        } else {
-                            Ok(refined)
-                        }
-                    })
-                }
-            };
-            (lp, rp, result)
+            let (lp, rp) = keypoint_pair(&keypoints_left, &keypoints_right, m);
+            refine_checked(
+                rect,
+                left,
+                right,
+                &lp,
+                &rp,
+                &config.refine,
+                config.cross_check_half_window_px,
+                config.max_cross_check_px,
+            )
         })
         .collect();
     let mut matches = Vec::new();
+    let mut texture_refused = Vec::new();
     let mut refinement_rejected = BTreeMap::new();
-    for (m, (lp, rp, refined)) in descriptor_matches.iter().zip(refined) {
+    for (k, (m, refined)) in descriptor_matches.iter().zip(refined).enumerate() {
         match refined {
-            Ok(refined) => {
-                let ideal =
-                    |cam: &crate::geometry::PinholeCamera, p: &Point2<f64>| cam.undistort_pixel(p);
-                let epi = |a: &Point2<f64>, b: &Point2<f64>| match (
-                    ideal(&rig.left, a),
-                    ideal(&rig.right, b),
+            Ok(refined) => matches.push(stereo_match(
+                rig,
+                &f,
+                (&keypoints_left, &keypoints_right),
+                m,
+                &refined,
+                config.refine.half_window_px,
+            )),
+            Err(reason) => {
+                if matches!(
+                    reason,
+                    RefineFailure::LowCorrelation | RefineFailure::Aperture
                 ) {
-                    (Some(ua), Some(ub)) => sampson_distance_px(&f, &ua, &ub),
-                    _ => f64::NAN,
-                };
-                matches.push(StereoMatch {
-                    left: m.left,
-                    right: m.right,
-                    left_px: [lp.x, lp.y],
-                    right_px: [refined.right_px.x, refined.right_px.y],
-                    right_keypoint_px: [rp.x, rp.y],
-                    distance: m.distance,
-                    ratio: m.ratio,
-                    epipolar_px: m.epipolar_px.unwrap_or_else(|| epi(&lp, &rp)),
-                    refined_epipolar_px: epi(&lp, &refined.right_px),
-                    disparity_px: refined.disparity_px,
-                    disparity_sigma_px: refined.disparity_sigma_px,
-                    zncc: refined.zncc,
-                    refinement_shift_px: refined.shift_px,
-                });
+                    texture_refused.push(k);
+                }
+                *refinement_rejected.entry(reason.to_string()).or_insert(0) += 1
             }
-            Err(reason) => *refinement_rejected.entry(reason.to_string()).or_insert(0) += 1,
         }
     }
     let refine_ms = t2.elapsed().as_secs_f64() * 1e3;
@@ -380,8 +357,146 @@ pub fn stereo_features_capped(
         descriptor_matches,
         matches,
         refinement_rejected,
+        texture_refused,
         detect_ms,
         match_ms,
         refine_ms,
     })
+}
+
+/// A descriptor match's left and right keypoints, image pixels.
+fn keypoint_pair(
+    left: &[Keypoint],
+    right: &[Keypoint],
+    m: &DescriptorMatch,
+) -> (Point2<f64>, Point2<f64>) {
+    let (l, r) = (&left[m.left], &right[m.right]);
+    (Point2::new(l.x_px, l.y_px), Point2::new(r.x_px, r.y_px))
+}
+
+/// One refinement with `refine`'s settings and, with `cross_half`, its cross-check: a second
+/// patch of that half-size must give a disparity within `max_cross_check_px` (a patch
+/// straddling an occlusion boundary is pulled differently by two windows).
+#[allow(clippy::too_many_arguments)]
+fn refine_checked(
+    rect: &Rectification,
+    left: &GrayImage,
+    right: &GrayImage,
+    lp: &Point2<f64>,
+    rp: &Point2<f64>,
+    refine: &RefineConfig,
+    cross_half: Option<usize>,
+    max_cross_check_px: f64,
+) -> Result<Refined, RefineFailure> {
+    match cross_half {
+        None => refine_match(rect, left, right, lp, rp, refine),
+        Some(h) => {
+            // A tenth of the threshold: the comparison moves by at most that.
+            let tolerance = 0.1 * max_cross_check_px;
+            refine_match_cross_checked(rect, left, right, lp, rp, refine, h, tolerance).and_then(
+                |(refined, second_disparity_px)| {
+                    if (second_disparity_px - refined.disparity_px).abs() > max_cross_check_px {
+                        Err(RefineFailure::WindowsDisagree)
+                    } else {
+                        Ok(refined)
+                    }
+                },
+            )
+        }
+    }
+}
+
+/// A refined descriptor match as a [`StereoMatch`].
+fn stereo_match(
+    rig: &StereoRig,
+    f: &nalgebra::Matrix3<f64>,
+    (left, right): (&[Keypoint], &[Keypoint]),
+    m: &DescriptorMatch,
+    refined: &Refined,
+    half_window_px: usize,
+) -> StereoMatch {
+    let (lp, rp) = keypoint_pair(left, right, m);
+    let epi = |a: &Point2<f64>, b: &Point2<f64>| match (
+        rig.left.undistort_pixel(a),
+        rig.right.undistort_pixel(b),
+    ) {
+        (Some(ua), Some(ub)) => sampson_distance_px(f, &ua, &ub),
+        _ => f64::NAN,
+    };
+    StereoMatch {
+        left: m.left,
+        right: m.right,
+        left_px: [lp.x, lp.y],
+        right_px: [refined.right_px.x, refined.right_px.y],
+        right_keypoint_px: [rp.x, rp.y],
+        distance: m.distance,
+        ratio: m.ratio,
+        epipolar_px: m.epipolar_px.unwrap_or_else(|| epi(&lp, &rp)),
+        refined_epipolar_px: epi(&lp, &refined.right_px),
+        disparity_px: refined.disparity_px,
+        disparity_sigma_px: refined.disparity_sigma_px,
+        zncc: refined.zncc,
+        refinement_shift_px: refined.shift_px,
+        half_window_px,
+    }
+}
+
+/// Refines the descriptor matches `which` (indices into `features.descriptor_matches`, of
+/// [`StereoFeatures::texture_refused`]) again with a patch of half-size `half_window_px`, larger
+/// than `config.refine`'s, cross-checked with a second patch as much larger than it as
+/// `config`'s cross-check patch is than `config.refine`'s. Dark and low-contrast surfaces give
+/// small patches in which the image noise rivals the texture; a larger patch holds more of it,
+/// but is less local (more of it straddles depth edges) and less precise, so its matches are
+/// returned apart, for a caller to use where the small patch's matches do not suffice.
+/// `left` and `right` are the images `features` came from, `rect` their rig's rectification.
+/// The matches it refines, in the order of `which`.
+pub fn refine_wide(
+    left: &GrayImage,
+    right: &GrayImage,
+    rect: &Rectification,
+    features: &StereoFeatures,
+    which: &[usize],
+    config: &StereoFeatureConfig,
+    half_window_px: usize,
+) -> Vec<StereoMatch> {
+    let rig = &rect.rig;
+    let f = rig.fundamental();
+    let small = config.refine.half_window_px;
+    let refine = RefineConfig {
+        half_window_px,
+        ..config.refine
+    };
+    let cross = config
+        .cross_check_half_window_px
+        .map(|h| half_window_px + h.saturating_sub(small));
+    let keypoints = (
+        features.keypoints_left.as_slice(),
+        features.keypoints_right.as_slice(),
+    );
+    which
+        .par_iter()
+        .filter_map(|&k| {
+            let m = features.descriptor_matches.get(k)?;
+            let (lp, rp) = keypoint_pair(keypoints.0, keypoints.1, m);
+            let refined = refine_checked(
+                rect,
+                left,
+                right,
+                &lp,
+                &rp,
+                &refine,
+                cross,
+                config.max_cross_check_px,
+            )
+            .ok()?;
+            Some(stereo_match(
+                rig,
+                &f,
+                keypoints,
+                m,
+                &refined,
+                half_window_px,
+            ))
+        })
+        .collect()
 }
