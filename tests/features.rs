@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use stereograsp::experiment::features::{evaluate_rendered, evaluate_rendered_wide, MatchCounts};
+use stereograsp::experiment::features::{
+    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_wide, MatchCounts, Refused,
+};
 use stereograsp::experiment::repeatability::{
     left_view_square, repeatability as repeatability_share, warp, Turn,
 };
@@ -365,6 +367,45 @@ fn the_wide_patch_refines_as_its_noise_model_says() {
     assert!(w.precision_wide >= 0.9, "{w:?}");
     let sigma = |k: &str| key(k).as_float().unwrap();
     let modelled = sigma("wide_refine_pixel_sigma_px") / sigma("pixel_sigma_px");
+    let measured = w.median_error_wide_px / w.median_error_refined_px;
+    assert!(
+        (measured / modelled - 1.0).abs() <= 0.3,
+        "measured ratio {measured:.2}, modelled {modelled:.2}: {w:?}"
+    );
+}
+
+/// The localisation's third attempt (`wide_search_px`, off in the shipped config; 4 px is the
+/// setting the README measures) refines a box's matches whose correlation peak the 2 px search
+/// left at its edge again, searching 4 px. On the wide patch's scenes the matches that search keeps must be right about as often as the
+/// others (357 of them, 97.8 % within 1 px, when this test was written: at least 300, and 95 %,
+/// three standard errors of that share below it), and the config's noise model for them
+/// (`wide_search_pixel_sigma_px` over `pixel_sigma_px`) the measured ratio of the median errors
+/// within 30 %, as the wide patch's.
+#[test]
+fn the_wider_search_refines_as_its_noise_model_says() {
+    let shipped: toml::Value = toml::from_str(
+        &std::fs::read_to_string(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/locate.toml"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let key = |key: &str| shipped["locate"][key].clone();
+    let config = StereoFeatureConfig::default();
+    let refine = stereograsp::perception::features::refine::RefineConfig {
+        search_px: 4,
+        ..config.refine
+    };
+    let mut with = MatchCounts::default();
+    for seed in 1..9 {
+        let s = scene("tabletop_visible", seed);
+        with.add(&evaluate_rendered_again(&s, &config, Refused::Search, &refine).unwrap());
+    }
+    let w = with.summary();
+    assert!(w.wide_matches >= 300, "{w:?}");
+    assert!(w.precision_wide >= 0.95, "{w:?}");
+    let sigma = |k: &str| key(k).as_float().unwrap();
+    let modelled = sigma("wide_search_pixel_sigma_px") / sigma("pixel_sigma_px");
     let measured = w.median_error_wide_px / w.median_error_refined_px;
     assert!(
         (measured / modelled - 1.0).abs() <= 0.3,

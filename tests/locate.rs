@@ -55,8 +55,9 @@ fn locate(
 const CHI2_3_999: f64 = 16.27;
 
 /// Two grasp points of one object from two boxes: the same when both boxes were located from
-/// the same points (`wide_patch_matches` 0 for both: the fits are the same); when one needed the
-/// wide patch's second attempt (more points, refined by a less precise patch) the two must
+/// the same points (the same `wide_patch_matches` and `wide_search_matches`: the fits are the
+/// same); when one needed a later attempt (more points, refined by a less precise patch or a
+/// wider search) the two must
 /// agree within the covariance of `reference`: their normalised difference below
 /// [`CHI2_3_999`].
 fn assert_same_grasp(
@@ -64,7 +65,9 @@ fn assert_same_grasp(
     reference: &stereograsp::perception::locate::LocatedObject,
     context: &str,
 ) {
-    if located.wide_patch_matches == reference.wide_patch_matches {
+    if (located.wide_patch_matches, located.wide_search_matches)
+        == (reference.wide_patch_matches, reference.wide_search_matches)
+    {
         assert_eq!(
             located.grasp_point_in_left_m, reference.grasp_point_in_left_m,
             "{context}"
@@ -475,6 +478,14 @@ fn bad_locate_input_is_a_clear_error() {
             "[locate]\nwide_refine_pixel_sigma_px = 0.0\n",
             "wide_refine_pixel_sigma_px",
         ),
+        // A wider search no wider than the refinement's own, one reaching too far, and one
+        // without noise.
+        ("[locate]\nwide_search_px = 2\n", "wide_search_px"),
+        ("[locate]\nwide_search_px = 20\n", "wide_search_px"),
+        (
+            "[locate]\nwide_search_pixel_sigma_px = -0.1\n",
+            "wide_search_pixel_sigma_px",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -812,9 +823,9 @@ fn balls_boxed_as_cubes_are_not_located() {
 /// Boxes on cylinders labelled cone, as the detector labels some cylinders (24 of 417 in a
 /// 300-scene run). A box of class cone whose points show no cone is fitted as a cylinder: a
 /// cylinder located with its own class is located at the same grasp point when boxed as a
-/// cone (within its covariance where the cone box needed the wide patch's second attempt:
-/// [`assert_same_grasp`]), or as a cone (a third of the points on a cone suffices in a box of class cone), or
-/// refused with a reason. With `cylinder_in_cone_box` off, such boxes are refused ("boxed as a
+/// cone (within its covariance where the cone box needed a later attempt:
+/// [`assert_same_grasp`]), or as a cone (a third of the points on a cone suffices in a box of
+/// class cone), or refused with a reason. With `cylinder_in_cone_box` off, such boxes are refused ("boxed as a
 /// cone"), never located as cylinders: it is the option that locates them.
 #[test]
 fn a_cylinder_boxed_as_a_cone_is_located_as_a_cylinder() {
@@ -1098,22 +1109,28 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
 /// that the small patch's points locate is located exactly as with the wide patch off, without
 /// wide-patch matches, and an object located with them was refused with it off. Over 30 fresh
 /// scenes it rescues at least one object (2 when this test was written; 13 of 1311 on the 300
-/// held-out scenes, README), each within 20 mm of its truth (not a wrong object).
+/// held-out scenes, README), each within 20 mm of its truth (not a wrong object). The wider
+/// search's third attempt is off for both, so that the patch's own effect shows (the next test
+/// checks the search's).
 #[test]
 fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
     let renderer = renderer("tabletop_visible.toml");
+    let on = LocateConfig {
+        wide_search_px: 0,
+        ..LocateConfig::default()
+    };
     let off = LocateConfig {
         wide_refine_half_window_px: 0,
-        ..LocateConfig::default()
+        ..on.clone()
     };
     let mut rescued = 0;
     for seed in 8_890_000..8_890_030u64 {
         let scene = renderer.render(seed).unwrap();
         let truth = graspable_objects(&scene.truth);
         let pairs = truth_pairs(&truth);
-        let on = locate(&scene, &pairs, &LocateConfig::default());
+        let with = locate(&scene, &pairs, &on);
         let without = locate(&scene, &pairs, &off);
-        for (k, (a, b)) in on.iter().zip(&without).enumerate() {
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
             assert_eq!(b.wide_patch_matches, 0, "seed {seed}: {b:?}");
             if b.status == Status::Located {
                 assert_eq!(a.wide_patch_matches, 0, "seed {seed}: {a:?}");
@@ -1137,5 +1154,57 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
     assert!(
         rescued >= 1,
         "the wide patch rescued no object in 30 scenes"
+    );
+}
+
+/// The wider search's third attempt (`wide_search_px`: off by default, tried here at 4 px) only
+/// ever adds, as the wide patch's second does: an object that the earlier attempts locate is located exactly as with the search
+/// off, without wider-search matches, and an object located with them was refused with it off,
+/// within 20 mm of its truth. It rescues few (12 of 1311 on the 300 held-out scenes, README), so
+/// the tuning scenes in which it rescued one (SEEDS_RESCUED) are added to 20 fresh ones; when
+/// this test was written it rescued those 4 and 2 in the fresh scenes (0.34-7.40 mm off).
+#[test]
+fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
+    const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_200_034, 9_200_094, 9_200_097];
+    let renderer = renderer("tabletop_visible.toml");
+    let off = LocateConfig::default();
+    assert_eq!(off.wide_search_px, 0, "the wider search is off by default");
+    let on = LocateConfig {
+        wide_search_px: 4,
+        ..off.clone()
+    };
+    let mut rescued = 0;
+    for seed in (8_891_000..8_891_020u64).chain(SEEDS_RESCUED) {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let with = locate(&scene, &pairs, &on);
+        let without = locate(&scene, &pairs, &off);
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            assert_eq!(b.wide_search_matches, 0, "seed {seed}: {b:?}");
+            if b.status == Status::Located {
+                assert_eq!(a.wide_search_matches, 0, "seed {seed}: {a:?}");
+                assert_eq!(a.wide_patch_matches, b.wide_patch_matches, "seed {seed}");
+                assert_eq!(
+                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                    "seed {seed}"
+                );
+            } else if a.status == Status::Located {
+                assert!(a.wide_search_matches > 0, "seed {seed}: {a:?}");
+                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
+                let t = Point3::from(truth[k].grasp_point_in_left_m);
+                assert!(
+                    (g - t).norm() < 0.02,
+                    "seed {seed}: rescued {:.1} mm off",
+                    (g - t).norm() * 1e3
+                );
+                rescued += 1;
+            }
+        }
+    }
+    assert!(
+        rescued >= SEEDS_RESCUED.len(),
+        "the wider search rescued {rescued} objects, fewer than the {} scenes it rescued one in",
+        SEEDS_RESCUED.len()
     );
 }

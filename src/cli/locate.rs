@@ -26,6 +26,9 @@ const MAX_KEYPOINT_GRID_CELLS: usize = 32;
 /// The widest refinement patch accepted, half-size in pixels: a 33 x 33 patch already spans
 /// most of a far object's box.
 const MAX_WIDE_REFINE_HALF_WINDOW_PX: usize = 16;
+/// The wider search's largest reach, pixels: each pixel more costs two more patch correlations per
+/// match, and a descriptor match further off than this is a wrong match, not a small error.
+const MAX_WIDE_SEARCH_PX: i32 = 8;
 
 /// The chain's detector: one for each view when they run at once, else one for both.
 pub struct StereoDetector {
@@ -166,6 +169,7 @@ impl LocateFileConfig {
             ("pixel_sigma_px", l.pixel_sigma_px),
             ("corner_sigma_px", l.corner_sigma_px),
             ("wide_refine_pixel_sigma_px", l.wide_refine_pixel_sigma_px),
+            ("wide_search_pixel_sigma_px", l.wide_search_pixel_sigma_px),
             ("inlier_sigmas", l.inlier_sigmas),
             ("min_inlier_threshold_m", l.min_inlier_threshold_m),
             ("max_reprojection_px", l.max_reprojection_px),
@@ -194,6 +198,13 @@ impl LocateFileConfig {
         if wide != 0 && !(wide > small && wide <= MAX_WIDE_REFINE_HALF_WINDOW_PX) {
             anyhow::bail!(
                 "wide_refine_half_window_px must be 0 (off) or larger than the refinement's own half-size ({small}) and at most {MAX_WIDE_REFINE_HALF_WINDOW_PX}, found {wide}"
+            );
+        }
+        let reach = stereograsp::perception::features::refine::RefineConfig::default().search_px;
+        let search = l.wide_search_px;
+        if search != 0 && !(search > reach && search <= MAX_WIDE_SEARCH_PX) {
+            anyhow::bail!(
+                "wide_search_px must be 0 (off) or wider than the refinement's own search ({reach}) and at most {MAX_WIDE_SEARCH_PX}, found {search}"
             );
         }
         if !(l.depth_range_m[0] > 0.0 && l.depth_range_m[1] > l.depth_range_m[0]) {

@@ -13,8 +13,9 @@ use serde::Serialize;
 use crate::geometry::rectify::Rectification;
 use crate::geometry::{Distortion, ImageSize, PinholeCamera, RigError, StereoRig};
 use crate::perception::features::pipeline::{
-    refine_wide, stereo_features, StereoFeatureConfig, StereoFeatures, StereoMatch,
+    refine_again, stereo_features, StereoFeatureConfig, StereoFeatures, StereoMatch,
 };
+use crate::perception::features::refine::RefineConfig;
 use crate::perception::image::{DisparityMap, GrayImage};
 use crate::sim::render::RenderedScene;
 
@@ -223,11 +224,37 @@ pub fn evaluate_rendered(
 }
 
 /// As [`evaluate_rendered`], and the matches refused for want of texture refined again with a
-/// patch of half-size `wide_half_window_px` ([`refine_wide`]), counted apart (`wide_*`).
+/// patch of half-size `wide_half_window_px`
+/// ([`refine_wide`](crate::perception::features::pipeline::refine_wide)), counted apart
+/// (`wide_*`).
 pub fn evaluate_rendered_wide(
     scene: &RenderedScene,
     config: &StereoFeatureConfig,
     wide_half_window_px: usize,
+) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
+    let refine = RefineConfig {
+        half_window_px: wide_half_window_px,
+        ..config.refine
+    };
+    evaluate_rendered_again(scene, config, Refused::Texture, &refine)
+}
+
+/// Which of the refinement's refusals [`evaluate_rendered_again`] refines again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refused {
+    /// For want of texture ([`StereoFeatures::texture_refused`]).
+    Texture,
+    /// The correlation peak at the search's edge ([`StereoFeatures::search_refused`]).
+    Search,
+}
+
+/// As [`evaluate_rendered`], and the matches `refused` refined again with `refine`'s settings
+/// ([`refine_again`]), counted apart (`wide_*`).
+pub fn evaluate_rendered_again(
+    scene: &RenderedScene,
+    config: &StereoFeatureConfig,
+    refused: Refused,
+    refine: &RefineConfig,
 ) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
     let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
     let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
@@ -235,15 +262,11 @@ pub fn evaluate_rendered_wide(
     let truth = |p: &Point2<f64>| rendered_truth(scene, p);
     let mut c = count(&result, truth);
     let rect = Rectification::new(&scene.rig)?;
-    let wide = refine_wide(
-        &left,
-        &right,
-        &rect,
-        &result,
-        &result.texture_refused,
-        config,
-        wide_half_window_px,
-    );
+    let which = match refused {
+        Refused::Texture => &result.texture_refused,
+        Refused::Search => &result.search_refused,
+    };
+    let wide = refine_again(&left, &right, &rect, &result, which, config, refine);
     for e in wide.iter().filter_map(|m| match_error(m, &truth)) {
         c.wide_with_truth += 1;
         c.wide_errors_px.push(e);

@@ -203,6 +203,9 @@ pub struct ObjectOutcome {
     /// The box's matches that only the wide refinement patch refined, added on a second
     /// attempt (0 when the first located the object without them).
     pub wide_patch_matches: Option<usize>,
+    /// The matches that only the wider search refined, added on a third attempt (0 when an
+    /// earlier one located the object).
+    pub wide_search_matches: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -230,6 +233,7 @@ impl ObjectOutcome {
             points: None,
             inliers: None,
             wide_patch_matches: None,
+            wide_search_matches: None,
             reason: Some(reason),
             detail,
         }
@@ -597,6 +601,7 @@ pub fn evaluate(
                             points: Some(o.points),
                             inliers: Some(o.inliers),
                             wide_patch_matches: Some(o.wide_patch_matches),
+                            wide_search_matches: Some(o.wide_search_matches),
                             reason: None,
                             detail: None,
                         });

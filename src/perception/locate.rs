@@ -87,8 +87,9 @@ use serde::{Deserialize, Serialize};
 use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
 use super::features::pipeline::{
-    refine_wide, stereo_features_capped, MatcherKind, StereoFeatureConfig, StereoMatch,
+    refine_again, stereo_features_capped, MatcherKind, StereoFeatureConfig, StereoMatch,
 };
+use super::features::refine::RefineConfig;
 use super::features::PixelRect;
 use super::image::GrayImage;
 use super::rim::{sweep_rim, RimConfig};
@@ -172,10 +173,11 @@ pub struct LocateConfig {
     /// A box whose points do not locate it (too few matches, a fit rejected or degenerate) is
     /// tried again with its matches that the 9 x 9 refinement patch refused for want of texture
     /// (ZNCC below the minimum, or a disparity too uncertain), refined again with a patch of
-    /// this half-size, pixels ([`refine_wide`]; 0: off). Dark and low-contrast objects (a black
-    /// cone with purple speckles) give patches in which the sensor noise rivals the texture; a
-    /// larger patch holds more of it, but is less local and less precise, so it is used only
-    /// where the small patch's matches do not suffice.
+    /// this half-size, pixels ([`refine_wide`](super::features::pipeline::refine_wide); 0:
+    /// off). Dark and low-contrast objects (a black cone with purple speckles) give patches in
+    /// which the sensor noise rivals the texture; a larger patch holds more of it, but is less
+    /// local and less precise, so it is used only where the small patch's matches do not
+    /// suffice.
     pub wide_refine_half_window_px: usize,
     /// Standard deviation of each pixel coordinate that the wide patch refined, pixels: the
     /// noise model of those points' covariances, in place of `pixel_sigma_px`. On rendered
@@ -183,6 +185,22 @@ pub struct LocateConfig {
     /// 0.155 px off at the median against 0.055 px for the 9 x 9 patch's: 2.8 times
     /// `pixel_sigma_px`.
     pub wide_refine_pixel_sigma_px: f64,
+    /// A box that the second attempt does not locate either is tried a third time, with its
+    /// matches whose correlation peak lay at the edge of the refinement's integer search
+    /// (`RefineConfig::search_px`, 2 px: the descriptor match at least that far off) refined
+    /// again with the 9 x 9 patch, searching this far instead, pixels ([`refine_again`]; 0:
+    /// off). Only a box the earlier attempts cannot locate gets them: added to the second
+    /// attempt's points, they moved 7 of the objects it located (development scenes). Off by
+    /// default: at 4 px it located 12 more of 1311 held-out objects, but also a distractor box
+    /// as a cone on fresh scenes (a wrong output) and a ball as a cylinder (README).
+    pub wide_search_px: i32,
+    /// Standard deviation of each pixel coordinate that the wider search refined, pixels: the
+    /// noise model of those points' covariances, in place of `pixel_sigma_px`. On rendered
+    /// tabletop scenes (`tests/features.rs`, seeds 1-8) a 4 px search refined 357 of the
+    /// matches the 2 px search left at its edge, 97.8 % of them within 1 px of the truth,
+    /// 0.072 px off at the median against 0.055 px for the other matches: 1.3 times
+    /// `pixel_sigma_px`.
+    pub wide_search_pixel_sigma_px: f64,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
     /// corners, matched left-right and triangulated, count with its points (its top face still
     /// needs `min_top_points` of them): its faces are fitted to both.
@@ -295,6 +313,8 @@ impl Default for LocateConfig {
             max_table_keypoints_per_strip: 20,
             wide_refine_half_window_px: 7,
             wide_refine_pixel_sigma_px: 0.28,
+            wide_search_px: 0,
+            wide_search_pixel_sigma_px: 0.13,
             min_points: 8,
             min_inliers: 6,
             min_top_points: 3,
@@ -495,6 +515,10 @@ pub struct LocatedObject {
     /// (`LocateConfig::wide_refine_half_window_px`), added to `points` on a second attempt when
     /// the first, without them, found too few matches or no fit; 0 when the first decided.
     pub wide_patch_matches: usize,
+    /// The box's matches that only the wider search refined (`LocateConfig::wide_search_px`),
+    /// added on a third attempt when the second (or the first, with no wide-patch matches)
+    /// still found too few matches or no fit; 0 when an earlier attempt decided.
+    pub wide_search_matches: usize,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -584,6 +608,15 @@ enum Twin {
 /// A kept box's index, its result, and the twins tried in turn (the last located the object
 /// instead, if any did).
 type WithTwin = (usize, LocatedObject, Vec<(Twin, LocatedObject)>);
+
+/// A second refinement of the matches the first refused ([`locate_objects`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Again {
+    /// Refused for want of texture: the wide patch.
+    WidePatch,
+    /// The correlation peak at the edge of the search: the wider search.
+    WideSearch,
+}
 
 /// Locates the paired objects. Unpaired boxes are reported as failures ("box unpaired"), but
 /// for those that located an object as a kept box's twin.
@@ -832,17 +865,33 @@ pub fn locate_objects(
         times.triangulation_ms = t1.elapsed().as_secs_f64() * 1e3;
         features = Some((found, Rectification::new(rig)?));
     }
-    // The points of a box's matches that its refinement refused for want of texture, refined
-    // again with the wide patch: only for a box whose own points do not locate it.
-    let wide_points = |pair: &StereoPair| -> Vec<ScenePoint> {
-        let (Some((found, rectification)), true) =
-            (&features, config.wide_refine_half_window_px > 0)
-        else {
+    // The points of a box's matches that its refinement refused, refined again: those refused
+    // for want of texture with the wide patch, those whose correlation peak lay at the search's
+    // edge with a wider search. Only for a box whose own points do not locate it.
+    let again_points = |pair: &StereoPair, again: Again| -> Vec<ScenePoint> {
+        let Some((found, rectification)) = &features else {
             return Vec::new();
         };
+        let (refused, refine, sigma_px) = match again {
+            Again::WidePatch => (
+                &found.texture_refused,
+                RefineConfig {
+                    half_window_px: config.wide_refine_half_window_px,
+                    ..feature_config.refine
+                },
+                config.wide_refine_pixel_sigma_px,
+            ),
+            Again::WideSearch => (
+                &found.search_refused,
+                RefineConfig {
+                    search_px: config.wide_search_px,
+                    ..feature_config.refine
+                },
+                config.wide_search_pixel_sigma_px,
+            ),
+        };
         // The left point is the keypoint; both points are checked against the boxes below.
-        let which: Vec<usize> = found
-            .texture_refused
+        let which: Vec<usize> = refused
             .iter()
             .copied()
             .filter(|&k| {
@@ -853,17 +902,17 @@ pub fn locate_objects(
         if which.is_empty() {
             return Vec::new();
         }
-        refine_wide(
+        refine_again(
             images.left,
             images.right,
             rectification,
             found,
             &which,
             &feature_config,
-            config.wide_refine_half_window_px,
+            &refine,
         )
         .iter()
-        .filter_map(|m| scene_point(m, config.wide_refine_pixel_sigma_px))
+        .filter_map(|m| scene_point(m, sigma_px))
         .collect()
     };
 
@@ -924,27 +973,58 @@ pub fn locate_objects(
                     .count();
                 let first = locate_one(images, rig, pair, &mine, keypoints, &plane, config);
                 // Too few matches, or none that fit: a second attempt with the box's matches
-                // that only the wide patch refined (dark, low-contrast surfaces).
-                let retry = matches!(
-                    first.failure,
-                    Some(
-                        FailureReason::TooFewMatches { .. }
-                            | FailureReason::FitRejected { .. }
-                            | FailureReason::Degenerate { .. }
+                // that only the wide patch refined (dark, low-contrast surfaces), and a third
+                // with those that only the wider search refined as well. Each added match
+                // keeps its own noise model.
+                let retry = |o: &LocatedObject| {
+                    matches!(
+                        o.failure,
+                        Some(
+                            FailureReason::TooFewMatches { .. }
+                                | FailureReason::FitRejected { .. }
+                                | FailureReason::Degenerate { .. }
+                        )
                     )
-                );
-                if !retry {
+                };
+                let extra = |again: Again| -> Vec<ScenePoint> {
+                    let on = match again {
+                        Again::WidePatch => config.wide_refine_half_window_px > 0,
+                        Again::WideSearch => {
+                            config.wide_search_px > feature_config.refine.search_px
+                        }
+                    };
+                    if !on {
+                        return Vec::new();
+                    }
+                    let mut v = again_points(pair, again);
+                    v.retain(|p| in_box(&p));
+                    v
+                };
+                if !retry(&first) {
                     return first;
                 }
-                let wide_all = wide_points(pair);
-                let wide: Vec<&ScenePoint> = wide_all.iter().filter(in_box).collect();
-                if wide.is_empty() {
-                    return first;
+                let patch = extra(Again::WidePatch);
+                let second = if patch.is_empty() {
+                    first
+                } else {
+                    let all: Vec<&ScenePoint> = mine.iter().copied().chain(&patch).collect();
+                    LocatedObject {
+                        wide_patch_matches: patch.len(),
+                        ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
+                    }
+                };
+                if !retry(&second) {
+                    return second;
+                }
+                let search = extra(Again::WideSearch);
+                if search.is_empty() {
+                    return second;
                 }
                 let all: Vec<&ScenePoint> =
-                    mine.iter().copied().chain(wide.iter().copied()).collect();
+                    mine.iter().copied().chain(&patch).chain(&search).collect();
                 LocatedObject {
-                    wide_patch_matches: wide.len(),
+                    wide_patch_matches: patch.len(),
+                    wide_search_matches: search.len(),
                     ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
                 }
             };
@@ -1063,6 +1143,7 @@ impl LocatedObject {
             points: 0,
             inliers: 0,
             wide_patch_matches: 0,
+            wide_search_matches: 0,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),

@@ -113,6 +113,10 @@ pub struct StereoFeatures {
     /// for want of texture: the patches' ZNCC below the minimum, or the disparity too uncertain.
     /// [`refine_wide`] can try them again with a larger patch.
     pub texture_refused: Vec<usize>,
+    /// The descriptor matches whose correlation peak lay at the edge of the refinement's search
+    /// range (the descriptor match that far off the patches' best agreement).
+    /// [`refine_again`] can try them again with a wider search.
+    pub search_refused: Vec<usize>,
     pub detect_ms: f64,
     pub match_ms: f64,
     pub refine_ms: f64,
@@ -325,6 +329,7 @@ pub fn stereo_features_capped(
         .collect();
     let mut matches = Vec::new();
     let mut texture_refused = Vec::new();
+    let mut search_refused = Vec::new();
     let mut refinement_rejected = BTreeMap::new();
     for (k, (m, refined)) in descriptor_matches.iter().zip(refined).enumerate() {
         match refined {
@@ -343,6 +348,9 @@ pub fn stereo_features_capped(
                 ) {
                     texture_refused.push(k);
                 }
+                if reason == RefineFailure::PeakAtEdge {
+                    search_refused.push(k);
+                }
                 *refinement_rejected.entry(reason.to_string()).or_insert(0) += 1
             }
         }
@@ -358,6 +366,7 @@ pub fn stereo_features_capped(
         matches,
         refinement_rejected,
         texture_refused,
+        search_refused,
         detect_ms,
         match_ms,
         refine_ms,
@@ -459,13 +468,31 @@ pub fn refine_wide(
     config: &StereoFeatureConfig,
     half_window_px: usize,
 ) -> Vec<StereoMatch> {
-    let rig = &rect.rig;
-    let f = rig.fundamental();
-    let small = config.refine.half_window_px;
     let refine = RefineConfig {
         half_window_px,
         ..config.refine
     };
+    refine_again(left, right, rect, features, which, config, &refine)
+}
+
+/// Refines the descriptor matches `which` (indices into `features.descriptor_matches`) again
+/// with `refine`'s settings instead of `config.refine`'s: a larger patch ([`refine_wide`]) or a
+/// wider search (the matches of [`StereoFeatures::search_refused`]). The cross-check patch is
+/// as much larger than `refine`'s as `config`'s is than `config.refine`'s. The matches it
+/// refines, in the order of `which`.
+pub fn refine_again(
+    left: &GrayImage,
+    right: &GrayImage,
+    rect: &Rectification,
+    features: &StereoFeatures,
+    which: &[usize],
+    config: &StereoFeatureConfig,
+    refine: &RefineConfig,
+) -> Vec<StereoMatch> {
+    let rig = &rect.rig;
+    let f = rig.fundamental();
+    let small = config.refine.half_window_px;
+    let half_window_px = refine.half_window_px;
     let cross = config
         .cross_check_half_window_px
         .map(|h| half_window_px + h.saturating_sub(small));
@@ -484,7 +511,7 @@ pub fn refine_wide(
                 right,
                 &lp,
                 &rp,
-                &refine,
+                refine,
                 cross,
                 config.max_cross_check_px,
             )
