@@ -57,9 +57,8 @@ const CHI2_3_999: f64 = 16.27;
 /// Two grasp points of one object from two boxes: the same when both boxes were located from
 /// the same points (the same `wide_patch_matches` and `wide_search_matches`: the fits are the
 /// same); when one needed a later attempt (more points, refined by a less precise patch or a
-/// wider search) the two must
-/// agree within the covariance of `reference`: their normalised difference below
-/// [`CHI2_3_999`].
+/// wider search) the two must agree within the covariance of `reference`: their normalised
+/// difference below [`CHI2_3_999`].
 fn assert_same_grasp(
     located: &stereograsp::perception::locate::LocatedObject,
     reference: &stereograsp::perception::locate::LocatedObject,
