@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use stereograsp::experiment::features::{
-    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_wide, MatchCounts, Refused,
+    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_wide, MatchCounts, MatchSummary,
+    Refused,
 };
 use stereograsp::experiment::repeatability::{
     left_view_square, repeatability as repeatability_share, warp, Turn,
@@ -335,6 +336,29 @@ fn features_command_writes_matches_and_overlay() {
     );
 }
 
+/// The `[locate]` table of the shipped `config/locate.toml`.
+fn shipped_locate_config() -> toml::Value {
+    let text = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/locate.toml"),
+    )
+    .unwrap();
+    toml::from_str::<toml::Value>(&text).unwrap()["locate"].clone()
+}
+
+/// The shipped config's noise model for a second refinement's matches (`sigma_key` over
+/// `pixel_sigma_px`) must be the measured ratio of their median error to the first
+/// refinement's, within 30 % (three times the median's sampling error for about 150 matches).
+fn assert_noise_ratio(w: &MatchSummary, sigma_key: &str) {
+    let shipped = shipped_locate_config();
+    let sigma = |k: &str| shipped[k].as_float().unwrap();
+    let modelled = sigma(sigma_key) / sigma("pixel_sigma_px");
+    let measured = w.median_error_wide_px / w.median_error_refined_px;
+    assert!(
+        (measured / modelled - 1.0).abs() <= 0.3,
+        "{sigma_key}: measured ratio {measured:.2}, modelled {modelled:.2}: {w:?}"
+    );
+}
+
 /// Dark and low-contrast surfaces give 9x9 patches in which the sensor noise rivals the
 /// texture, and the refinement refuses their matches (ZNCC below its minimum, or a disparity too
 /// uncertain). The localisation refines those of a box it cannot locate again with the shipped
@@ -345,16 +369,10 @@ fn features_command_writes_matches_and_overlay() {
 /// three times that allowed).
 #[test]
 fn the_wide_patch_refines_as_its_noise_model_says() {
-    let shipped: toml::Value = toml::from_str(
-        &std::fs::read_to_string(
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/locate.toml"),
-        )
-        .unwrap(),
-    )
-    .unwrap();
-    let key = |key: &str| shipped["locate"][key].clone();
-    let half_window =
-        usize::try_from(key("wide_refine_half_window_px").as_integer().unwrap()).unwrap();
+    let half_window = shipped_locate_config()["wide_refine_half_window_px"]
+        .as_integer()
+        .unwrap();
+    let half_window = usize::try_from(half_window).unwrap();
     let mut with = MatchCounts::default();
     for seed in 1..9 {
         let s = scene("tabletop_visible", seed);
@@ -365,13 +383,7 @@ fn the_wide_patch_refines_as_its_noise_model_says() {
     let w = with.summary();
     assert!(w.wide_matches >= 150, "{w:?}");
     assert!(w.precision_wide >= 0.9, "{w:?}");
-    let sigma = |k: &str| key(k).as_float().unwrap();
-    let modelled = sigma("wide_refine_pixel_sigma_px") / sigma("pixel_sigma_px");
-    let measured = w.median_error_wide_px / w.median_error_refined_px;
-    assert!(
-        (measured / modelled - 1.0).abs() <= 0.3,
-        "measured ratio {measured:.2}, modelled {modelled:.2}: {w:?}"
-    );
+    assert_noise_ratio(&w, "wide_refine_pixel_sigma_px");
 }
 
 /// The localisation's third attempt (`wide_search_px`, off in the shipped config; 4 px is the
@@ -383,14 +395,6 @@ fn the_wide_patch_refines_as_its_noise_model_says() {
 /// within 30 %, as the wide patch's.
 #[test]
 fn the_wider_search_refines_as_its_noise_model_says() {
-    let shipped: toml::Value = toml::from_str(
-        &std::fs::read_to_string(
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/locate.toml"),
-        )
-        .unwrap(),
-    )
-    .unwrap();
-    let key = |key: &str| shipped["locate"][key].clone();
     let config = StereoFeatureConfig::default();
     let refine = stereograsp::perception::features::refine::RefineConfig {
         search_px: 4,
@@ -404,11 +408,5 @@ fn the_wider_search_refines_as_its_noise_model_says() {
     let w = with.summary();
     assert!(w.wide_matches >= 300, "{w:?}");
     assert!(w.precision_wide >= 0.95, "{w:?}");
-    let sigma = |k: &str| key(k).as_float().unwrap();
-    let modelled = sigma("wide_search_pixel_sigma_px") / sigma("pixel_sigma_px");
-    let measured = w.median_error_wide_px / w.median_error_refined_px;
-    assert!(
-        (measured / modelled - 1.0).abs() <= 0.3,
-        "measured ratio {measured:.2}, modelled {modelled:.2}: {w:?}"
-    );
+    assert_noise_ratio(&w, "wide_search_pixel_sigma_px");
 }

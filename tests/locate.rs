@@ -1104,16 +1104,65 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
     assert!(tried >= 10, "only {tried} objects tried");
 }
 
-/// The wide patch's second attempt (`wide_refine_half_window_px`) only ever adds: an object
-/// that the small patch's points locate is located exactly as with the wide patch off, without
-/// wide-patch matches, and an object located with them was refused with it off. Over 30 fresh
+/// Locates the graspable objects of each scene of `seeds` with `on` and with `off`, which differ
+/// in one later attempt whose added matches `added` counts, and checks that the attempt only
+/// ever adds: `off` never uses it; an object `off` locates, `on` locates exactly so (the same
+/// grasp point, the same matches of every attempt, none of this one's); and an object only `on`
+/// locates used it and lies within 20 mm of its truth (not a wrong object). Returns how many
+/// objects only `on` located.
+fn rescued_by(
+    seeds: impl Iterator<Item = u64>,
+    on: &LocateConfig,
+    off: &LocateConfig,
+    added: fn(&stereograsp::perception::locate::LocatedObject) -> usize,
+) -> usize {
+    let renderer = renderer("tabletop_visible.toml");
+    let mut rescued = 0;
+    for seed in seeds {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let with = locate(&scene, &pairs, on);
+        let without = locate(&scene, &pairs, off);
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            assert_eq!(added(b), 0, "seed {seed}: {b:?}");
+            if b.status == Status::Located {
+                assert_eq!(added(a), 0, "seed {seed}: {a:?}");
+                assert_eq!(
+                    (a.wide_patch_matches, a.wide_search_matches),
+                    (b.wide_patch_matches, b.wide_search_matches),
+                    "seed {seed}"
+                );
+                assert_eq!(
+                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                    "seed {seed}"
+                );
+            } else if a.status == Status::Located {
+                assert!(added(a) > 0, "seed {seed}: {a:?}");
+                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
+                let t = Point3::from(truth[k].grasp_point_in_left_m);
+                assert!(
+                    (g - t).norm() < 0.02,
+                    "seed {seed}: rescued {:.1} mm off",
+                    (g - t).norm() * 1e3
+                );
+                rescued += 1;
+            }
+        }
+    }
+    rescued
+}
+
+/// The wide patch's second attempt (`wide_refine_half_window_px`) only ever adds
+/// ([`rescued_by`]): an object that the small patch's points locate is located exactly as with
+/// the wide patch off, without wide-patch matches, and an object located with them was refused
+/// with it off. Over 30 fresh
 /// scenes it rescues at least one object (2 when this test was written; 13 of 1311 on the 300
 /// held-out scenes, README), each within 20 mm of its truth (not a wrong object). The wider
 /// search's third attempt is off for both, so that the patch's own effect shows (the next test
 /// checks the search's).
 #[test]
 fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
-    let renderer = renderer("tabletop_visible.toml");
     let on = LocateConfig {
         wide_search_px: 0,
         ..LocateConfig::default()
@@ -1122,34 +1171,7 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
         wide_refine_half_window_px: 0,
         ..on.clone()
     };
-    let mut rescued = 0;
-    for seed in 8_890_000..8_890_030u64 {
-        let scene = renderer.render(seed).unwrap();
-        let truth = graspable_objects(&scene.truth);
-        let pairs = truth_pairs(&truth);
-        let with = locate(&scene, &pairs, &on);
-        let without = locate(&scene, &pairs, &off);
-        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
-            assert_eq!(b.wide_patch_matches, 0, "seed {seed}: {b:?}");
-            if b.status == Status::Located {
-                assert_eq!(a.wide_patch_matches, 0, "seed {seed}: {a:?}");
-                assert_eq!(
-                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
-                    "seed {seed}"
-                );
-            } else if a.status == Status::Located {
-                assert!(a.wide_patch_matches > 0, "seed {seed}: {a:?}");
-                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
-                let t = Point3::from(truth[k].grasp_point_in_left_m);
-                assert!(
-                    (g - t).norm() < 0.02,
-                    "seed {seed}: rescued {:.1} mm off",
-                    (g - t).norm() * 1e3
-                );
-                rescued += 1;
-            }
-        }
-    }
+    let rescued = rescued_by(8_890_000..8_890_030u64, &on, &off, |o| o.wide_patch_matches);
     assert!(
         rescued >= 1,
         "the wide patch rescued no object in 30 scenes"
@@ -1157,50 +1179,25 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
 }
 
 /// The wider search's third attempt (`wide_search_px`: off by default, tried here at 4 px) only
-/// ever adds, as the wide patch's second does: an object that the earlier attempts locate is located exactly as with the search
-/// off, without wider-search matches, and an object located with them was refused with it off,
-/// within 20 mm of its truth. It rescues few (12 of 1311 on the 300 held-out scenes, README), so
+/// ever adds, as the wide patch's second does ([`rescued_by`]), each object it rescues within
+/// 20 mm of its truth. It rescues few (12 of 1311 on the 300 held-out scenes, README), so
 /// the tuning scenes in which it rescued one (SEEDS_RESCUED) are added to 20 fresh ones; when
 /// this test was written it rescued those 4 and 2 in the fresh scenes (0.34-7.40 mm off).
 #[test]
 fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_200_034, 9_200_094, 9_200_097];
-    let renderer = renderer("tabletop_visible.toml");
     let off = LocateConfig::default();
     assert_eq!(off.wide_search_px, 0, "the wider search is off by default");
     let on = LocateConfig {
         wide_search_px: 4,
         ..off.clone()
     };
-    let mut rescued = 0;
-    for seed in (8_891_000..8_891_020u64).chain(SEEDS_RESCUED) {
-        let scene = renderer.render(seed).unwrap();
-        let truth = graspable_objects(&scene.truth);
-        let pairs = truth_pairs(&truth);
-        let with = locate(&scene, &pairs, &on);
-        let without = locate(&scene, &pairs, &off);
-        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
-            assert_eq!(b.wide_search_matches, 0, "seed {seed}: {b:?}");
-            if b.status == Status::Located {
-                assert_eq!(a.wide_search_matches, 0, "seed {seed}: {a:?}");
-                assert_eq!(a.wide_patch_matches, b.wide_patch_matches, "seed {seed}");
-                assert_eq!(
-                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
-                    "seed {seed}"
-                );
-            } else if a.status == Status::Located {
-                assert!(a.wide_search_matches > 0, "seed {seed}: {a:?}");
-                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
-                let t = Point3::from(truth[k].grasp_point_in_left_m);
-                assert!(
-                    (g - t).norm() < 0.02,
-                    "seed {seed}: rescued {:.1} mm off",
-                    (g - t).norm() * 1e3
-                );
-                rescued += 1;
-            }
-        }
-    }
+    let rescued = rescued_by(
+        (8_891_000..8_891_020u64).chain(SEEDS_RESCUED),
+        &on,
+        &off,
+        |o| o.wide_search_matches,
+    );
     assert!(
         rescued >= SEEDS_RESCUED.len(),
         "the wider search rescued {rescued} objects, fewer than the {} scenes it rescued one in",
