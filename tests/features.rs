@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use stereograsp::experiment::features::{
-    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_wide, MatchCounts, MatchSummary,
-    Refused,
+    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_guided, evaluate_rendered_wide,
+    MatchCounts, MatchSummary, Refused,
 };
 use stereograsp::experiment::repeatability::{
     left_view_square, repeatability as repeatability_share, warp, Turn,
@@ -409,4 +409,31 @@ fn the_wider_search_refines_as_its_noise_model_says() {
     assert!(w.wide_matches >= 300, "{w:?}");
     assert!(w.precision_wide >= 0.95, "{w:?}");
     assert_noise_ratio(&w, "wide_search_pixel_sigma_px");
+}
+
+/// The localisation's guided attempt (`guided_max_height_m`) matches a box's left keypoints
+/// that no descriptor match holds by their patch alone, along the stretch of the epipolar line
+/// between the support plane and that height, keeping those that refine at one disparity only
+/// and precisely (`guided_max_disparity_sigma_px`). Here: the keypoints in the objects' truth
+/// boxes, the truth table plane. When this test was written 677 such matches on the wide
+/// patch's scenes, 99.1 % of them within 1 px of the truth (at least 500, and 98 %, three
+/// standard errors of that share below it), 0.094 px off at the median against 0.055 px for
+/// the descriptor matches: 1.7 times as far, the config's noise model for them
+/// (`guided_pixel_sigma_px` over `pixel_sigma_px`) within 30 %, as the other refinements'.
+#[test]
+fn guided_matches_refine_as_their_noise_model_says() {
+    let shipped = shipped_locate_config();
+    let height = shipped["guided_max_height_m"].as_float().unwrap();
+    let low = shipped["min_object_height_m"].as_float().unwrap();
+    let max_sigma = shipped["guided_max_disparity_sigma_px"].as_float().unwrap();
+    let config = StereoFeatureConfig::default();
+    let mut with = MatchCounts::default();
+    for seed in 1..9 {
+        let s = scene("tabletop_visible", seed);
+        with.add(&evaluate_rendered_guided(&s, &config, height, low, max_sigma).unwrap());
+    }
+    let w = with.summary();
+    assert!(w.wide_matches >= 500, "{w:?}");
+    assert!(w.precision_wide >= 0.98, "{w:?}");
+    assert_noise_ratio(&w, "guided_pixel_sigma_px");
 }

@@ -191,7 +191,8 @@ fn the_grasp_covariance_is_honest_on_average() {
     );
 }
 
-/// Objects cut by the image border are refused with that reason, not located.
+/// Objects cut by the image border are refused with that reason, not located: those whose
+/// truth box (pixel edges) reaches the image's edge.
 #[test]
 fn an_object_cut_by_the_border_is_refused_with_the_reason() {
     let renderer = renderer("tabletop.toml");
@@ -208,7 +209,7 @@ fn an_object_cut_by_the_border_is_refused_with_the_reason() {
             .enumerate()
             .filter(|(_, o)| {
                 let b = o.box_left_px.unwrap();
-                b[0] <= 0.5 || b[1] <= 0.5 || b[2] >= w - 0.5 || b[3] >= h - 0.5
+                b[0] <= -0.5 || b[1] <= -0.5 || b[2] >= w - 0.5 || b[3] >= h - 0.5
             })
             .map(|(k, _)| k)
             .collect();
@@ -228,6 +229,55 @@ fn an_object_cut_by_the_border_is_refused_with_the_reason() {
         return;
     }
     panic!("no object cut by the border in 60 tabletop scenes");
+}
+
+/// An object whose pixels end one short of the image border is fully seen, not cut: the scene
+/// generator places the objects of the fully visible scenes up to there, and their truth boxes
+/// end one pixel from the image's edge. The 300 scenes of seeds 9 500 000 held five such
+/// cubes, at these seeds: none of them is refused as cut by the border (with
+/// `border_margin_px` 1.0 all five were), and four were located when this test was written (the
+/// fifth has too few matches): the test fails if fewer than three are.
+#[test]
+fn an_object_one_pixel_from_the_border_is_not_cut() {
+    let renderer = renderer("tabletop_visible.toml");
+    let config = LocateConfig::default();
+    let (mut tried, mut located) = (0, 0);
+    for seed in [9_500_065u64, 9_500_075, 9_500_130, 9_500_261, 9_500_288] {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let (w, h) = (
+            scene.truth.image_size_px[0] as f64,
+            scene.truth.image_size_px[1] as f64,
+        );
+        // One pixel from the edge, not reaching it: the outermost pixels are free.
+        let near = |b: &[f64; 4]| {
+            b[0].max(b[1]) > -0.5
+                && b[2] < w - 0.5
+                && b[3] < h - 0.5
+                && (b[0] <= 0.5 || b[1] <= 0.5 || b[2] >= w - 1.5 || b[3] >= h - 1.5)
+        };
+        let edge: Vec<usize> = truth
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| {
+                let (l, r) = (o.box_left_px.unwrap(), o.box_right_px.unwrap());
+                (near(&l) || near(&r)) && l[0].min(l[1]).min(r[0]).min(r[1]) > -0.5
+            })
+            .map(|(k, _)| k)
+            .collect();
+        let out = locate(&scene, &truth_pairs(&truth), &config);
+        for k in edge {
+            tried += 1;
+            located += usize::from(out[k].status == Status::Located);
+            assert!(
+                !matches!(out[k].failure, Some(FailureReason::CutByBorder { .. })),
+                "seed {seed}: {:?}",
+                out[k].reason
+            );
+        }
+    }
+    assert_eq!(tried, 5, "the five cubes one pixel from the border");
+    assert!(located >= 3, "{located} of {tried} located");
 }
 
 /// A box on a surface without texture has no matches: it says so, and nothing is located.
@@ -1129,8 +1179,16 @@ fn rescued_by(
             if b.status == Status::Located {
                 assert_eq!(added(a), 0, "seed {seed}: {a:?}");
                 assert_eq!(
-                    (a.wide_patch_matches, a.wide_search_matches),
-                    (b.wide_patch_matches, b.wide_search_matches),
+                    (
+                        a.wide_patch_matches,
+                        a.guided_matches,
+                        a.wide_search_matches
+                    ),
+                    (
+                        b.wide_patch_matches,
+                        b.guided_matches,
+                        b.wide_search_matches
+                    ),
                     "seed {seed}"
                 );
                 assert_eq!(
@@ -1158,13 +1216,14 @@ fn rescued_by(
 /// the wide patch off, without wide-patch matches, and an object located with them was refused
 /// with it off. Over 30 fresh
 /// scenes it rescues at least one object (2 when this test was written; 13 of 1311 on the 300
-/// held-out scenes, README), each within 20 mm of its truth (not a wrong object). The wider
-/// search's third attempt is off for both, so that the patch's own effect shows (the next test
-/// checks the search's).
+/// held-out scenes, README), each within 20 mm of its truth (not a wrong object). The later
+/// attempts (the guided matches, the wider search) are off for both, so that the patch's own
+/// effect shows (the next tests check theirs).
 #[test]
 fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
     let on = LocateConfig {
         wide_search_px: 0,
+        guided_max_height_m: 0.0,
         ..LocateConfig::default()
     };
     let off = LocateConfig {
@@ -1178,15 +1237,50 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
     );
 }
 
-/// The wider search's third attempt (`wide_search_px`: off by default, tried here at 4 px) only
+/// The guided attempt (`guided_max_height_m`), after the wide patch's, only ever adds, as the
+/// wide patch does ([`rescued_by`]), each object it rescues within 20 mm of its truth. On the
+/// development and validation seeds (truth boxes) it located 4 more objects, in the scenes
+/// SEEDS_RESCUED, which are added to 20 fresh ones; when this test was written it rescued
+/// those 4 (1.8-7.7 mm off) and one in the fresh scenes.
+#[test]
+fn guided_matches_only_try_boxes_the_earlier_attempts_cannot_locate() {
+    const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_100_102, 9_100_118, 9_200_060];
+    let on = LocateConfig::default();
+    assert!(
+        on.guided_max_height_m > 0.0,
+        "the guided attempt is on by default"
+    );
+    let off = LocateConfig {
+        guided_max_height_m: 0.0,
+        ..on.clone()
+    };
+    let rescued = rescued_by(
+        (8_892_000..8_892_020u64).chain(SEEDS_RESCUED),
+        &on,
+        &off,
+        |o| o.guided_matches,
+    );
+    assert!(
+        rescued >= SEEDS_RESCUED.len(),
+        "the guided attempt rescued {rescued} objects, fewer than the {} scenes it rescued one in",
+        SEEDS_RESCUED.len()
+    );
+}
+
+/// The wider search's last attempt (`wide_search_px`: off by default, tried here at 4 px) only
 /// ever adds, as the wide patch's second does ([`rescued_by`]), each object it rescues within
 /// 20 mm of its truth. It rescues few (12 of 1311 on the 300 held-out scenes, README), so
 /// the tuning scenes in which it rescued one (SEEDS_RESCUED) are added to 20 fresh ones; when
-/// this test was written it rescued those 4 and 2 in the fresh scenes (0.34-7.40 mm off).
+/// this test was written it rescued those 4 and 2 in the fresh scenes (0.34-7.40 mm off). The
+/// guided attempt before it is off for both (it rescues two of those objects itself), so that
+/// the search's own effect shows.
 #[test]
 fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_200_034, 9_200_094, 9_200_097];
-    let off = LocateConfig::default();
+    let off = LocateConfig {
+        guided_max_height_m: 0.0,
+        ..LocateConfig::default()
+    };
     assert_eq!(off.wide_search_px, 0, "the wider search is off by default");
     let on = LocateConfig {
         wide_search_px: 4,

@@ -13,7 +13,8 @@ use serde::Serialize;
 use crate::geometry::rectify::Rectification;
 use crate::geometry::{Distortion, ImageSize, PinholeCamera, RigError, StereoRig};
 use crate::perception::features::pipeline::{
-    refine_again, stereo_features, StereoFeatureConfig, StereoFeatures, StereoMatch,
+    guided_match, guided_starts, refine_again, stereo_features, StereoFeatureConfig,
+    StereoFeatures, StereoMatch,
 };
 use crate::perception::features::refine::RefineConfig;
 use crate::perception::image::{DisparityMap, GrayImage};
@@ -268,6 +269,70 @@ pub fn evaluate_rendered_again(
     };
     let wide = refine_again(&left, &right, &rect, &result, which, config, refine);
     for e in wide.iter().filter_map(|m| match_error(m, &truth)) {
+        c.wide_with_truth += 1;
+        c.wide_errors_px.push(e);
+        if e < 1.0 {
+            c.correct_wide += 1;
+        }
+    }
+    Ok(c)
+}
+
+/// As [`evaluate_rendered`], and the left keypoints inside the objects' truth boxes that no
+/// match holds matched by their patch alone ([`guided_match`]) along the stretch of their
+/// epipolar line from the truth table plane up to `max_height_m` above it, as the
+/// localisation's guided attempt does (`LocateConfig::guided_max_height_m`); counted apart
+/// (`wide_*`).
+pub fn evaluate_rendered_guided(
+    scene: &RenderedScene,
+    config: &StereoFeatureConfig,
+    max_height_m: f64,
+    min_object_height_m: f64,
+    max_disparity_sigma_px: f64,
+) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
+    let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
+    let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
+    let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
+    let truth = |p: &Point2<f64>| rendered_truth(scene, p);
+    let mut c = count(&result, truth);
+    let rect = Rectification::new(&scene.rig)?;
+    let matched: std::collections::HashSet<usize> = result.matches.iter().map(|m| m.left).collect();
+    let plane = &scene.truth.table_plane_in_left;
+    let normal = nalgebra::Vector3::from(plane.normal);
+    let in_an_object_box = |x: f64, y: f64| {
+        scene.truth.objects.iter().any(|o| {
+            o.box_left_px
+                .is_some_and(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+        })
+    };
+    for (k, kp) in result.keypoints_left.iter().enumerate() {
+        if matched.contains(&k) || !in_an_object_box(kp.x_px, kp.y_px) {
+            continue;
+        }
+        let lp = Point2::new(kp.x_px, kp.y_px);
+        let starts = guided_starts(
+            &scene.rig,
+            &lp,
+            &normal,
+            plane.offset_m,
+            [-3.0 * min_object_height_m, max_height_m],
+            [config.min_depth_m, config.max_depth_m],
+        );
+        let Some(r) = guided_match(
+            &rect,
+            &left,
+            &right,
+            &lp,
+            &starts,
+            config,
+            max_disparity_sigma_px,
+        ) else {
+            continue;
+        };
+        let Some(t) = truth(&lp) else {
+            continue;
+        };
+        let e = (r.right_px - t).norm();
         c.wide_with_truth += 1;
         c.wide_errors_px.push(e);
         if e < 1.0 {

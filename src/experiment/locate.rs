@@ -203,9 +203,12 @@ pub struct ObjectOutcome {
     /// The box's matches that only the wide refinement patch refined, added on a second
     /// attempt (0 when the first located the object without them).
     pub wide_patch_matches: Option<usize>,
-    /// The matches that only the wider search refined, added on a third attempt (0 when an
+    /// The matches that only the wider search refined, added on the last attempt (0 when an
     /// earlier one located the object).
     pub wide_search_matches: Option<usize>,
+    /// The keypoints matched by their patch alone, added on the attempt after the wide patch's
+    /// (0 when an earlier one located the object).
+    pub guided_matches: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -234,6 +237,7 @@ impl ObjectOutcome {
             inliers: None,
             wide_patch_matches: None,
             wide_search_matches: None,
+            guided_matches: None,
             reason: Some(reason),
             detail,
         }
@@ -602,6 +606,7 @@ pub fn evaluate(
                             inliers: Some(o.inliers),
                             wide_patch_matches: Some(o.wide_patch_matches),
                             wide_search_matches: Some(o.wide_search_matches),
+                            guided_matches: Some(o.guided_matches),
                             reason: None,
                             detail: None,
                         });

@@ -14,7 +14,13 @@
 //! 1. SURF features inside every box (grown by `box_margin_px`) and in a ring of `table_ring_px`
 //!    around it, epipolar matching and sub-pixel refinement ([`stereo_features_capped`]), then
 //!    triangulation with the full rig model; points are rejected by reprojection error, parallax
-//!    and depth range.
+//!    and depth range. A box whose points do not locate it (too few, or no fit) is tried again
+//!    with more of its matches, each kind with its own measured noise: those that the 9 x 9
+//!    patch refused for want of texture, refined with the wide patch; then its left keypoints
+//!    that no match holds, each matched by its patch alone along the stretch of its epipolar
+//!    line above the support plane where it refines at one disparity only ([`guided_match`]);
+//!    then (off by default) those whose correlation peak lay at the search's edge, searched
+//!    wider.
 //! 2. The support plane: fitted (RANSAC, [`PlaneFit`]) to the ring points, or its normal from the
 //!    camera pose and only its offset fitted ([`LevelFit`]), or given. Its normal points to the
 //!    camera ("up"). Nothing assumes the camera's x-z plane is horizontal.
@@ -87,7 +93,8 @@ use serde::{Deserialize, Serialize};
 use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
 use super::features::pipeline::{
-    refine_again, stereo_features_capped, MatcherKind, StereoFeatureConfig, StereoMatch,
+    guided_match, guided_starts, refine_again, stereo_features_capped, MatcherKind,
+    StereoFeatureConfig, StereoMatch,
 };
 use super::features::refine::RefineConfig;
 use super::features::PixelRect;
@@ -133,7 +140,11 @@ pub struct LocateConfig {
     pub box_margin_px: f64,
     /// Table points for the support plane come from this ring around each box, pixels.
     pub table_ring_px: f64,
-    /// A box touching the image border within this is "cut by the border", pixels.
+    /// A box whose edge lies within this of the image's edge is "cut by the border", pixels.
+    /// At 0.5 a box that reaches into the outermost row or column of pixels is cut, and one
+    /// that ends a pixel short of it (an object whose pixels end one before the border, fully
+    /// seen) is not; at 1.0 that one was refused too (5 fully visible cubes of the 300 scenes of
+    /// seeds 9 500 000, their truth boxes ending one pixel short of the border, README).
     pub border_margin_px: f64,
     /// Two pairs whose boxes overlap by at least this IoU in both images are one object (the
     /// detector's boxes of two classes on one object): only the more confident is located.
@@ -185,7 +196,7 @@ pub struct LocateConfig {
     /// 0.155 px off at the median against 0.055 px for the 9 x 9 patch's: 2.8 times
     /// `pixel_sigma_px`.
     pub wide_refine_pixel_sigma_px: f64,
-    /// A box that the second attempt does not locate either is tried a third time, with its
+    /// A box that the earlier attempts do not locate is tried a last time, with its
     /// matches whose correlation peak lay at the edge of the refinement's integer search
     /// (`RefineConfig::search_px`, 2 px: the descriptor match at least that far off) refined
     /// again with the 9 x 9 patch, searching this far instead, pixels ([`refine_again`]; 0:
@@ -201,6 +212,35 @@ pub struct LocateConfig {
     /// 0.072 px off at the median against 0.055 px for the other matches: 1.3 times
     /// `pixel_sigma_px`.
     pub wide_search_pixel_sigma_px: f64,
+    /// A box that the earlier attempts do not locate for want of points (too few matches, or a
+    /// degenerate fit; not a fit rejected) is tried again with its left keypoints that no match
+    /// holds, each matched by its patch alone ([`guided_match`]): the
+    /// refinement is started along the keypoint's epipolar line over the disparities of the
+    /// points on its ray from the support plane up to this height above it, metres, and the
+    /// match is kept where exactly one disparity refines, and precisely
+    /// (`guided_max_disparity_sigma_px`; 0: off). Where the right image's detector did not fire
+    /// at a keypoint's partner, or the ratio test found two alike, no descriptor match holds
+    /// it; the patch still finds its partner when it is unique along that stretch of the line
+    /// (stripes, which refine at several, are refused). Objects of the rendered scenes are at
+    /// most 0.15 m tall.
+    pub guided_max_height_m: f64,
+    /// Standard deviation of each pixel coordinate that a guided match refined, pixels: the
+    /// noise model of those points' covariances, in place of `pixel_sigma_px`. On rendered
+    /// tabletop scenes (`tests/features.rs`, seeds 1-8; the keypoints in the objects' boxes)
+    /// 677 guided matches were 99.1 % within 1 px of the truth and 0.094 px off at the median,
+    /// against 0.055 px for the descriptor matches: 1.7 times `pixel_sigma_px`.
+    pub guided_pixel_sigma_px: f64,
+    /// A guided match whose refined disparity's standard deviation exceeds this is refused,
+    /// rectified pixels (the descriptor matches' refinement refuses above 0.1). At 0.1 the
+    /// guided matches of the test above were 3.3 % more than 1 px off, at 0.05 0.9 %: where
+    /// the true disparity fails to refine (a table point in shadow), a start at a wrong one can
+    /// refine alone.
+    pub guided_max_disparity_sigma_px: f64,
+    /// At most this many of a box's unmatched keypoints, the strongest, are matched by their
+    /// patch alone: each costs a search along its line (on the detector's boxes of 40 scenes a
+    /// box tried this way had 70 such keypoints on average and took 8 ms on 2 cores, 4 ms with
+    /// at most 40, which found 164 matches instead of 290 and located one object fewer).
+    pub guided_max_keypoints: usize,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
     /// corners, matched left-right and triangulated, count with its points (its top face still
     /// needs `min_top_points` of them): its faces are fitted to both.
@@ -301,7 +341,7 @@ impl Default for LocateConfig {
         Self {
             box_margin_px: 3.0,
             table_ring_px: 20.0,
-            border_margin_px: 1.0,
+            border_margin_px: 0.5,
             duplicate_iou: 0.7,
             max_box_excess_px: 4.0,
             max_box_excess_fraction: 0.1,
@@ -315,6 +355,10 @@ impl Default for LocateConfig {
             wide_refine_pixel_sigma_px: 0.28,
             wide_search_px: 0,
             wide_search_pixel_sigma_px: 0.13,
+            guided_max_height_m: 0.2,
+            guided_pixel_sigma_px: 0.17,
+            guided_max_disparity_sigma_px: 0.05,
+            guided_max_keypoints: 100,
             min_points: 8,
             min_inliers: 6,
             min_top_points: 3,
@@ -516,9 +560,13 @@ pub struct LocatedObject {
     /// the first, without them, found too few matches or no fit; 0 when the first decided.
     pub wide_patch_matches: usize,
     /// The box's matches that only the wider search refined (`LocateConfig::wide_search_px`),
-    /// added on a third attempt when the second (or the first, with no wide-patch matches)
+    /// added on the last attempt when the earlier ones (those that had matches to add)
     /// still found too few matches or no fit; 0 when an earlier attempt decided.
     pub wide_search_matches: usize,
+    /// The box's keypoints matched by their patch alone (`LocateConfig::guided_max_height_m`),
+    /// added on the attempt after the wide patch's when that one still lacked points (too few
+    /// matches, or a degenerate fit); 0 when an earlier attempt decided.
+    pub guided_matches: usize,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -809,8 +857,8 @@ pub fn locate_objects(
     };
     // A match's point, its covariance at `sigma_px` (triangulation's is at `pixel_sigma_px`,
     // and scales with its square).
-    let scene_point = |m: &StereoMatch, sigma_px: f64| {
-        let (l, r) = (Point2::from(m.left_px), Point2::from(m.right_px));
+    let scene_point = |left_px: [f64; 2], right_px: [f64; 2], sigma_px: f64| {
+        let (l, r) = (Point2::from(left_px), Point2::from(right_px));
         let t = triangulate_in_left(rig, &l, &r, Method::Optimal, &tri).ok()?;
         if t.reprojection_px[0].max(t.reprojection_px[1]) > config.max_reprojection_px
             || t.depth_m[0] > config.depth_range_m[1]
@@ -828,8 +876,8 @@ pub fn locate_objects(
             )?,
         };
         Some(ScenePoint {
-            left_px: m.left_px,
-            right_px: m.right_px,
+            left_px,
+            right_px,
             p_in_left,
             cov_m2: t.covariance_m2 * (sigma_px / config.pixel_sigma_px).powi(2),
         })
@@ -860,7 +908,7 @@ pub fn locate_objects(
         points = found
             .matches
             .iter()
-            .filter_map(|m| scene_point(m, config.pixel_sigma_px))
+            .filter_map(|m| scene_point(m.left_px, m.right_px, config.pixel_sigma_px))
             .collect();
         times.triangulation_ms = t1.elapsed().as_secs_f64() * 1e3;
         features = Some((found, Rectification::new(rig)?));
@@ -912,8 +960,70 @@ pub fn locate_objects(
             &refine,
         )
         .iter()
-        .filter_map(|m| scene_point(m, sigma_px))
+        .filter_map(|m: &StereoMatch| scene_point(m.left_px, m.right_px, sigma_px))
         .collect()
+    };
+    // The box's left keypoints that no match holds, matched by their patch alone along the
+    // stretch of their epipolar line between the support plane and `guided_max_height_m`
+    // above it ([`guided_match`]). Only for a box the earlier attempts cannot locate.
+    let matched_left: std::collections::HashSet<usize> = features
+        .as_ref()
+        .map(|(found, _)| found.matches.iter().map(|m| m.left).collect())
+        .unwrap_or_default();
+    let guided_points = |pair: &StereoPair, plane: &SupportPlane| -> Vec<ScenePoint> {
+        let Some((found, rectification)) = &features else {
+            return Vec::new();
+        };
+        let normal = Vector3::from(plane.normal_in_left);
+        let starts_of = |p: &Point2<f64>| {
+            guided_starts(
+                rig,
+                p,
+                &normal,
+                plane.offset_m,
+                // A little below the plane: its own error.
+                [
+                    -3.0 * config.min_object_height_m,
+                    config.guided_max_height_m,
+                ],
+                config.depth_range_m,
+            )
+        };
+        let mut candidates: Vec<usize> = (0..found.keypoints_left.len())
+            .filter(|k| !matched_left.contains(k))
+            .filter(|&k| {
+                let l = &found.keypoints_left[k];
+                inside(&pair.box_left_px, config.box_margin_px, &[l.x_px, l.y_px])
+            })
+            .collect();
+        // The strongest first, at most `guided_max_keypoints` (each costs a search along its
+        // line).
+        candidates.sort_by(|&a, &b| {
+            let r = |k: usize| found.keypoints_left[k].response;
+            r(b).total_cmp(&r(a)).then(a.cmp(&b))
+        });
+        candidates.truncate(config.guided_max_keypoints);
+        candidates
+            .par_iter()
+            .filter_map(|&k| {
+                let l = &found.keypoints_left[k];
+                let lp = Point2::new(l.x_px, l.y_px);
+                let r = guided_match(
+                    rectification,
+                    images.left,
+                    images.right,
+                    &lp,
+                    &starts_of(&lp),
+                    &feature_config,
+                    config.guided_max_disparity_sigma_px,
+                )?;
+                scene_point(
+                    [lp.x, lp.y],
+                    [r.right_px.x, r.right_px.y],
+                    config.guided_pixel_sigma_px,
+                )
+            })
+            .collect()
     };
 
     // 2. The support plane.
@@ -1016,14 +1126,50 @@ pub fn locate_objects(
                 if !retry(&second) {
                     return second;
                 }
+                // Guided matches only where the box lacks points (too few, or too few for a
+                // face or a top), not where its points contradict its class or its box (a fit
+                // rejected: a ball, a solid beyond its box): there, more points from a search
+                // that trusts the box would only let the wrong object pass (a ball boxed as a
+                // cone, on fresh scenes, was located as a cylinder).
+                let lacks_points = matches!(
+                    second.failure,
+                    Some(FailureReason::TooFewMatches { .. } | FailureReason::Degenerate { .. })
+                );
+                let guided = if config.guided_max_height_m > 0.0 && lacks_points {
+                    let mut v = guided_points(pair, &plane);
+                    v.retain(|p| in_box(&p));
+                    v
+                } else {
+                    Vec::new()
+                };
+                let third = if guided.is_empty() {
+                    second
+                } else {
+                    let all: Vec<&ScenePoint> =
+                        mine.iter().copied().chain(&patch).chain(&guided).collect();
+                    LocatedObject {
+                        wide_patch_matches: patch.len(),
+                        guided_matches: guided.len(),
+                        ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
+                    }
+                };
+                if !retry(&third) {
+                    return third;
+                }
                 let search = extra(Again::WideSearch);
                 if search.is_empty() {
-                    return second;
+                    return third;
                 }
-                let all: Vec<&ScenePoint> =
-                    mine.iter().copied().chain(&patch).chain(&search).collect();
+                let all: Vec<&ScenePoint> = mine
+                    .iter()
+                    .copied()
+                    .chain(&patch)
+                    .chain(&guided)
+                    .chain(&search)
+                    .collect();
                 LocatedObject {
                     wide_patch_matches: patch.len(),
+                    guided_matches: guided.len(),
                     wide_search_matches: search.len(),
                     ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
                 }
@@ -1144,6 +1290,7 @@ impl LocatedObject {
             inliers: 0,
             wide_patch_matches: 0,
             wide_search_matches: 0,
+            guided_matches: 0,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),

@@ -4,7 +4,7 @@
 use std::collections::{BTreeMap, HashSet};
 use std::time::Instant;
 
-use nalgebra::Point2;
+use nalgebra::{Point2, Point3, Vector3};
 use rayon::prelude::*;
 
 use super::integral::PixelRect;
@@ -413,6 +413,117 @@ fn refine_checked(
             )
         }
     }
+}
+
+/// Two refined disparities closer than this, rectified pixels, are one peak ([`guided_match`]).
+const GUIDED_SAME_PEAK_PX: f64 = 1.0;
+
+/// The integer search of each of [`guided_match`]'s starts spans this many pixels either side
+/// (the descriptor matches' refinement: 2): fewer starts along the line, each a little dearer.
+/// Its starts are `2 GUIDED_SEARCH_PX - 1` apart ([`guided_starts`]).
+const GUIDED_SEARCH_PX: i32 = 5;
+
+/// Matches a left point by its patch alone, without a right keypoint: for a left keypoint that
+/// no descriptor match holds (the right detector did not fire at its partner, or the ratio
+/// test found two alike). The refinement (`config.refine`, whose integer search spans
+/// `search_px` either side) is started from each of `starts`, right-image points along the
+/// left point's epipolar line ([`guided_starts`]), each start's integer search spanning
+/// [`GUIDED_SEARCH_PX`] either side and consecutive starts at most `2 GUIDED_SEARCH_PX - 1`
+/// pixels apart, so that every disparity between the first and the last lies inside some
+/// start's search rather than at its edge. The match is kept only when every start that refines finds the same disparity
+/// (within [`GUIDED_SAME_PEAK_PX`]): a patch that refines at two disparities (a stripe, a
+/// repeated pattern) is ambiguous. The kept match is refined once more from where it
+/// converged, cross-checked as every match of the pipeline is ([`refine_checked`]), so it
+/// passes the same tests as a descriptor match, and kept where its disparity's standard
+/// deviation is at most `max_disparity_sigma_px` (a start that refines at a wrong disparity
+/// where the true one fails for want of texture is no rival: the patch must be textured
+/// enough to refine well). `None` where no disparity, or more than one, refines.
+pub fn guided_match(
+    rect: &Rectification,
+    left: &GrayImage,
+    right: &GrayImage,
+    left_px: &Point2<f64>,
+    starts: &[Point2<f64>],
+    config: &StereoFeatureConfig,
+    max_disparity_sigma_px: f64,
+) -> Option<Refined> {
+    let mut peak: Option<Refined> = None;
+    let scan = RefineConfig {
+        search_px: GUIDED_SEARCH_PX,
+        ..config.refine
+    };
+    for start in starts {
+        let Ok(r) = refine_match(rect, left, right, left_px, start, &scan) else {
+            continue;
+        };
+        match &peak {
+            None => peak = Some(r),
+            Some(p) if (p.disparity_px - r.disparity_px).abs() <= GUIDED_SAME_PEAK_PX => {
+                if r.zncc > p.zncc {
+                    peak = Some(r);
+                }
+            }
+            Some(_) => return None,
+        }
+    }
+    let p = peak?;
+    refine_checked(
+        rect,
+        left,
+        right,
+        left_px,
+        &p.right_px,
+        &config.refine,
+        config.cross_check_half_window_px,
+        config.max_cross_check_px,
+    )
+    .ok()
+    .filter(|r| r.disparity_sigma_px <= max_disparity_sigma_px)
+}
+
+/// The starts of [`guided_match`] for `left_px`: the right-image projections of the points on
+/// its ray whose heights above the plane `normal . p = offset_m` (left frame, unit normal
+/// pointing up, to the camera) lie in `heights_m` (`[low, high]`, metres), and whose distances
+/// along the ray lie in `range_m`; uniform in inverse distance (in disparity), consecutive ones
+/// at most `2 GUIDED_SEARCH_PX - 1` pixels apart in the right image. Empty where the ray does
+/// not descend to the plane or the stretch is empty.
+pub fn guided_starts(
+    rig: &StereoRig,
+    left_px: &Point2<f64>,
+    normal_in_left: &Vector3<f64>,
+    offset_m: f64,
+    heights_m: [f64; 2],
+    range_m: [f64; 2],
+) -> Vec<Point2<f64>> {
+    let spacing_px = f64::from(2 * GUIDED_SEARCH_PX - 1);
+    let Some(ray) = rig.left.pixel_ray(left_px) else {
+        return Vec::new();
+    };
+    let down = normal_in_left.dot(&ray);
+    if !(down < -1e-6) {
+        return Vec::new();
+    }
+    // Height above the plane at distance l along the ray: l down - offset.
+    let at = |h: f64| (h + offset_m) / down;
+    let far = at(heights_m[0]).min(range_m[1]);
+    let near = at(heights_m[1]).max(range_m[0]);
+    if !(far > near && near > 0.0) {
+        return Vec::new();
+    }
+    let project = |l: f64| {
+        rig.right
+            .project(&(rig.right_from_left * Point3::from(ray.into_inner() * l)))
+    };
+    let (Some(a), Some(b)) = (project(far), project(near)) else {
+        return Vec::new();
+    };
+    let n = ((b - a).norm() / spacing_px).ceil().max(1.0) as usize;
+    (0..=n)
+        .filter_map(|i| {
+            let w = i as f64 / n as f64;
+            project(1.0 / ((1.0 - w) / far + w / near))
+        })
+        .collect()
 }
 
 /// A refined descriptor match as a [`StereoMatch`].
