@@ -425,19 +425,19 @@ const GUIDED_SEARCH_PX: i32 = 5;
 
 /// Matches a left point by its patch alone, without a right keypoint: for a left keypoint that
 /// no descriptor match holds (the right detector did not fire at its partner, or the ratio
-/// test found two alike). The refinement (`config.refine`, whose integer search spans
-/// `search_px` either side) is started from each of `starts`, right-image points along the
-/// left point's epipolar line ([`guided_starts`]), each start's integer search spanning
-/// [`GUIDED_SEARCH_PX`] either side and consecutive starts at most `2 GUIDED_SEARCH_PX - 1`
+/// test found two alike). The refinement (`config.refine`, but with an integer search of
+/// `GUIDED_SEARCH_PX` either side) is started from each of `starts`, right-image points along
+/// the left point's epipolar line ([`guided_starts`]: consecutive ones `2 GUIDED_SEARCH_PX - 1`
 /// pixels apart, so that every disparity between the first and the last lies inside some
-/// start's search rather than at its edge. The match is kept only when every start that refines finds the same disparity
-/// (within [`GUIDED_SAME_PEAK_PX`]): a patch that refines at two disparities (a stripe, a
-/// repeated pattern) is ambiguous. The kept match is refined once more from where it
-/// converged, cross-checked as every match of the pipeline is ([`refine_checked`]), so it
-/// passes the same tests as a descriptor match, and kept where its disparity's standard
-/// deviation is at most `max_disparity_sigma_px` (a start that refines at a wrong disparity
-/// where the true one fails for want of texture is no rival: the patch must be textured
-/// enough to refine well). `None` where no disparity, or more than one, refines.
+/// start's search rather than at its edge, up to the small difference between raw and
+/// rectified pixels). The match is kept only when every start that refines finds the same
+/// disparity (within `GUIDED_SAME_PEAK_PX`): a patch that refines at two disparities (a stripe,
+/// a repeated pattern) is ambiguous. The kept match is refined once more from where it
+/// converged with `config.refine` itself, cross-checked as every match of the pipeline is
+/// ([`refine_checked`]), so it passes the same tests as a descriptor match, and kept where its
+/// disparity's standard deviation is at most `max_disparity_sigma_px` (a start that refines at
+/// a wrong disparity where the true one fails for want of texture is no rival: the patch must
+/// be textured enough to refine well). `None` where no disparity, or more than one, refines.
 pub fn guided_match(
     rect: &Rectification,
     left: &GrayImage,
