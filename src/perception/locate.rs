@@ -227,12 +227,13 @@ pub struct LocateConfig {
     /// Standard deviation of each pixel coordinate that a guided match refined, pixels: the
     /// noise model of those points' covariances, in place of `pixel_sigma_px`. On rendered
     /// tabletop scenes (`tests/features.rs`, seeds 1-8; the keypoints in the objects' boxes)
-    /// 677 guided matches were 99.1 % within 1 px of the truth and 0.094 px off at the median,
+    /// 677 guided matches were 98.8 % within 1 px of the truth and 0.094 px off at the median,
     /// against 0.055 px for the descriptor matches: 1.7 times `pixel_sigma_px`.
     pub guided_pixel_sigma_px: f64,
     /// A guided match whose refined disparity's standard deviation exceeds this is refused,
     /// rectified pixels (the descriptor matches' refinement refuses above 0.1). At 0.1 the
-    /// guided matches of the test above were 3.3 % more than 1 px off, at 0.05 0.9 %: where
+    /// guided matches of the test above (with starts 3 px apart and the 2 px search) were 3.3 %
+    /// more than 1 px off, at 0.05 0.9 %: where
     /// the true disparity fails to refine (a table point in shadow), a start at a wrong one can
     /// refine alone.
     pub guided_max_disparity_sigma_px: f64,
