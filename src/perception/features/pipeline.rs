@@ -423,6 +423,12 @@ const GUIDED_SAME_PEAK_PX: f64 = 1.0;
 /// Its starts are `2 GUIDED_SEARCH_PX - 1` apart ([`guided_starts`]).
 const GUIDED_SEARCH_PX: i32 = 5;
 
+/// A stretch of line that needs more starts than this is not searched ([`guided_starts`]):
+/// more than 2000 pixels of disparity, beyond any rig this project renders (the wrist
+/// camera's 0.2 m above a table 0.3 m away spans about 40 starts); a calibration that puts
+/// the projected stretch that far apart would otherwise cost without bound.
+const MAX_GUIDED_STARTS: usize = 256;
+
 /// Matches a left point by its patch alone, without a right keypoint: for a left keypoint that
 /// no descriptor match holds (the right detector did not fire at its partner, or the ratio
 /// test found two alike). The refinement (`config.refine`, but with an integer search of
@@ -486,7 +492,8 @@ pub fn guided_match(
 /// pointing up, to the camera) lie in `heights_m` (`[low, high]`, metres), and whose distances
 /// along the ray lie in `range_m`; uniform in inverse distance (in disparity), consecutive ones
 /// at most `2 GUIDED_SEARCH_PX - 1` pixels apart in the right image. Empty where the ray does
-/// not descend to the plane or the stretch is empty.
+/// not descend to the plane, the stretch is empty, or it needs more than `MAX_GUIDED_STARTS`
+/// starts.
 pub fn guided_starts(
     rig: &StereoRig,
     left_px: &Point2<f64>,
@@ -517,7 +524,11 @@ pub fn guided_starts(
     let (Some(a), Some(b)) = (project(far), project(near)) else {
         return Vec::new();
     };
-    let n = ((b - a).norm() / spacing_px).ceil().max(1.0) as usize;
+    let steps = ((b - a).norm() / spacing_px).ceil().max(1.0);
+    if !(steps < MAX_GUIDED_STARTS as f64) {
+        return Vec::new();
+    }
+    let n = steps as usize;
     (0..=n)
         .filter_map(|i| {
             let w = i as f64 / n as f64;
@@ -637,4 +648,38 @@ pub fn refine_again(
             ))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::test_rigs::imperfect_converging_rig;
+
+    /// A table 0.6 m below the left camera, seen straight down its optical axis: the starts run
+    /// from the table's disparity to that of 0.2 m above it, consecutive ones at most
+    /// `2 GUIDED_SEARCH_PX - 1` pixels apart; a ray that does not descend to the plane gets none.
+    #[test]
+    fn guided_starts_span_the_stretch_from_the_table_up() {
+        let rig = imperfect_converging_rig(0.0);
+        let up = Vector3::new(0.0, 0.0, -1.0);
+        // n . p = offset on the table: z = 0.6 m, so offset = -0.6.
+        let p = Point2::new(rig.left.cx_px, rig.left.cy_px);
+        let starts = guided_starts(&rig, &p, &up, -0.6, [0.0, 0.2], [0.1, 2.0]);
+        assert!(starts.len() >= 2, "{starts:?}");
+        let at = |z: f64| {
+            let ray = rig.left.pixel_ray(&p).unwrap().into_inner();
+            rig.right
+                .project(&(rig.right_from_left * Point3::from(ray * (z / ray.z))))
+                .unwrap()
+        };
+        assert!((starts[0] - at(0.6)).norm() < 1e-6, "{:?}", starts[0]);
+        assert!((starts[starts.len() - 1] - at(0.4)).norm() < 1e-6);
+        let spacing = f64::from(2 * GUIDED_SEARCH_PX - 1);
+        for w in starts.windows(2) {
+            assert!((w[1] - w[0]).norm() <= spacing + 1e-9, "{w:?}");
+        }
+        // The same plane with its normal pointing away from the camera (the camera below it):
+        // the ray does not descend to it.
+        assert!(guided_starts(&rig, &p, &(-up), 0.6, [0.0, 0.2], [0.1, 2.0]).is_empty());
+    }
 }
