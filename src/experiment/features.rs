@@ -94,6 +94,16 @@ impl MatchCounts {
         self.refine_ms += other.refine_ms;
     }
 
+    /// Counts a second pass's match (`wide_*`) that is `error_px` from its truth: correct within
+    /// 1 px.
+    fn add_second(&mut self, error_px: f64) {
+        self.wide_with_truth += 1;
+        self.wide_errors_px.push(error_px);
+        if error_px < 1.0 {
+            self.correct_wide += 1;
+        }
+    }
+
     pub fn summary(&self) -> MatchSummary {
         let mut refined = self.refined_errors_px.clone();
         refined.sort_by(f64::total_cmp);
@@ -240,6 +250,23 @@ pub fn evaluate_rendered_wide(
     evaluate_rendered_again(scene, config, Refused::Texture, &refine)
 }
 
+/// The pipeline's first pass over a rendered scene's whole images, which the second passes
+/// below ([`evaluate_rendered_again`], [`evaluate_rendered_guided`]) start from: the grey
+/// images, the result and the rig's rectification.
+fn first_pass(
+    scene: &RenderedScene,
+    config: &StereoFeatureConfig,
+) -> Result<
+    (GrayImage, GrayImage, StereoFeatures, Rectification),
+    crate::geometry::rectify::RectifyError,
+> {
+    let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
+    let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
+    let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
+    let rect = Rectification::new(&scene.rig)?;
+    Ok((left, right, result, rect))
+}
+
 /// Which of the refinement's refusals [`evaluate_rendered_again`] refines again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Refused {
@@ -257,23 +284,16 @@ pub fn evaluate_rendered_again(
     refused: Refused,
     refine: &RefineConfig,
 ) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
-    let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
-    let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
-    let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
+    let (left, right, result, rect) = first_pass(scene, config)?;
     let truth = |p: &Point2<f64>| rendered_truth(scene, p);
     let mut c = count(&result, truth);
-    let rect = Rectification::new(&scene.rig)?;
     let which = match refused {
         Refused::Texture => &result.texture_refused,
         Refused::Search => &result.search_refused,
     };
     let wide = refine_again(&left, &right, &rect, &result, which, config, refine);
     for e in wide.iter().filter_map(|m| match_error(m, &truth)) {
-        c.wide_with_truth += 1;
-        c.wide_errors_px.push(e);
-        if e < 1.0 {
-            c.correct_wide += 1;
-        }
+        c.add_second(e);
     }
     Ok(c)
 }
@@ -290,12 +310,9 @@ pub fn evaluate_rendered_guided(
     min_object_height_m: f64,
     max_disparity_sigma_px: f64,
 ) -> Result<MatchCounts, crate::geometry::rectify::RectifyError> {
-    let left = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.left.image.clone()));
-    let right = GrayImage::from_dynamic(&image::DynamicImage::ImageRgb8(scene.right.image.clone()));
-    let result = stereo_features(&left, &right, &scene.rig, &[], &[], config)?;
+    let (left, right, result, rect) = first_pass(scene, config)?;
     let truth = |p: &Point2<f64>| rendered_truth(scene, p);
     let mut c = count(&result, truth);
-    let rect = Rectification::new(&scene.rig)?;
     let matched: std::collections::HashSet<usize> = result.matches.iter().map(|m| m.left).collect();
     let plane = &scene.truth.table_plane_in_left;
     let normal = nalgebra::Vector3::from(plane.normal);
@@ -332,12 +349,7 @@ pub fn evaluate_rendered_guided(
         let Some(t) = truth(&lp) else {
             continue;
         };
-        let e = (r.right_px - t).norm();
-        c.wide_with_truth += 1;
-        c.wide_errors_px.push(e);
-        if e < 1.0 {
-            c.correct_wide += 1;
-        }
+        c.add_second((r.right_px - t).norm());
     }
     Ok(c)
 }
