@@ -3049,6 +3049,8 @@ impl<'a> SquareFootprint<'a> {
     ///   top face's centroid ([`Self::covers_top_centroid`]: a face whose inliers are wrong
     ///   matches or shadow corners beyond the object can be as long as the other and lie off
     ///   the top);
+    /// - two faces that differ more, but are of one length once each is run on to the lines'
+    ///   crossing ([`face_ends`]: the corner they share was not seen), likewise with those ends;
     /// - two faces that differ more, but by no more than `max_face_mismatch`: the shorter is seen
     ///   only in part (its far end has no points), and crossing the mid-perpendiculars would
     ///   move the centre by half the part not seen (4-14 mm on development scenes, with a
@@ -3069,10 +3071,17 @@ impl<'a> SquareFootprint<'a> {
         };
         let lengths = [length(0), length(1)];
         let gap = (lengths[0] - lengths[1]).abs();
-        let centre = if gap > self.max_face_mismatch * lengths[0].max(lengths[1]) {
+        let whole = |crossing_var| {
+            face_centre(lines, sides, inliers, crossing_var)
+                .filter(|f| (f.lengths_m[0] - f.lengths_m[1]).abs() <= 2.0 * self.tolerance_m)
+                .filter(|f| self.covers_top_centroid(lines, f))
+        };
+        let centre = if gap <= 2.0 * self.tolerance_m {
+            whole(None)
+        } else if let Some(f) = whole(Some(offsets_var)) {
+            Some(f)
+        } else if gap > self.max_face_mismatch * lengths[0].max(lengths[1]) {
             None
-        } else if gap <= 2.0 * self.tolerance_m {
-            Some(face_centre(lines, sides, inliers)).filter(|f| self.covers_top_centroid(lines, f))
         } else {
             self.complete_one_face(lines, sides, inliers, offsets_var)
         };
@@ -3273,23 +3282,7 @@ fn square_from_face(
 ) -> Option<FaceCentre> {
     let n = lines.normals();
     let along = n[1 - line];
-    let mut ends: Option<((f64, f64), (f64, f64))> = None;
-    for &(k, side) in sides {
-        if side != line {
-            continue;
-        }
-        let p = &inliers[k];
-        let s = along.dot(&p.p.coords);
-        let var = (along.transpose() * p.cov_m2 * along)[(0, 0)];
-        ends = Some(match ends {
-            None => ((s, var), (s, var)),
-            Some((lo, hi)) => (
-                if s < lo.0 { (s, var) } else { lo },
-                if s > hi.0 { (s, var) } else { hi },
-            ),
-        });
-    }
-    let ((s_lo, v_lo), (s_hi, v_hi)) = ends?;
+    let ((s_lo, v_lo), (s_hi, v_hi)) = face_ends(lines, line, sides, inliers, None)?;
     let length = s_hi - s_lo;
     let offset = lines.offsets_m[line];
     let sign = if n[line].dot(inside) - offset >= 0.0 {
@@ -3307,42 +3300,84 @@ fn square_from_face(
     })
 }
 
+/// The two ends of the face on `line`, each as (coordinate along the face, its variance): from
+/// the face's inliers in `sides` (none: `None`), and with `crossing_var` (the two lines' offset
+/// variances) run on to the corner the face shares with the other line's face where they stop
+/// short of it. Two orthogonal faces of a square footprint are adjacent, so that corner is
+/// where the lines cross (at `offsets_m[1 - line]` along the face, with that line's offset
+/// variance), whether or not a point was matched near it. The shared corner of the two side
+/// faces seen is the foot of the edge nearest the camera, where a dark stripe or the contact
+/// shadow can take it out of the silhouette (a striped cube of the tuning scenes 9 500 000 lost
+/// it and was refused as two faces of 42.7 mm and 37.2 mm, each short by the part next to that
+/// corner, on a cube of 47.1 mm). The crossing is only as good as the lines, though: where a
+/// face's own points reach that corner they place its end better (applied to every pair of
+/// faces, the crossing put 5 of those scenes' 435 located cubes 2.5-4.4 mm further off), so
+/// [`SquareFootprint::centre_of_two_faces`] takes it only for faces that disagree without it.
+fn face_ends(
+    lines: &OrthogonalLines,
+    line: usize,
+    sides: &[(usize, usize)],
+    inliers: &[PlanePoint],
+    crossing_var: Option<[f64; 2]>,
+) -> Option<((f64, f64), (f64, f64))> {
+    let along = lines.normals()[1 - line];
+    let ends = sides
+        .iter()
+        .filter(|&&(_, side)| side == line)
+        .map(|&(k, _)| {
+            let p = &inliers[k];
+            (
+                along.dot(&p.p.coords),
+                (along.transpose() * p.cov_m2 * along)[(0, 0)],
+            )
+        })
+        .fold(None, |ends: Option<((f64, f64), (f64, f64))>, e| {
+            Some(match ends {
+                None => (e, e),
+                Some((lo, hi)) => (
+                    if e.0 < lo.0 { e } else { lo },
+                    if e.0 > hi.0 { e } else { hi },
+                ),
+            })
+        });
+    match (ends, crossing_var) {
+        (Some((lo, hi)), Some(var)) => {
+            let shared = (lines.offsets_m[1 - line], var[1 - line]);
+            Some((
+                if shared.0 < lo.0 { shared } else { lo },
+                if shared.0 > hi.0 { shared } else { hi },
+            ))
+        }
+        (ends, _) => ends,
+    }
+}
+
 /// Where the two faces' mid-perpendiculars cross. Face 0 lies on line 0 and runs along `n1`;
 /// its extent is the range of `n1 . p` over its inliers, `s0` the middle; face 1 likewise along
 /// `n0` with middle `s1`. The mid-perpendiculars `n1 . p = s0` and `n0 . p = s1` meet at
 /// `s1 n0 + s0 n1`. Each middle's variance is a quarter of the sum of its two end points'
-/// variances along the face.
+/// variances along the face. With `crossing_var` each face runs on to the lines' crossing
+/// ([`face_ends`]). `None` if a face has no inlier.
 fn face_centre(
     lines: &OrthogonalLines,
     sides: &[(usize, usize)],
     inliers: &[PlanePoint],
-) -> FaceCentre {
+    crossing_var: Option<[f64; 2]>,
+) -> Option<FaceCentre> {
     let n = lines.normals();
-    let mut ext = [[f64::INFINITY, f64::NEG_INFINITY]; 2];
-    let mut ext_var = [[0.0f64; 2]; 2];
-    for &(k, side) in sides {
-        let p = &inliers[k];
-        let along = n[1 - side];
-        let s = along.dot(&p.p.coords);
-        let var = (along.transpose() * p.cov_m2 * along)[(0, 0)];
-        if s < ext[side][0] {
-            ext[side][0] = s;
-            ext_var[side][0] = var;
-        }
-        if s > ext[side][1] {
-            ext[side][1] = s;
-            ext_var[side][1] = var;
-        }
-    }
-    let s0 = 0.5 * (ext[0][0] + ext[0][1]);
-    let s1 = 0.5 * (ext[1][0] + ext[1][1]);
-    let v0 = 0.25 * (ext_var[0][0] + ext_var[0][1]);
-    let v1 = 0.25 * (ext_var[1][0] + ext_var[1][1]);
-    FaceCentre {
+    let [((lo0, vlo0), (hi0, vhi0)), ((lo1, vlo1), (hi1, vhi1))] = [
+        face_ends(lines, 0, sides, inliers, crossing_var)?,
+        face_ends(lines, 1, sides, inliers, crossing_var)?,
+    ];
+    let s0 = 0.5 * (lo0 + hi0);
+    let s1 = 0.5 * (lo1 + hi1);
+    let v0 = 0.25 * (vlo0 + vhi0);
+    let v1 = 0.25 * (vlo1 + vhi1);
+    Some(FaceCentre {
         centre: Point2::from(n[0] * s1 + n[1] * s0),
-        lengths_m: [ext[0][1] - ext[0][0], ext[1][1] - ext[1][0]],
+        lengths_m: [hi0 - lo0, hi1 - lo1],
         cov_m2: n[0] * n[0].transpose() * v1 + n[1] * n[1].transpose() * v0,
-    }
+    })
 }
 
 struct FaceCentre {
@@ -3734,8 +3769,58 @@ mod tests {
         );
         assert!((centre.lengths_m[0] - 0.04).abs() < 1e-9);
         // Crossing the mid-perpendiculars is 4 mm off along face 1: the bias this avoids.
-        let crossing = face_centre(&lines, &sides, &points);
+        let crossing = face_centre(&lines, &sides, &points, None).unwrap();
         assert!(((crossing.centre - truth).norm() - 0.004).abs() < 1e-6);
+    }
+
+    #[test]
+    fn faces_missing_their_shared_corner_end_at_the_lines_crossing() {
+        // Face 0 has no point nearer than 4 mm to the corner the two faces share, face 1 none
+        // nearer than 10 mm (a dark stripe or the contact shadow took that corner out of the
+        // silhouette, as on a striped cube of the tuning scenes): 36 mm and 30 mm from
+        // their far ends, too different to be two whole faces.
+        let (lines, points, sides, top, truth) = square_scene(1.0, 1.0);
+        let [n0, n1] = lines.normals();
+        let corner = n0 * lines.offsets_m[0] + n1 * lines.offsets_m[1];
+        let missing = [0.004, 0.010];
+        let keep: Vec<usize> = (0..points.len())
+            .filter(|&k| (points[k].p.coords - corner).norm() > missing[sides[k].1] - 1e-9)
+            .collect();
+        let points: Vec<PlanePoint> = keep.iter().map(|&k| points[k]).collect();
+        let sides: Vec<(usize, usize)> = keep
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| (i, sides[k].1))
+            .collect();
+        let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
+        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        assert!(
+            (lengths[0] - 0.036).abs() < 1e-9 && (lengths[1] - 0.030).abs() < 1e-9,
+            "lengths {lengths:?}"
+        );
+        // Each face ends at the lines' crossing: both 40 mm, whose mid-perpendiculars cross at
+        // the centre.
+        let centre = centre.unwrap();
+        assert!(
+            centre.lengths_m.iter().all(|l| (l - 0.04).abs() < 1e-9),
+            "{:?}",
+            centre.lengths_m
+        );
+        assert!(
+            (centre.centre - truth).norm() < 1e-9,
+            "centre {:?}, truth {truth:?}",
+            centre.centre
+        );
+        // Completing the longer face instead (what a face seen in part gets) would be off by
+        // half the 4 mm it lacks along it and across it.
+        let completed = footprint
+            .complete_one_face(&lines, &sides, &points, [1e-8; 2])
+            .unwrap();
+        assert!(
+            ((completed.centre - truth).norm() - 0.002 * 2f64.sqrt()).abs() < 1e-6,
+            "{:?}",
+            completed.centre - truth
+        );
     }
 
     #[test]

@@ -1,6 +1,6 @@
-//! Colour segmentation of one object inside its detection box: an HSV mask around the box's
-//! dominant hue, the connected component at the box centre, its outer contour, the convex hull
-//! and the hull's corner points (for the cube fit of [`super::locate`]).
+//! Colour segmentation of one object inside its detection box (grown by a margin): an HSV mask
+//! around the box's dominant hue, the connected component at the box centre, its outer contour,
+//! the convex hull and the hull's corner points (for the cube fit of [`super::locate`]).
 //!
 //! Pixel convention (ARCHITECTURE.md): the centre of the top-left pixel is (0, 0). Contour points
 //! are the centres of the component's boundary pixels, half a pixel inside the object's edge for
@@ -34,6 +34,10 @@ pub struct HsvSegmentConfig {
     pub min_area_fraction: f64,
     /// Hull sides shorter than this are chamfers of a corner, not sides, pixels.
     pub min_side_px: f64,
+    /// The box is moved out by this share of its width or height on each side before the
+    /// object is segmented (a detector's box can end a few pixels inside the silhouette; see
+    /// [`segment_in_box`]).
+    pub box_margin_fraction: f64,
 }
 
 impl Default for HsvSegmentConfig {
@@ -46,6 +50,7 @@ impl Default for HsvSegmentConfig {
             polygon_epsilon_px: 2.0,
             min_area_fraction: 0.15,
             min_side_px: 6.0,
+            box_margin_fraction: 0.1,
         }
     }
 }
@@ -72,18 +77,45 @@ pub enum SegmentFailure {
     TooFewCorners { corners: usize },
 }
 
-/// Segments the object in `box_px` (`[x_min, y_min, x_max, y_max]`, pixel-edge coordinates).
+/// Segments the object in `box_px` (`[x_min, y_min, x_max, y_max]`, pixel-edge coordinates),
+/// in the box moved out by `box_margin_fraction` of its width or height on each side: a
+/// detector's box can end a few pixels inside the object's silhouette, which cuts the hull
+/// along the box's edge and puts false corners there. Colour of the object's hue within that
+/// margin that touches the object (a neighbour of that hue, pressed against it) joins its
+/// component and pulls the hull out; putting back each grown side that the component still
+/// reached was tried and not kept (on the tuning scenes it changed one cube only, with the
+/// detector's boxes, from 0.39 mm off to 1.27 mm).
 pub fn segment_in_box(
     image: &RgbImage,
     box_px: &[f64; 4],
     config: &HsvSegmentConfig,
 ) -> Result<Silhouette, SegmentFailure> {
+    let (bw, bh) = (box_px[2] - box_px[0], box_px[3] - box_px[1]);
+    let grow = config.box_margin_fraction.max(0.0);
+    let margins = [grow * bw, grow * bh, grow * bw, grow * bh];
+    segment_in_crop(image, box_px, margins, config)
+}
+
+/// [`segment_in_box`] in the box moved out by `margins_px` (left, top, right, bottom).
+fn segment_in_crop(
+    image: &RgbImage,
+    box_px: &[f64; 4],
+    margins_px: [f64; 4],
+    config: &HsvSegmentConfig,
+) -> Result<Silhouette, SegmentFailure> {
     let (w, h) = (image.width() as i64, image.height() as i64);
-    let x0 = (box_px[0].floor() as i64).clamp(0, w);
-    let y0 = (box_px[1].floor() as i64).clamp(0, h);
-    let x1 = (box_px[2].ceil() as i64).clamp(0, w);
-    let y1 = (box_px[3].ceil() as i64).clamp(0, h);
-    if x1 - x0 < 3 || y1 - y0 < 3 {
+    let (bw, bh) = (box_px[2] - box_px[0], box_px[3] - box_px[1]);
+    let crop = [
+        box_px[0] - margins_px[0],
+        box_px[1] - margins_px[1],
+        box_px[2] + margins_px[2],
+        box_px[3] + margins_px[3],
+    ];
+    let x0 = (crop[0].floor() as i64).clamp(0, w);
+    let y0 = (crop[1].floor() as i64).clamp(0, h);
+    let x1 = (crop[2].ceil() as i64).clamp(0, w);
+    let y1 = (crop[3].ceil() as i64).clamp(0, h);
+    if !(bw >= 3.0 && bh >= 3.0) || x1 - x0 < 3 || y1 - y0 < 3 {
         return Err(SegmentFailure::EmptyBox { box_px: *box_px });
     }
     let (cw, ch) = ((x1 - x0) as u32, (y1 - y0) as u32);
@@ -93,16 +125,17 @@ pub fn segment_in_box(
         .collect();
     let at = |x: u32, y: u32| hsv[(y * cw + x) as usize];
 
-    // The dominant hue of the saturated pixels in the centre: histogram peak, then the circular
-    // mean of the pixels near it.
+    // The dominant hue of the saturated pixels in the centre of the box (not of the grown
+    // crop): histogram peak, then the circular mean of the pixels near it.
     let margin = (1.0 - config.centre_fraction).max(0.0) * 0.5;
+    let in_crop = |v: f64, lo: i64, len: u32| (v - lo as f64).clamp(0.0, len as f64);
     let (cx0, cx1) = (
-        (cw as f64 * margin) as u32,
-        (cw as f64 * (1.0 - margin)).ceil() as u32,
+        in_crop(box_px[0] + bw * margin, x0, cw) as u32,
+        in_crop(box_px[2] - bw * margin, x0, cw).ceil() as u32,
     );
     let (cy0, cy1) = (
-        (ch as f64 * margin) as u32,
-        (ch as f64 * (1.0 - margin)).ceil() as u32,
+        in_crop(box_px[1] + bh * margin, y0, ch) as u32,
+        in_crop(box_px[3] - bh * margin, y0, ch).ceil() as u32,
     );
     let mut bins = [0usize; 36];
     let mut centre = Vec::new();
@@ -158,7 +191,7 @@ pub fn segment_in_box(
         .into_iter()
         .max_by_key(|(label, (_, central))| (*central, std::cmp::Reverse(*label)))
         .ok_or(SegmentFailure::NoHue)?;
-    let share = area_px as f64 / (cw as f64 * ch as f64);
+    let share = area_px as f64 / (bw * bh);
     if share < config.min_area_fraction {
         return Err(SegmentFailure::TooSmall {
             share,
@@ -335,6 +368,43 @@ mod tests {
                 s.corners_px
             );
         }
+    }
+
+    #[test]
+    fn a_box_that_ends_inside_the_object_does_not_cut_its_corners() {
+        // A detector's box 3 px inside the square's right edge and 2 px inside its bottom
+        // edge: grown by a tenth of its size on each side it holds the whole square, so the
+        // corners are the square's and none lies on the box's edge.
+        let mut image = RgbImage::from_pixel(100, 80, image::Rgb([150, 110, 70]));
+        for y in 20..51 {
+            for x in 30..71 {
+                image.put_pixel(x, y, image::Rgb([200, 20, 25]));
+            }
+        }
+        let b = [29.5, 19.5, 67.5, 48.5];
+        let s = segment_in_box(&image, &b, &HsvSegmentConfig::default()).unwrap();
+        assert_eq!(s.area_px, 41 * 31);
+        assert_eq!(s.corners_px.len(), 4, "{:?}", s.corners_px);
+        for want in [[29.5, 19.5], [70.5, 19.5], [70.5, 50.5], [29.5, 50.5]] {
+            assert!(
+                s.corners_px
+                    .iter()
+                    .any(|c| (c[0] - want[0]).abs() < 1e-6 && (c[1] - want[1]).abs() < 1e-6),
+                "{want:?} not in {:?}",
+                s.corners_px
+            );
+        }
+        // Without the margin the hull follows the box's edges.
+        let tight = HsvSegmentConfig {
+            box_margin_fraction: 0.0,
+            ..HsvSegmentConfig::default()
+        };
+        let s = segment_in_box(&image, &b, &tight).unwrap();
+        assert!(
+            s.corners_px.iter().any(|c| (c[0] - 67.5).abs() < 1.0),
+            "{:?}",
+            s.corners_px
+        );
     }
 
     #[test]
