@@ -57,8 +57,9 @@
 //!      face is shorter than the other (seen in part), the footprint is completed as a square
 //!      from the longer face, on the top face's side; when the two disagree by more than
 //!      `max_face_mismatch`, or only one face is seen, from a face with a corner at each end.
-//!      The square is checked against the top face's points. A cube or square column is at
-//!      least as tall as its side: a lower one (a flat box boxed as a cube) is refused
+//!      Two faces that differ are first run on to the lines' crossing, the corner they share
+//!      ([`face_ends`]). The square is checked against the top face's points. A cube or square
+//!      column is at least as tall as its side: a lower one (a flat box boxed as a cube) is refused
 //!      (`min_cube_height_to_side`), and so is one whose points lie on a ball resting on the
 //!      table by two points more than on the square column ([`column_distance`]; a ball's cap
 //!      boxed as a cube).
