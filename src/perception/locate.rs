@@ -3057,8 +3057,9 @@ impl<'a> SquareFootprint<'a> {
     ///   move the centre by half the part not seen (4-14 mm on development scenes, with a
     ///   covariance that did not know it), so the longer face is taken whole
     ///   ([`Self::complete_one_face`]);
-    /// - faces that differ more than that are more often a spurious line than a face seen in
-    ///   part: `None` (the caller places the faces by the corners alone).
+    /// - faces that differ more than that (and do not agree once run on to the crossing) are
+    ///   more often a spurious line than a face seen in part: `None` (the caller places the
+    ///   faces by the corners alone).
     fn centre_of_two_faces(
         &self,
         lines: &OrthogonalLines,
@@ -3314,6 +3315,11 @@ fn square_from_face(
 /// face's own points reach that corner they place its end better (applied to every pair of
 /// faces, the crossing put 5 of those scenes' 435 located cubes 2.5-4.4 mm further off), so
 /// [`SquareFootprint::centre_of_two_faces`] takes it only for faces that disagree without it.
+/// The crossing's variance is the other line's offset variance alone, measured at the support
+/// frame's origin, which holds the angle's uncertainty times the distance to the object and not
+/// its correlation with the offset: an overstatement (the two tuning cubes that only the
+/// crossing located had normalised errors of 0.12 and 0.43), to be replaced by the crossing's
+/// variance propagated through the lines' full covariance.
 fn face_ends(
     lines: &OrthogonalLines,
     line: usize,

@@ -191,7 +191,12 @@ fn segment_in_crop(
         .into_iter()
         .max_by_key(|(label, (_, central))| (*central, std::cmp::Reverse(*label)))
         .ok_or(SegmentFailure::NoHue)?;
-    let share = area_px as f64 / (bw * bh);
+    // The share of the box within the image (a box may hang off its edge).
+    let clipped = |lo: f64, hi: f64, n: i64| {
+        ((hi.ceil() as i64).clamp(0, n) - (lo.floor() as i64).clamp(0, n)).max(1) as f64
+    };
+    let share =
+        area_px as f64 / (clipped(box_px[0], box_px[2], w) * clipped(box_px[1], box_px[3], h));
     if share < config.min_area_fraction {
         return Err(SegmentFailure::TooSmall {
             share,
