@@ -90,26 +90,14 @@ pub fn segment_in_box(
     box_px: &[f64; 4],
     config: &HsvSegmentConfig,
 ) -> Result<Silhouette, SegmentFailure> {
-    let (bw, bh) = (box_px[2] - box_px[0], box_px[3] - box_px[1]);
-    let grow = config.box_margin_fraction.max(0.0);
-    let margins = [grow * bw, grow * bh, grow * bw, grow * bh];
-    segment_in_crop(image, box_px, margins, config)
-}
-
-/// [`segment_in_box`] in the box moved out by `margins_px` (left, top, right, bottom).
-fn segment_in_crop(
-    image: &RgbImage,
-    box_px: &[f64; 4],
-    margins_px: [f64; 4],
-    config: &HsvSegmentConfig,
-) -> Result<Silhouette, SegmentFailure> {
     let (w, h) = (image.width() as i64, image.height() as i64);
     let (bw, bh) = (box_px[2] - box_px[0], box_px[3] - box_px[1]);
+    let grow = config.box_margin_fraction.max(0.0);
     let crop = [
-        box_px[0] - margins_px[0],
-        box_px[1] - margins_px[1],
-        box_px[2] + margins_px[2],
-        box_px[3] + margins_px[3],
+        box_px[0] - grow * bw,
+        box_px[1] - grow * bh,
+        box_px[2] + grow * bw,
+        box_px[3] + grow * bh,
     ];
     let x0 = (crop[0].floor() as i64).clamp(0, w);
     let y0 = (crop[1].floor() as i64).clamp(0, h);
@@ -346,24 +334,22 @@ fn refined_corners(
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_red_square_on_wood_gives_its_four_corners() {
+    /// A red square on a wood-coloured background: pixels 30-70 by 20-50, so its pixel edges
+    /// run from x = 29.5 to 70.5 and from y = 19.5 to 50.5.
+    fn red_square_on_wood() -> RgbImage {
         let mut image = RgbImage::from_pixel(100, 80, image::Rgb([150, 110, 70]));
         for y in 20..51 {
             for x in 30..71 {
                 image.put_pixel(x, y, image::Rgb([200, 20, 25]));
             }
         }
-        let s = segment_in_box(
-            &image,
-            &[25.0, 15.0, 76.0, 56.0],
-            &HsvSegmentConfig::default(),
-        )
-        .unwrap();
-        assert!(s.hue_deg < 5.0 || s.hue_deg > 355.0, "{}", s.hue_deg);
+        image
+    }
+
+    /// The silhouette is [`red_square_on_wood`]'s square: its area and its four corners.
+    fn assert_is_the_square(s: &Silhouette) {
         assert_eq!(s.area_px, 41 * 31);
         assert_eq!(s.corners_px.len(), 4, "{:?}", s.corners_px);
-        // Pixel edges: x from 29.5 to 70.5, y from 19.5 to 50.5.
         for want in [[29.5, 19.5], [70.5, 19.5], [70.5, 50.5], [29.5, 50.5]] {
             assert!(
                 s.corners_px
@@ -376,29 +362,27 @@ mod tests {
     }
 
     #[test]
+    fn a_red_square_on_wood_gives_its_four_corners() {
+        let image = red_square_on_wood();
+        let s = segment_in_box(
+            &image,
+            &[25.0, 15.0, 76.0, 56.0],
+            &HsvSegmentConfig::default(),
+        )
+        .unwrap();
+        assert!(s.hue_deg < 5.0 || s.hue_deg > 355.0, "{}", s.hue_deg);
+        assert_is_the_square(&s);
+    }
+
+    #[test]
     fn a_box_that_ends_inside_the_object_does_not_cut_its_corners() {
         // A detector's box 3 px inside the square's right edge and 2 px inside its bottom
         // edge: grown by a tenth of its size on each side it holds the whole square, so the
         // corners are the square's and none lies on the box's edge.
-        let mut image = RgbImage::from_pixel(100, 80, image::Rgb([150, 110, 70]));
-        for y in 20..51 {
-            for x in 30..71 {
-                image.put_pixel(x, y, image::Rgb([200, 20, 25]));
-            }
-        }
+        let image = red_square_on_wood();
         let b = [29.5, 19.5, 67.5, 48.5];
         let s = segment_in_box(&image, &b, &HsvSegmentConfig::default()).unwrap();
-        assert_eq!(s.area_px, 41 * 31);
-        assert_eq!(s.corners_px.len(), 4, "{:?}", s.corners_px);
-        for want in [[29.5, 19.5], [70.5, 19.5], [70.5, 50.5], [29.5, 50.5]] {
-            assert!(
-                s.corners_px
-                    .iter()
-                    .any(|c| (c[0] - want[0]).abs() < 1e-6 && (c[1] - want[1]).abs() < 1e-6),
-                "{want:?} not in {:?}",
-                s.corners_px
-            );
-        }
+        assert_is_the_square(&s);
         // Without the margin the hull follows the box's edges.
         let tight = HsvSegmentConfig {
             box_margin_fraction: 0.0,
