@@ -2686,11 +2686,11 @@ fn fit_cube(
         footprint.min_side_m,
         planar_t,
     );
-    let offsets_var = refined
+    let lines_cov: Option<Matrix3<f64>> = refined
         .as_ref()
-        .map(|(_, sol)| [sol.covariance[(1, 1)], sol.covariance[(2, 2)]]);
-    let (from_faces, [len0, len1]) = match offsets_var {
-        Some(v) => footprint.centre_of_two_faces(&lines, &sides, &inliers, v),
+        .map(|(_, sol)| sol.covariance.fixed_view::<3, 3>(0, 0).into_owned());
+    let (from_faces, [len0, len1]) = match &lines_cov {
+        Some(cov) => footprint.centre_of_two_faces(&lines, &sides, &inliers, cov),
         None => (None, [0.0; 2]),
     };
     let (centre, lines) = match from_faces {
@@ -2716,11 +2716,13 @@ fn fit_cube(
                     corner_lines.distances_m(&corner_pts[k].p)[side].abs() <= planar_t
                 })
                 .collect();
+            // The corner lines are not refined: no covariance of theirs (the corners' own
+            // variances remain).
             let square = match footprint.complete_one_face(
                 &corner_lines,
                 &corner_sides,
                 &corner_pts,
-                [0.0; 2],
+                &Matrix3::zeros(),
             ) {
                 Some(f) => Some(f),
                 None => top_square(images, rig, plane, top_m, &footprint, &corner_lines, config)?,
@@ -3002,19 +3004,12 @@ impl<'a> SquareFootprint<'a> {
         lines: &OrthogonalLines,
         sides: &[(usize, usize)],
         points: &[PlanePoint],
-        offsets_var: [f64; 2],
+        lines_cov: &Matrix3<f64>,
     ) -> Option<FaceCentre> {
         let [n0, n1] = lines.normals();
         (0..2)
             .filter_map(|line| {
-                square_from_face(
-                    lines,
-                    line,
-                    sides,
-                    points,
-                    offsets_var[line],
-                    &self.top_centroid,
-                )
+                square_from_face(lines, line, sides, points, lines_cov, &self.top_centroid)
             })
             .filter(|f| {
                 let half = 0.5 * f.lengths_m[0] + self.tolerance_m;
@@ -3044,7 +3039,8 @@ impl<'a> SquareFootprint<'a> {
         self.top_face.is_empty() || lines.normals().iter().all(|n| n.dot(&d).abs() <= half)
     }
 
-    /// The centre from both faces of a refined pair, and the two faces' lengths:
+    /// The centre from both faces of a refined pair (`lines_cov`: its parameters' covariance,
+    /// `[angle, offset0, offset1]`), and the two faces' lengths:
     /// - two faces of one length (within twice the threshold) are both seen whole: their
     ///   mid-perpendiculars cross at the centre ([`face_centre`]), if that square covers the
     ///   top face's centroid ([`Self::covers_top_centroid`]: a face whose inliers are wrong
@@ -3065,27 +3061,26 @@ impl<'a> SquareFootprint<'a> {
         lines: &OrthogonalLines,
         sides: &[(usize, usize)],
         inliers: &[PlanePoint],
-        offsets_var: [f64; 2],
+        lines_cov: &Matrix3<f64>,
     ) -> (Option<FaceCentre>, [f64; 2]) {
         let length = |line: usize| {
-            square_from_face(lines, line, sides, inliers, 0.0, &self.top_centroid)
-                .map_or(0.0, |f| f.lengths_m[0])
+            face_ends(lines, line, sides, inliers, false).map_or(0.0, |(lo, hi)| hi.s_m - lo.s_m)
         };
         let lengths = [length(0), length(1)];
         let gap = (lengths[0] - lengths[1]).abs();
-        let whole = |crossing_var| {
-            face_centre(lines, sides, inliers, crossing_var)
+        let whole = |to_crossing| {
+            face_centre(lines, sides, inliers, lines_cov, to_crossing)
                 .filter(|f| (f.lengths_m[0] - f.lengths_m[1]).abs() <= 2.0 * self.tolerance_m)
                 .filter(|f| self.covers_top_centroid(lines, f))
         };
         let centre = if gap <= 2.0 * self.tolerance_m {
-            whole(None)
-        } else if let Some(f) = whole(Some(offsets_var)) {
+            whole(false)
+        } else if let Some(f) = whole(true) {
             Some(f)
         } else if gap > self.max_face_mismatch * lengths[0].max(lengths[1]) {
             None
         } else {
-            self.complete_one_face(lines, sides, inliers, offsets_var)
+            self.complete_one_face(lines, sides, inliers, lines_cov)
         };
         (centre, lengths)
     }
@@ -3272,118 +3267,172 @@ fn rim_square(
 
 /// The centre of a square footprint from one whole face: the face on `line` from its first to
 /// its last point in `sides` (length `s`), centre = the face's middle moved `s / 2` towards
-/// `inside`. `lengths_m` holds `[s, s]`. The covariance: along the face, the mean of the two end
-/// points'; across it, the line's offset variance `offset_var` plus a quarter of the length's.
+/// `inside`. `lengths_m` holds `[s, s]`. The covariance: the two end points' variances along the
+/// face, and the lines' parameters' (`lines_cov`, `[angle, offset0, offset1]`) through the
+/// centre's derivatives by them ([`FaceEnd`]).
 fn square_from_face(
     lines: &OrthogonalLines,
     line: usize,
     sides: &[(usize, usize)],
     inliers: &[PlanePoint],
-    offset_var: f64,
+    lines_cov: &Matrix3<f64>,
     inside: &nalgebra::Vector2<f64>,
 ) -> Option<FaceCentre> {
     let n = lines.normals();
-    let along = n[1 - line];
-    let ((s_lo, v_lo), (s_hi, v_hi)) = face_ends(lines, line, sides, inliers, None)?;
-    let length = s_hi - s_lo;
+    let (normal, along) = (n[line], n[1 - line]);
+    let (d_normal, d_along) = FaceEnd::direction_derivatives(lines, line);
+    let (lo, hi) = face_ends(lines, line, sides, inliers, false)?;
+    let length = hi.s_m - lo.s_m;
     let offset = lines.offsets_m[line];
-    let sign = if n[line].dot(inside) - offset >= 0.0 {
+    let sign = if normal.dot(inside) - offset >= 0.0 {
         1.0
     } else {
         -1.0
     };
-    let middle = n[line] * offset + along * (0.5 * (s_lo + s_hi));
-    let v_along = 0.25 * (v_lo + v_hi);
+    let middle = FaceEnd::middle(&lo, &hi);
+    let half_length = 0.5 * sign * length;
+    let centre = normal * (offset + half_length) + along * middle.s_m;
+    // d centre / d [angle, offset0, offset1], the end points held fixed.
+    let angle = Vector3::x();
+    let mut jacobian = (d_normal * (offset + half_length) + d_along * middle.s_m)
+        * angle.transpose()
+        + along * middle.d_lines.transpose()
+        + normal * (0.5 * sign * (hi.d_lines - lo.d_lines)).transpose();
+    jacobian[(0, 1 + line)] += normal.x;
+    jacobian[(1, 1 + line)] += normal.y;
     Some(FaceCentre {
-        centre: Point2::from(middle + n[line] * (sign * 0.5 * length)),
+        centre: Point2::from(centre),
         lengths_m: [length, length],
-        cov_m2: along * along.transpose() * v_along
-            + n[line] * n[line].transpose() * (offset_var + 0.25 * (v_lo + v_hi)),
+        cov_m2: jacobian * lines_cov * jacobian.transpose()
+            + (along * along.transpose() + normal * normal.transpose()) * middle.point_var_m2,
     })
 }
 
-/// The two ends of the face on `line`, each as (coordinate along the face, its variance): from
-/// the face's inliers in `sides` (none: `None`), and with `crossing_var` (the two lines' offset
-/// variances) run on to the corner the face shares with the other line's face where they stop
-/// short of it. Two orthogonal faces of a square footprint are adjacent, so that corner is
-/// where the lines cross (at `offsets_m[1 - line]` along the face, with that line's offset
-/// variance), whether or not a point was matched near it. The shared corner of the two side
-/// faces seen is the foot of the edge nearest the camera, where a dark stripe or the contact
-/// shadow can take it out of the silhouette (a striped cube of the tuning scenes 9 500 000 lost
-/// it and was refused as two faces of 42.7 mm and 37.2 mm, each short by the part next to that
-/// corner, on a cube of 47.1 mm). The crossing is only as good as the lines, though: where a
-/// face's own points reach that corner they place its end better (applied to every pair of
-/// faces, the crossing put 5 of those scenes' 435 located cubes 2.5-4.4 mm further off), so
-/// [`SquareFootprint::centre_of_two_faces`] takes it only for faces that disagree without it.
-/// The crossing's variance is the other line's offset variance alone, measured at the support
-/// frame's origin, which holds the angle's uncertainty times the distance to the object and not
-/// its correlation with the offset: an overstatement (the two tuning cubes that only the
-/// crossing located had normalised errors of 0.12 and 0.43), to be replaced by the crossing's
-/// variance propagated through the lines' full covariance.
+/// One end of a face: its coordinate along the face (`s_m`), that coordinate's derivatives by
+/// the lines' parameters `[angle, offset0, offset1]` with the end's point held fixed
+/// (`d_lines`), and the variance its point gives it along the face (`point_var_m2`; none at the
+/// lines' crossing, which the parameters alone place).
+#[derive(Debug, Clone, Copy)]
+struct FaceEnd {
+    s_m: f64,
+    d_lines: Vector3<f64>,
+    point_var_m2: f64,
+}
+
+impl FaceEnd {
+    /// The derivatives by the angle of the normal of `line` and of the direction along its face
+    /// (`d n0 / da = n1`, `d n1 / da = -n0`).
+    fn direction_derivatives(lines: &OrthogonalLines, line: usize) -> (Vector2<f64>, Vector2<f64>) {
+        let [n0, n1] = lines.normals();
+        if line == 0 {
+            (n1, -n0)
+        } else {
+            (-n0, n1)
+        }
+    }
+
+    /// The face's middle: the mean of its two ends (a quarter of their point variances).
+    fn middle(lo: &Self, hi: &Self) -> Self {
+        Self {
+            s_m: 0.5 * (lo.s_m + hi.s_m),
+            d_lines: 0.5 * (lo.d_lines + hi.d_lines),
+            point_var_m2: 0.25 * (lo.point_var_m2 + hi.point_var_m2),
+        }
+    }
+}
+
+/// The two ends of the face on `line` (lower and higher coordinate along it): from the face's
+/// inliers in `sides` (none: `None`), and with `to_crossing` run on to the corner the face
+/// shares with the other line's face where they stop short of it. Two orthogonal faces of a
+/// square footprint are adjacent, so that corner is where the lines cross (at
+/// `offsets_m[1 - line]` along the face), whether or not a point was matched near it. The shared
+/// corner of the two side faces seen is the foot of the edge nearest the camera, where a dark
+/// stripe or the contact shadow can take it out of the silhouette (a striped cube of the tuning
+/// scenes 9 500 000 lost it and was refused as two faces of 42.7 mm and 37.2 mm, each short by
+/// the part next to that corner, on a cube of 47.1 mm). The crossing is only as good as the
+/// lines, though: where a face's own points reach that corner they place its end better
+/// (applied to every pair of faces, the crossing put 5 of those scenes' 435 located cubes
+/// 2.5-4.4 mm further off), so [`SquareFootprint::centre_of_two_faces`] takes it only for faces
+/// that disagree without it. The crossing's uncertainty is the lines' ([`FaceEnd::d_lines`]:
+/// the other line's offset, in the lines' own frame).
 fn face_ends(
     lines: &OrthogonalLines,
     line: usize,
     sides: &[(usize, usize)],
     inliers: &[PlanePoint],
-    crossing_var: Option<[f64; 2]>,
-) -> Option<((f64, f64), (f64, f64))> {
+    to_crossing: bool,
+) -> Option<(FaceEnd, FaceEnd)> {
     let along = lines.normals()[1 - line];
+    let (_, d_along) = FaceEnd::direction_derivatives(lines, line);
     let ends = sides
         .iter()
         .filter(|&&(_, side)| side == line)
         .map(|&(k, _)| {
             let p = &inliers[k];
-            (
-                along.dot(&p.p.coords),
-                (along.transpose() * p.cov_m2 * along)[(0, 0)],
-            )
+            FaceEnd {
+                s_m: along.dot(&p.p.coords),
+                d_lines: Vector3::new(d_along.dot(&p.p.coords), 0.0, 0.0),
+                point_var_m2: (along.transpose() * p.cov_m2 * along)[(0, 0)],
+            }
         })
-        .fold(None, |ends: Option<((f64, f64), (f64, f64))>, e| {
+        .fold(None, |ends: Option<(FaceEnd, FaceEnd)>, e| {
             Some(match ends {
                 None => (e, e),
                 Some((lo, hi)) => (
-                    if e.0 < lo.0 { e } else { lo },
-                    if e.0 > hi.0 { e } else { hi },
+                    if e.s_m < lo.s_m { e } else { lo },
+                    if e.s_m > hi.s_m { e } else { hi },
                 ),
             })
         });
-    match (ends, crossing_var) {
-        (Some((lo, hi)), Some(var)) => {
-            let shared = (lines.offsets_m[1 - line], var[1 - line]);
+    match ends {
+        Some((lo, hi)) if to_crossing => {
+            let other = 1 - line;
+            let mut d_lines = Vector3::zeros();
+            d_lines[1 + other] = 1.0;
+            let shared = FaceEnd {
+                s_m: lines.offsets_m[other],
+                d_lines,
+                point_var_m2: 0.0,
+            };
             Some((
-                if shared.0 < lo.0 { shared } else { lo },
-                if shared.0 > hi.0 { shared } else { hi },
+                if shared.s_m < lo.s_m { shared } else { lo },
+                if shared.s_m > hi.s_m { shared } else { hi },
             ))
         }
-        (ends, _) => ends,
+        ends => ends,
     }
 }
 
 /// Where the two faces' mid-perpendiculars cross. Face 0 lies on line 0 and runs along `n1`;
 /// its extent is the range of `n1 . p` over its inliers, `s0` the middle; face 1 likewise along
 /// `n0` with middle `s1`. The mid-perpendiculars `n1 . p = s0` and `n0 . p = s1` meet at
-/// `s1 n0 + s0 n1`. Each middle's variance is a quarter of the sum of its two end points'
-/// variances along the face. With `crossing_var` each face runs on to the lines' crossing
-/// ([`face_ends`]). `None` if a face has no inlier.
+/// `s1 n0 + s0 n1`. The covariance: each middle's variance along its face is a quarter of the
+/// sum of its two end points'; the lines' parameters' (`lines_cov`, `[angle, offset0,
+/// offset1]`) come in through the centre's derivatives by them ([`FaceEnd`]). With
+/// `to_crossing` each face runs on to the lines' crossing ([`face_ends`]). `None` if a face has
+/// no inlier.
 fn face_centre(
     lines: &OrthogonalLines,
     sides: &[(usize, usize)],
     inliers: &[PlanePoint],
-    crossing_var: Option<[f64; 2]>,
+    lines_cov: &Matrix3<f64>,
+    to_crossing: bool,
 ) -> Option<FaceCentre> {
-    let n = lines.normals();
-    let [((lo0, vlo0), (hi0, vhi0)), ((lo1, vlo1), (hi1, vhi1))] = [
-        face_ends(lines, 0, sides, inliers, crossing_var)?,
-        face_ends(lines, 1, sides, inliers, crossing_var)?,
-    ];
-    let s0 = 0.5 * (lo0 + hi0);
-    let s1 = 0.5 * (lo1 + hi1);
-    let v0 = 0.25 * (vlo0 + vhi0);
-    let v1 = 0.25 * (vlo1 + vhi1);
+    let [n0, n1] = lines.normals();
+    let (lo0, hi0) = face_ends(lines, 0, sides, inliers, to_crossing)?;
+    let (lo1, hi1) = face_ends(lines, 1, sides, inliers, to_crossing)?;
+    let m0 = FaceEnd::middle(&lo0, &hi0);
+    let m1 = FaceEnd::middle(&lo1, &hi1);
+    // d (s1 n0 + s0 n1) / d [angle, offset0, offset1].
+    let jacobian = n0 * m1.d_lines.transpose()
+        + n1 * m0.d_lines.transpose()
+        + (n1 * m1.s_m - n0 * m0.s_m) * Vector3::x().transpose();
     Some(FaceCentre {
-        centre: Point2::from(n[0] * s1 + n[1] * s0),
-        lengths_m: [hi0 - lo0, hi1 - lo1],
-        cov_m2: n[0] * n[0].transpose() * v1 + n[1] * n[1].transpose() * v0,
+        centre: Point2::from(n0 * m1.s_m + n1 * m0.s_m),
+        lengths_m: [hi0.s_m - lo0.s_m, hi1.s_m - lo1.s_m],
+        cov_m2: jacobian * lines_cov * jacobian.transpose()
+            + n0 * n0.transpose() * m1.point_var_m2
+            + n1 * n1.transpose() * m0.point_var_m2,
     })
 }
 
@@ -3766,7 +3815,8 @@ mod tests {
         // Face 1 seen over 80 % of its length: within the 25 % mismatch.
         let (lines, points, sides, top, truth) = square_scene(1.0, 0.8);
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, lengths) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         let centre = centre.unwrap();
         assert!((lengths[0] - 0.04).abs() < 1e-9 && (lengths[1] - 0.032).abs() < 1e-9);
         assert!(
@@ -3776,7 +3826,7 @@ mod tests {
         );
         assert!((centre.lengths_m[0] - 0.04).abs() < 1e-9);
         // Crossing the mid-perpendiculars is 4 mm off along face 1: the bias this avoids.
-        let crossing = face_centre(&lines, &sides, &points, None).unwrap();
+        let crossing = face_centre(&lines, &sides, &points, &Matrix3::zeros(), false).unwrap();
         assert!(((crossing.centre - truth).norm() - 0.004).abs() < 1e-6);
     }
 
@@ -3800,7 +3850,8 @@ mod tests {
             .map(|(i, &k)| (i, sides[k].1))
             .collect();
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, lengths) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         assert!(
             (lengths[0] - 0.036).abs() < 1e-9 && (lengths[1] - 0.030).abs() < 1e-9,
             "lengths {lengths:?}"
@@ -3821,7 +3872,7 @@ mod tests {
         // Completing the longer face instead (what a face seen in part gets) would be off by
         // half the 4 mm it lacks along it and across it.
         let completed = footprint
-            .complete_one_face(&lines, &sides, &points, [1e-8; 2])
+            .complete_one_face(&lines, &sides, &points, &(Matrix3::identity() * 1e-8))
             .unwrap();
         assert!(
             ((completed.centre - truth).norm() - 0.002 * 2f64.sqrt()).abs() < 1e-6,
@@ -3830,11 +3881,129 @@ mod tests {
         );
     }
 
+    /// The mean normalised error, over noisy draws, of a square footprint's centre from
+    /// `centre_of` (given the refined lines, the points' faces, the points and the lines'
+    /// covariance), along each of the true faces' normals and in the plane: points every 2 mm
+    /// on two faces of a 40 mm square, none within `missing[line]` of the corner the faces
+    /// share, with sigmas of 0.2 mm (face 0) and 0.5 mm (face 1), the support frame's origin
+    /// 0.5 m away (where the lines' offsets are measured).
+    fn centre_nees(
+        missing: [f64; 2],
+        centre_of: impl Fn(
+            &OrthogonalLines,
+            &[(usize, usize)],
+            &[PlanePoint],
+            &Matrix3<f64>,
+        ) -> Option<FaceCentre>,
+    ) -> [f64; 3] {
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        let side = 0.04;
+        let truth = Point2::new(0.3, 0.4);
+        let angle: f64 = 0.3;
+        let (s, c) = angle.sin_cos();
+        let n = [Vector2::new(c, s), Vector2::new(-s, c)];
+        let corner = truth - (n[0] + n[1]) * (0.5 * side);
+        let lines = OrthogonalLines {
+            angle_rad: angle,
+            offsets_m: [n[0].dot(&corner.coords), n[1].dot(&corner.coords)],
+        };
+        let sigma = [2e-4, 5e-4];
+        let clean: Vec<(usize, Point2<f64>)> = (0..2)
+            .flat_map(|line| {
+                (0..=20).map(move |k| (line, corner + n[1 - line] * (k as f64 * 0.002)))
+            })
+            // The shared corner once, on face 0.
+            .filter(|&(line, p)| (p - corner).norm() >= missing[line].max(line as f64 * 1e-3))
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let unit = rand_distr::StandardNormal;
+        // As the cube's fit has it: a point near both lines counts on both faces.
+        let fit = LinePairFit {
+            corner_radius_m: 3.0 * sigma[1],
+            ..LinePairFit::default()
+        };
+        let draws = 2000;
+        let mut sums = [0.0; 3];
+        let mut dbg_sum = Vec::new();
+        for _ in 0..draws {
+            let points: Vec<PlanePoint> = clean
+                .iter()
+                .map(|&(line, p)| {
+                    let e = Vector2::new(unit.sample(&mut rng), unit.sample(&mut rng));
+                    PlanePoint {
+                        p: p + e * sigma[line],
+                        cov_m2: Matrix2::identity() * sigma[line] * sigma[line],
+                    }
+                })
+                .collect();
+            let (refined, sol) = fit.refine_with_covariance(&lines, &points).unwrap();
+            let cov = sol.covariance.fixed_view::<3, 3>(0, 0).into_owned();
+            let sides = fit.assign(&refined, &points);
+            let f = centre_of(&refined, &sides, &points, &cov).unwrap();
+            let e = f.centre - truth;
+            dbg_sum.push((e, f.cov_m2));
+            for (a, normal) in n.iter().enumerate() {
+                sums[a] +=
+                    normal.dot(&e).powi(2) / (normal.transpose() * f.cov_m2 * normal)[(0, 0)];
+            }
+            sums[2] += (e.transpose() * f.cov_m2.try_inverse().unwrap() * e)[(0, 0)];
+        }
+        for normal in n.iter() {
+            let es: Vec<f64> = dbg_sum.iter().map(|(e, _)| normal.dot(e)).collect();
+            let m = es.iter().sum::<f64>() / es.len() as f64;
+            let v = es.iter().map(|x| (x - m).powi(2)).sum::<f64>() / es.len() as f64;
+            let pv = dbg_sum
+                .iter()
+                .map(|(_, c)| (normal.transpose() * c * normal)[(0, 0)])
+                .sum::<f64>()
+                / es.len() as f64;
+            eprintln!(
+                "bias {:.3e} sd {:.3e} predicted sd {:.3e}",
+                m,
+                v.sqrt(),
+                pv.sqrt()
+            );
+        }
+        sums.map(|s| s / draws as f64)
+    }
+
+    #[test]
+    fn a_square_centre_s_covariance_is_its_scatter_over_noisy_faces() {
+        // The lines' angle enters every centre, and a face's end at the lines' crossing has the
+        // lines' uncertainty there, not the offset's at the frame's origin 0.5 m away (that
+        // variance holds the angle's times 0.5 m squared). Each normalised error's mean over
+        // 2000 draws is within 20 % of its degrees of freedom. The sampling error of such a
+        // mean is 3 % for one, 2 % for two; the rest is what the propagation leaves out, that
+        // an end's point also pulls the lines (the corner point counts on both faces): it
+        // makes the completed face's mean 0.85 along it, and 1.0 when the ends are drawn apart
+        // from the points the lines are fitted to. The issue asks 50 % of whole scenes.
+        let cases: [(&str, [f64; 2], bool); 3] = [
+            ("two whole faces", [0.0, 0.0], false),
+            ("both faces run on to the crossing", [0.004, 0.010], true),
+            ("face 0 completed to a square", [0.0, 0.010], false),
+        ];
+        for (name, missing, crossing) in cases {
+            let nees = centre_nees(missing, |lines, sides, points, cov| {
+                if name.starts_with("face 0") {
+                    square_from_face(lines, 0, sides, points, cov, &Vector2::new(0.3, 0.4))
+                } else {
+                    face_centre(lines, sides, points, cov, crossing)
+                }
+            });
+            assert!(
+                nees[..2].iter().all(|q| (q - 1.0).abs() <= 0.2) && (nees[2] - 2.0).abs() <= 0.4,
+                "{name}: along n0, n1, and in the plane {nees:?}"
+            );
+        }
+    }
+
     #[test]
     fn two_whole_cube_faces_cross_at_the_centre() {
         let (lines, points, sides, top, truth) = square_scene(1.0, 1.0);
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, _) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         assert!((centre.unwrap().centre - truth).norm() < 1e-9);
     }
 
@@ -3843,7 +4012,8 @@ mod tests {
         // Face 1 over 60 % only: more often a spurious line; the corners must decide.
         let (lines, points, sides, top, _) = square_scene(1.0, 0.6);
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, lengths) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         assert!(centre.is_none(), "lengths {lengths:?}");
     }
 
@@ -3871,12 +4041,14 @@ mod tests {
             5e-4,
         );
         assert_eq!(trimmed.len(), sides.len() - 1);
-        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &trimmed, &points, [1e-8; 2]);
+        let (centre, lengths) =
+            footprint.centre_of_two_faces(&lines, &trimmed, &points, &(Matrix3::identity() * 1e-8));
         assert!((lengths[0] - 0.04).abs() < 1e-9, "lengths {lengths:?}");
         assert!((centre.unwrap().centre - truth).norm() < 1e-9);
         // Untrimmed, face 0 is 52 mm long, and the square completed from it has its centre
         // 6 mm off along both faces: 8.5 mm.
-        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, _) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         let off = (centre.unwrap().centre - truth).norm();
         assert!((off - 0.006 * 2f64.sqrt()).abs() < 1e-6, "{off}");
         // With one corner on face 0 there is no span to trim to: the point stays.
@@ -3895,7 +4067,8 @@ mod tests {
             *p += (n0 + n1) * 0.02;
         }
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, _) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         assert!(centre.is_none());
     }
 
@@ -3907,14 +4080,16 @@ mod tests {
         // faces give it.
         let (lines, points, sides, mut top, truth) = square_scene(1.0, 1.0);
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, _) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, _) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         assert!((centre.unwrap().centre - truth).norm() < 1e-9);
         let [n0, n1] = lines.normals();
         for p in top.iter_mut() {
             *p += (n0 + n1) * 0.025;
         }
         let footprint = SquareFootprint::new(&top, 5e-4, 0.004, 0.25);
-        let (centre, lengths) = footprint.centre_of_two_faces(&lines, &sides, &points, [1e-8; 2]);
+        let (centre, lengths) =
+            footprint.centre_of_two_faces(&lines, &sides, &points, &(Matrix3::identity() * 1e-8));
         assert!((lengths[0] - lengths[1]).abs() < 1e-9, "{lengths:?}");
         assert!(centre.is_none());
     }
