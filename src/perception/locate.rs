@@ -418,8 +418,8 @@ impl Default for ModelSigma {
     fn default() -> Self {
         Self {
             cylinder: [1.44, 0.23],
-            cone: [0.87, 1.27],
-            cube: [0.69, 0.41],
+            cone: [0.89, 1.3],
+            cube: [0.67, 0.42],
         }
     }
 }
