@@ -10,6 +10,9 @@ for the height (1 degree of freedom). The two parts are independent: the in-plan
 adds to the in-plane marginal only, the height term to the height variance only (to within the
 fitted plane's tilt from the true one, which the runs' `up_in_left` is: under a degree). The
 report gives the whole normalised error e^T C^-1 e with the calibrated model error too.
+Objects that only a later attempt located (their output counts wide-patch, guided or
+wide-search matches) form a group of their own, `later_attempt`, whose model error replaces
+their shape's (`ModelSigma::later_attempt`).
 
 Usage:
   1. Run the chain with no model error on the development scenes, truth boxes:
@@ -32,11 +35,16 @@ import json
 import statistics
 import sys
 
-SHAPES = ("cylinder", "cone", "cube")
+SHAPES = ("cylinder", "cone", "cube", "later_attempt")
+
+# The output's counts of matches that only a later attempt adds: an object with any of them
+# gets `later_attempt`'s model error in place of its shape's (`ModelSigma::later_attempt`).
+LATER_MATCHES = ("wide_patch_matches", "guided_matches", "wide_search_matches")
 
 
 def located(path):
-    """(shape, depth, e, C, up) of each located object with a covariance."""
+    """(group, depth, e, C, up) of each located object with a covariance: the group is its
+    shape, or `later_attempt` where a later attempt located it (LATER_MATCHES)."""
     with open(path) as f:
         report = json.load(f)
     out = []
@@ -47,7 +55,8 @@ def located(path):
             sys.exit(f"{path}: object of scene {o['scene_seed']} has no error_in_left_m or up_in_left "
                      "(made by an older stereograsp?)")
         # depth_m is the truth's depth: the located one differs from it by millimetres.
-        out.append((o["shape"], o["depth_m"], o["error_in_left_m"], o["covariance_m2"], o["up_in_left"]))
+        group = "later_attempt" if any((o.get(k) or 0) > 0 for k in LATER_MATCHES) else o["shape"]
+        out.append((group, o["depth_m"], o["error_in_left_m"], o["covariance_m2"], o["up_in_left"]))
     if not out:
         sys.exit(f"{path}: no located objects")
     return out
@@ -175,7 +184,7 @@ def report(label, objs, fx, sigma):
         if not rows:
             continue
         print(
-            f"  {shape:8s} {len(rows):4d} objects: e^T C^-1 e mean {statistics.fmean(w for _, _, w in rows):.2f} "
+            f"  {shape:13s} {len(rows):4d} objects: e^T C^-1 e mean {statistics.fmean(w for _, _, w in rows):.2f} "
             f"median {statistics.median(w for _, _, w in rows):.2f} (in plane mean {statistics.fmean(p for p, _, _ in rows):.2f}, "
             f"height mean {statistics.fmean(h for _, h, _ in rows):.2f})"
         )

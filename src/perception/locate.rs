@@ -412,27 +412,47 @@ pub struct ModelSigma {
     pub cylinder: [f64; 2],
     pub cone: [f64; 2],
     pub cube: [f64; 2],
+    /// In place of its shape's, for an object that only a later attempt located: its points
+    /// include matches that the 9 x 9 patch did not refine, the wide patch's, guided ones or
+    /// the wider search's (`wide_patch_matches`, `guided_matches` or `wide_search_matches` of
+    /// the output above 0). Those objects are the ones at the limit of what the matches hold,
+    /// and their errors exceed their shape's model error: with the shapes' model errors, their
+    /// mean normalised error was 18.2 on the held-out scenes (19 objects, truth boxes) and 6.8
+    /// on the tuning seeds 9 500 000 (22), against 3 for an honest covariance. Calibrated
+    /// with the shapes' (`tools/calibrate_model_sigma.py`), on fewer objects: 17 on the two
+    /// seed sets.
+    pub later_attempt: [f64; 2],
 }
 
 impl Default for ModelSigma {
     fn default() -> Self {
         Self {
             cylinder: [1.44, 0.23],
-            cone: [0.89, 1.3],
+            cone: [0.88, 1.28],
             cube: [0.67, 0.42],
+            later_attempt: [1.58, 1.57],
         }
     }
 }
 
 impl ModelSigma {
-    fn of(&self, shape: &str) -> [f64; 2] {
-        match shape {
-            "cylinder" => self.cylinder,
-            "cone" => self.cone,
-            "cube" => self.cube,
+    fn of(&self, shape: &str, attempt: Attempt) -> [f64; 2] {
+        match (attempt, shape) {
+            (Attempt::Later, _) => self.later_attempt,
+            (Attempt::First, "cylinder") => self.cylinder,
+            (Attempt::First, "cone") => self.cone,
+            (Attempt::First, "cube") => self.cube,
             _ => [0.0; 2],
         }
     }
+}
+
+/// Which of a box's attempts a localisation is: the first, with the 9 x 9 patch's matches
+/// alone, or a later one, with matches that it did not refine ([`ModelSigma::later_attempt`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Attempt {
+    First,
+    Later,
 }
 
 /// The two images of a pair. Colour images are needed for cubes (HSV segmentation).
@@ -1083,7 +1103,12 @@ pub fn locate_objects(
                     .iter()
                     .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
                     .count();
-                let first = locate_one(images, rig, pair, &mine, keypoints, &plane, config);
+                let attempt = |points: &[&ScenePoint], attempt| {
+                    locate_one(
+                        images, rig, pair, points, keypoints, &plane, config, attempt,
+                    )
+                };
+                let first = attempt(&mine, Attempt::First);
                 // Too few matches, or none that fit: a second attempt with the box's matches
                 // that only the wide patch refined (dark, low-contrast surfaces), and a third
                 // with those that only the wider search refined as well. Each added match
@@ -1122,7 +1147,7 @@ pub fn locate_objects(
                     let all: Vec<&ScenePoint> = mine.iter().copied().chain(&patch).collect();
                     LocatedObject {
                         wide_patch_matches: patch.len(),
-                        ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
+                        ..attempt(&all, Attempt::Later)
                     }
                 };
                 if !retry(&second) {
@@ -1152,7 +1177,7 @@ pub fn locate_objects(
                     LocatedObject {
                         wide_patch_matches: patch.len(),
                         guided_matches: guided.len(),
-                        ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
+                        ..attempt(&all, Attempt::Later)
                     }
                 };
                 if !retry(&third) {
@@ -1173,7 +1198,7 @@ pub fn locate_objects(
                     wide_patch_matches: patch.len(),
                     guided_matches: guided.len(),
                     wide_search_matches: search.len(),
-                    ..locate_one(images, rig, pair, &all, keypoints, &plane, config)
+                    ..attempt(&all, Attempt::Later)
                 }
             };
             // The objects are independent (each fit seeds its own generator): in parallel.
@@ -1474,6 +1499,7 @@ struct ShapeResult {
     outline_in_support: Vec<Point3<f64>>,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn locate_one(
     images: &StereoImages,
     rig: &StereoRig,
@@ -1482,6 +1508,7 @@ fn locate_one(
     keypoints: usize,
     plane: &SupportPlane,
     config: &LocateConfig,
+    attempt: Attempt,
 ) -> LocatedObject {
     let support_from_left = plane.left_from_support.inverse();
     let r = support_from_left.rotation.to_rotation_matrix();
@@ -1553,7 +1580,7 @@ fn locate_one(
             // The model error, pixels at the grasp point's depth to metres.
             let [planar_sigma_m, height_sigma_m] = config
                 .model_sigma_px
-                .of(s.shape)
+                .of(s.shape, attempt)
                 .map(|px| px * g.z / rig.left.fx_px);
             let model = Matrix3::from_diagonal(&Vector3::new(
                 planar_sigma_m * planar_sigma_m,
