@@ -74,10 +74,11 @@
 //! 4. The grasp point is on the axis at `grasp_height_fraction` of the height. Its covariance is
 //!    propagated from the pixel noise through triangulation (each point's covariance) and the
 //!    fit (for circles and cones the weighted least squares normal matrix; for cubes the end
-//!    points' variances along each face), scaled by the fit's a-posteriori variance factor
-//!    `chi2 / dof` when that exceeds 1, plus a per-shape model error in the plane and along its
-//!    normal ([`LocateConfig::model_sigma_px`]). The support plane's own uncertainty is not
-//!    propagated.
+//!    points' variances along each face and the two lines' covariance), scaled by the fit's
+//!    a-posteriori variance factor `chi2 / dof` when that exceeds 1, plus a per-shape model
+//!    error in the plane and along its normal, or a larger one for an object that only a later
+//!    attempt located ([`LocateConfig::model_sigma_px`]). The support plane's own uncertainty
+//!    is not propagated.
 //! 5. An object that cannot be located gets a [`FailureReason`]; there is no fallback to the
 //!    depth at the box centre.
 
