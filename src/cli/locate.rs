@@ -228,7 +228,12 @@ impl LocateFileConfig {
             );
         }
         let m = &l.model_sigma_px;
-        for (shape, sigma) in [("cylinder", m.cylinder), ("cone", m.cone), ("cube", m.cube)] {
+        for (shape, sigma) in [
+            ("cylinder", m.cylinder),
+            ("cone", m.cone),
+            ("cube", m.cube),
+            ("later_attempt", m.later_attempt),
+        ] {
             if !sigma.iter().all(|s| s.is_finite() && *s >= 0.0) {
                 anyhow::bail!(
                     "model_sigma_px.{shape} must be [in-plane, height] standard deviations >= 0 in pixels, found {sigma:?}"

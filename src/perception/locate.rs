@@ -74,7 +74,7 @@
 //! 4. The grasp point is on the axis at `grasp_height_fraction` of the height. Its covariance is
 //!    propagated from the pixel noise through triangulation (each point's covariance) and the
 //!    fit (for circles and cones the weighted least squares normal matrix; for cubes the end
-//!    points' variances along each face and the two lines' covariance), scaled by the fit's
+//!    points' covariances and, where the lines were refined, the lines'), scaled by the fit's
 //!    a-posteriori variance factor `chi2 / dof` when that exceeds 1, plus a per-shape model
 //!    error in the plane and along its normal, or a larger one for an object that only a later
 //!    attempt located ([`LocateConfig::model_sigma_px`]). The support plane's own uncertainty
@@ -312,7 +312,8 @@ pub struct LocateConfig {
     pub min_rim_points: usize,
     /// Standard deviation of a rim point across the rim, pixels.
     pub rim_sigma_px: f64,
-    /// Model error of each shape's grasp point: standard deviations in the support plane and
+    /// Model error of each shape's grasp point (and of the objects that only a later attempt
+    /// located, [`ModelSigma::later_attempt`]): standard deviations in the support plane and
     /// along its normal, in pixels of the left camera at the grasp point's depth (so metres
     /// grow with depth, as the errors of pixel-level biases do), added to the propagated
     /// covariance for what the noise model does not hold (texture-dependent biases of matches
@@ -405,8 +406,8 @@ impl Default for LocateConfig {
     }
 }
 
-/// Per-shape model error, `[in the support plane, along its normal]`, pixels (see
-/// [`LocateConfig::model_sigma_px`]).
+/// Per-shape model error, and the later attempts' in place of it, `[in the support plane,
+/// along its normal]`, pixels (see [`LocateConfig::model_sigma_px`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelSigma {
@@ -439,7 +440,7 @@ impl Default for ModelSigma {
 impl ModelSigma {
     fn of(&self, shape: &str, attempt: Attempt) -> [f64; 2] {
         match (attempt, shape) {
-            (Attempt::Later, _) => self.later_attempt,
+            (Attempt::Later, "cylinder" | "cone" | "cube") => self.later_attempt,
             (Attempt::First, "cylinder") => self.cylinder,
             (Attempt::First, "cone") => self.cone,
             (Attempt::First, "cube") => self.cube,
@@ -1104,12 +1105,12 @@ pub fn locate_objects(
                     .iter()
                     .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
                     .count();
-                let attempt = |points: &[&ScenePoint], attempt| {
+                let run = |points: &[&ScenePoint], attempt| {
                     locate_one(
                         images, rig, pair, points, keypoints, &plane, config, attempt,
                     )
                 };
-                let first = attempt(&mine, Attempt::First);
+                let first = run(&mine, Attempt::First);
                 // Too few matches, or none that fit: a second attempt with the box's matches
                 // that only the wide patch refined (dark, low-contrast surfaces), and a third
                 // with those that only the wider search refined as well. Each added match
@@ -1148,7 +1149,7 @@ pub fn locate_objects(
                     let all: Vec<&ScenePoint> = mine.iter().copied().chain(&patch).collect();
                     LocatedObject {
                         wide_patch_matches: patch.len(),
-                        ..attempt(&all, Attempt::Later)
+                        ..run(&all, Attempt::Later)
                     }
                 };
                 if !retry(&second) {
@@ -1178,7 +1179,7 @@ pub fn locate_objects(
                     LocatedObject {
                         wide_patch_matches: patch.len(),
                         guided_matches: guided.len(),
-                        ..attempt(&all, Attempt::Later)
+                        ..run(&all, Attempt::Later)
                     }
                 };
                 if !retry(&third) {
@@ -1199,7 +1200,7 @@ pub fn locate_objects(
                     wide_patch_matches: patch.len(),
                     guided_matches: guided.len(),
                     wide_search_matches: search.len(),
-                    ..attempt(&all, Attempt::Later)
+                    ..run(&all, Attempt::Later)
                 }
             };
             // The objects are independent (each fit seeds its own generator): in parallel.
@@ -3295,9 +3296,10 @@ fn rim_square(
 
 /// The centre of a square footprint from one whole face: the face on `line` from its first to
 /// its last point in `sides` (length `s`), centre = the face's middle moved `s / 2` towards
-/// `inside`. `lengths_m` holds `[s, s]`. The covariance: the two end points' variances along the
-/// face, and the lines' parameters' (`lines_cov`, `[angle, offset0, offset1]`) through the
-/// centre's derivatives by them ([`FaceEnd`]).
+/// `inside`. `lengths_m` holds `[s, s]`. The covariance: the two end points' (along the face
+/// they move the middle and the length, so the centre moves along and across it) and the lines'
+/// parameters' (`lines_cov`, `[angle, offset0, offset1]`), each through the centre's
+/// derivatives by them ([`FaceEnd`], [`end_points_covariance`]).
 fn square_from_face(
     lines: &OrthogonalLines,
     line: usize,
@@ -3319,6 +3321,8 @@ fn square_from_face(
     };
     let middle = FaceEnd::middle(&lo, &hi);
     let half_length = 0.5 * sign * length;
+    // d centre / d s of each end.
+    let (g_lo, g_hi) = ((along - normal * sign) * 0.5, (along + normal * sign) * 0.5);
     let centre = normal * (offset + half_length) + along * middle.s_m;
     // d centre / d [angle, offset0, offset1], the end points held fixed.
     let angle = Vector3::x();
@@ -3332,19 +3336,45 @@ fn square_from_face(
         centre: Point2::from(centre),
         lengths_m: [length, length],
         cov_m2: jacobian * lines_cov * jacobian.transpose()
-            + (along * along.transpose() + normal * normal.transpose()) * middle.point_var_m2,
+            + end_points_covariance(inliers, &[(&lo, g_lo, along), (&hi, g_hi, along)]),
     })
+}
+
+/// The covariance that the end points give a centre: each end's point (`FaceEnd::point`, an
+/// index into `inliers`) moves its coordinate `s` by `along . dp`, and the centre by `g` per
+/// unit of `s` (the centre's derivative by it), so the point's position moves the centre by
+/// `G = sum g along^T` over the ends it is (one point can end both faces), and gives it
+/// `G C G^T` with its covariance `C`. Ends at the lines' crossing have no point.
+fn end_points_covariance(
+    inliers: &[PlanePoint],
+    ends: &[(&FaceEnd, Vector2<f64>, Vector2<f64>)],
+) -> Matrix2<f64> {
+    let mut by_point: Vec<(usize, Matrix2<f64>)> = Vec::with_capacity(ends.len());
+    for (end, g, along) in ends {
+        let Some(k) = end.point else {
+            continue;
+        };
+        let d = g * along.transpose();
+        match by_point.iter_mut().find(|(j, _)| *j == k) {
+            Some((_, m)) => *m += d,
+            None => by_point.push((k, d)),
+        }
+    }
+    by_point
+        .iter()
+        .map(|(k, m)| m * inliers[*k].cov_m2 * m.transpose())
+        .fold(Matrix2::zeros(), |acc, c| acc + c)
 }
 
 /// One end of a face: its coordinate along the face (`s_m`), that coordinate's derivatives by
 /// the lines' parameters `[angle, offset0, offset1]` with the end's point held fixed
-/// (`d_lines`), and the variance its point gives it along the face (`point_var_m2`; none at the
-/// lines' crossing, which the parameters alone place).
+/// (`d_lines`), and that point (`point`, an index into the face's inliers; none at the lines'
+/// crossing, which the parameters alone place).
 #[derive(Debug, Clone, Copy)]
 struct FaceEnd {
     s_m: f64,
     d_lines: Vector3<f64>,
-    point_var_m2: f64,
+    point: Option<usize>,
 }
 
 impl FaceEnd {
@@ -3359,12 +3389,12 @@ impl FaceEnd {
         }
     }
 
-    /// The face's middle: the mean of its two ends (a quarter of their point variances).
+    /// The face's middle: the mean of its two ends (no point of its own).
     fn middle(lo: &Self, hi: &Self) -> Self {
         Self {
             s_m: 0.5 * (lo.s_m + hi.s_m),
             d_lines: 0.5 * (lo.d_lines + hi.d_lines),
-            point_var_m2: 0.25 * (lo.point_var_m2 + hi.point_var_m2),
+            point: None,
         }
     }
 }
@@ -3400,7 +3430,7 @@ fn face_ends(
             FaceEnd {
                 s_m: along.dot(&p.p.coords),
                 d_lines: Vector3::new(d_along.dot(&p.p.coords), 0.0, 0.0),
-                point_var_m2: (along.transpose() * p.cov_m2 * along)[(0, 0)],
+                point: Some(k),
             }
         })
         .fold(None, |ends: Option<(FaceEnd, FaceEnd)>, e| {
@@ -3420,7 +3450,7 @@ fn face_ends(
             let shared = FaceEnd {
                 s_m: lines.offsets_m[other],
                 d_lines,
-                point_var_m2: 0.0,
+                point: None,
             };
             Some((
                 if shared.s_m < lo.s_m { shared } else { lo },
@@ -3434,9 +3464,10 @@ fn face_ends(
 /// Where the two faces' mid-perpendiculars cross. Face 0 lies on line 0 and runs along `n1`;
 /// its extent is the range of `n1 . p` over its inliers, `s0` the middle; face 1 likewise along
 /// `n0` with middle `s1`. The mid-perpendiculars `n1 . p = s0` and `n0 . p = s1` meet at
-/// `s1 n0 + s0 n1`. The covariance: each middle's variance along its face is a quarter of the
-/// sum of its two end points'; the lines' parameters' (`lines_cov`, `[angle, offset0,
-/// offset1]`) come in through the centre's derivatives by them ([`FaceEnd`]). With
+/// `s1 n0 + s0 n1`. The covariance: the end points' (each moves its face's middle by half its
+/// move along the face; the corner point can end both faces) and the lines' parameters'
+/// (`lines_cov`, `[angle, offset0, offset1]`), each through the centre's derivatives by them
+/// ([`FaceEnd`], [`end_points_covariance`]). With
 /// `to_crossing` each face runs on to the lines' crossing ([`face_ends`]). `None` if a face has
 /// no inlier.
 fn face_centre(
@@ -3459,8 +3490,15 @@ fn face_centre(
         centre: Point2::from(n0 * m1.s_m + n1 * m0.s_m),
         lengths_m: [hi0.s_m - lo0.s_m, hi1.s_m - lo1.s_m],
         cov_m2: jacobian * lines_cov * jacobian.transpose()
-            + n0 * n0.transpose() * m1.point_var_m2
-            + n1 * n1.transpose() * m0.point_var_m2,
+            + end_points_covariance(
+                inliers,
+                &[
+                    (&lo0, n1 * 0.5, n1),
+                    (&hi0, n1 * 0.5, n1),
+                    (&lo1, n0 * 0.5, n0),
+                    (&hi1, n0 * 0.5, n0),
+                ],
+            ),
     })
 }
 
@@ -3913,8 +3951,11 @@ mod tests {
     /// `centre_of` (given the refined lines, the points' faces, the points and the lines'
     /// covariance), along each of the true faces' normals and in the plane: points every 2 mm
     /// on two faces of a 40 mm square, none within `missing[line]` of the corner the faces
-    /// share, with sigmas of 0.2 mm (face 0) and 0.5 mm (face 1), the support frame's origin
-    /// 0.5 m away (where the lines' offsets are measured).
+    /// share, the support frame's origin 0.5 m away (where the lines' offsets are measured).
+    /// Each point's covariance is elongated, as a triangulated point's is along its ray (twice
+    /// as long one way, 40 degrees off the faces), and grows along the face from the corner, to
+    /// three times as large at the far end (so a face's two ends differ): its smaller sigma
+    /// starts at 0.2 mm on face 0 and 0.5 mm on face 1.
     fn centre_nees(
         missing: [f64; 2],
         centre_of: impl Fn(
@@ -3936,32 +3977,40 @@ mod tests {
             angle_rad: angle,
             offsets_m: [n[0].dot(&corner.coords), n[1].dot(&corner.coords)],
         };
-        let sigma = [2e-4, 5e-4];
-        let clean: Vec<(usize, Point2<f64>)> = (0..2)
+        let sigma = [1.5e-4, 3e-4];
+        let (rs, rc) = 0.7f64.sin_cos();
+        let tilt = Matrix2::new(rc, -rs, rs, rc) * Matrix2::new(1.0, 0.0, 0.0, 2.0);
+        let clean: Vec<(usize, Point2<f64>, Matrix2<f64>)> = (0..2)
             .flat_map(|line| {
-                (0..=20).map(move |k| (line, corner + n[1 - line] * (k as f64 * 0.002)))
+                (0..=20).map(move |k| {
+                    let root = tilt * (sigma[line] * (1.0 + k as f64 / 20.0));
+                    (line, corner + n[1 - line] * (k as f64 * 0.002), root)
+                })
             })
-            // The shared corner once, on face 0.
-            .filter(|&(line, p)| (p - corner).norm() >= missing[line].max(line as f64 * 1e-3))
+            // The shared corner once: on face 0, or on face 1 where face 0 lacks it.
+            .filter(|&(line, p, _)| {
+                let owner = usize::from(missing[0] > 0.0);
+                let least = if line == owner { 0.0 } else { 1e-3 };
+                (p - corner).norm() >= missing[line].max(least)
+            })
             .collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let unit = rand_distr::StandardNormal;
         // As the cube's fit has it: a point near both lines counts on both faces.
         let fit = LinePairFit {
-            corner_radius_m: 3.0 * sigma[1],
+            corner_radius_m: 6.0 * sigma[1],
             ..LinePairFit::default()
         };
         let draws = 2000;
         let mut sums = [0.0; 3];
-        let mut dbg_sum = Vec::new();
         for _ in 0..draws {
             let points: Vec<PlanePoint> = clean
                 .iter()
-                .map(|&(line, p)| {
+                .map(|&(_, p, root)| {
                     let e = Vector2::new(unit.sample(&mut rng), unit.sample(&mut rng));
                     PlanePoint {
-                        p: p + e * sigma[line],
-                        cov_m2: Matrix2::identity() * sigma[line] * sigma[line],
+                        p: p + root * e,
+                        cov_m2: root * root.transpose(),
                     }
                 })
                 .collect();
@@ -3970,28 +4019,11 @@ mod tests {
             let sides = fit.assign(&refined, &points);
             let f = centre_of(&refined, &sides, &points, &cov).unwrap();
             let e = f.centre - truth;
-            dbg_sum.push((e, f.cov_m2));
             for (a, normal) in n.iter().enumerate() {
                 sums[a] +=
                     normal.dot(&e).powi(2) / (normal.transpose() * f.cov_m2 * normal)[(0, 0)];
             }
             sums[2] += (e.transpose() * f.cov_m2.try_inverse().unwrap() * e)[(0, 0)];
-        }
-        for normal in n.iter() {
-            let es: Vec<f64> = dbg_sum.iter().map(|(e, _)| normal.dot(e)).collect();
-            let m = es.iter().sum::<f64>() / es.len() as f64;
-            let v = es.iter().map(|x| (x - m).powi(2)).sum::<f64>() / es.len() as f64;
-            let pv = dbg_sum
-                .iter()
-                .map(|(_, c)| (normal.transpose() * c * normal)[(0, 0)])
-                .sum::<f64>()
-                / es.len() as f64;
-            eprintln!(
-                "bias {:.3e} sd {:.3e} predicted sd {:.3e}",
-                m,
-                v.sqrt(),
-                pv.sqrt()
-            );
         }
         sums.map(|s| s / draws as f64)
     }
@@ -4000,21 +4032,27 @@ mod tests {
     fn a_square_centre_s_covariance_is_its_scatter_over_noisy_faces() {
         // The lines' angle enters every centre, and a face's end at the lines' crossing has the
         // lines' uncertainty there, not the offset's at the frame's origin 0.5 m away (that
-        // variance holds the angle's times 0.5 m squared). Each normalised error's mean over
-        // 2000 draws is within 20 % of its degrees of freedom. The sampling error of such a
-        // mean is 3 % for one, 2 % for two; the rest is what the propagation leaves out, that
-        // an end's point also pulls the lines (the corner point counts on both faces): it
-        // makes the completed face's mean 0.85 along it, and 1.0 when the ends are drawn apart
-        // from the points the lines are fitted to. The issue asks 50 % of whole scenes.
-        let cases: [(&str, [f64; 2], bool); 3] = [
+        // variance holds the angle's times 0.5 m squared). A face's two ends differ, so a
+        // completed square's centre moves along and across the face together. Each normalised
+        // error's mean over 2000 draws is within 20 % of its degrees of freedom. The sampling
+        // error of such a mean is 3 % for one, 2 % for two; the rest is what the propagation
+        // leaves out, that an end's point also pulls the lines (the corner point counts on
+        // both faces): the completed faces' means are 0.90-0.96 (1.79-1.80 in the plane), and
+        // 0.96-1.06 for every construction when the ends are drawn apart from the points the
+        // lines are fitted to. The issue asks 50 % of whole scenes.
+        let cases: [(&str, [f64; 2], bool); 4] = [
             ("two whole faces", [0.0, 0.0], false),
             ("both faces run on to the crossing", [0.004, 0.010], true),
             ("face 0 completed to a square", [0.0, 0.010], false),
+            ("face 1 completed to a square", [0.010, 0.0], false),
         ];
         for (name, missing, crossing) in cases {
             let nees = centre_nees(missing, |lines, sides, points, cov| {
-                if name.starts_with("face 0") {
-                    square_from_face(lines, 0, sides, points, cov, &Vector2::new(0.3, 0.4))
+                if let Some(line) = ["face 0", "face 1"]
+                    .iter()
+                    .position(|f| name.starts_with(f))
+                {
+                    square_from_face(lines, line, sides, points, cov, &Vector2::new(0.3, 0.4))
                 } else {
                     face_centre(lines, sides, points, cov, crossing)
                 }
