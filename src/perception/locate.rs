@@ -3953,7 +3953,7 @@ mod tests {
     /// on two faces of a 40 mm square, none within `missing[line]` of the corner the faces
     /// share, the support frame's origin 0.5 m away (where the lines' offsets are measured).
     /// Each point's covariance is elongated, as a triangulated point's is along its ray (twice
-    /// as long one way, at a slant of 23 degrees to the faces' normals), and grows along the
+    /// as long one way, 23 degrees from face 1's normal), and grows along the
     /// face from the corner, to twice as large at the far end (so a face's two ends differ):
     /// its smaller sigma starts at 0.15 mm on face 0 and 0.3 mm on face 1.
     fn centre_nees(
