@@ -86,8 +86,8 @@ use std::time::Instant;
 
 use image::RgbImage;
 use nalgebra::{
-    Isometry3, Matrix2, Matrix3, Point2, Point3, Rotation3, Translation3, Unit, UnitQuaternion,
-    Vector2, Vector3,
+    Isometry3, Matrix2, Matrix2x3, Matrix3, Point2, Point3, Rotation3, Translation3, Unit,
+    UnitQuaternion, Vector2, Vector3,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -3299,7 +3299,7 @@ fn rim_square(
 /// `inside`. `lengths_m` holds `[s, s]`. The covariance: the two end points' (along the face
 /// they move the middle and the length, so the centre moves along and across it) and the lines'
 /// parameters' (`lines_cov`, `[angle, offset0, offset1]`), each through the centre's
-/// derivatives by them ([`FaceEnd`], [`end_points_covariance`]).
+/// derivatives by them ([`FaceEnd`], [`centre_covariance`]).
 fn square_from_face(
     lines: &OrthogonalLines,
     line: usize,
@@ -3319,36 +3319,43 @@ fn square_from_face(
     } else {
         -1.0
     };
-    let middle = FaceEnd::middle(&lo, &hi);
+    let middle = 0.5 * (lo.s_m + hi.s_m);
     let half_length = 0.5 * sign * length;
     // d centre / d s of each end.
     let (g_lo, g_hi) = ((along - normal * sign) * 0.5, (along + normal * sign) * 0.5);
-    let centre = normal * (offset + half_length) + along * middle.s_m;
-    // d centre / d [angle, offset0, offset1], the end points held fixed.
-    let angle = Vector3::x();
-    let mut jacobian = (d_normal * (offset + half_length) + d_along * middle.s_m)
-        * angle.transpose()
-        + along * middle.d_lines.transpose()
-        + normal * (0.5 * sign * (hi.d_lines - lo.d_lines)).transpose();
-    jacobian[(0, 1 + line)] += normal.x;
-    jacobian[(1, 1 + line)] += normal.y;
+    // d centre / d [angle, offset0, offset1] with the ends' coordinates held fixed.
+    let mut frame =
+        (d_normal * (offset + half_length) + d_along * middle) * Vector3::x().transpose();
+    frame[(0, 1 + line)] += normal.x;
+    frame[(1, 1 + line)] += normal.y;
     Some(FaceCentre {
-        centre: Point2::from(centre),
+        centre: Point2::from(normal * (offset + half_length) + along * middle),
         lengths_m: [length, length],
-        cov_m2: jacobian * lines_cov * jacobian.transpose()
-            + end_points_covariance(inliers, &[(&lo, g_lo, along), (&hi, g_hi, along)]),
+        cov_m2: centre_covariance(
+            inliers,
+            lines_cov,
+            frame,
+            &[(&lo, g_lo, along), (&hi, g_hi, along)],
+        ),
     })
 }
 
-/// The covariance that the end points give a centre: each end's point (`FaceEnd::point`, an
-/// index into `inliers`) moves its coordinate `s` by `along . dp`, and the centre by `g` per
-/// unit of `s` (the centre's derivative by it), so the point's position moves the centre by
-/// `G = sum g along^T` over the ends it is (one point can end both faces), and gives it
-/// `G C G^T` with its covariance `C`. Ends at the lines' crossing have no point.
-fn end_points_covariance(
+/// The covariance of a centre built from face ends: `frame` is its derivative by the lines'
+/// parameters `[angle, offset0, offset1]` (covariance `lines_cov`) with the ends' coordinates
+/// held fixed, and each end moves it by `g` per unit of its coordinate `s`. An end's `s` moves
+/// with the lines (`FaceEnd::d_lines`) and with its point (`FaceEnd::point`, an index into
+/// `inliers`) by `along . dp`, so the point's position moves the centre by `G = sum g along^T`
+/// over the ends it is (one point can end both faces), giving `G C G^T` with its covariance
+/// `C`. Ends at the lines' crossing have no point.
+fn centre_covariance(
     inliers: &[PlanePoint],
+    lines_cov: &Matrix3<f64>,
+    frame: Matrix2x3<f64>,
     ends: &[(&FaceEnd, Vector2<f64>, Vector2<f64>)],
 ) -> Matrix2<f64> {
+    let jacobian = ends
+        .iter()
+        .fold(frame, |j, (end, g, _)| j + g * end.d_lines.transpose());
     let mut by_point: Vec<(usize, Matrix2<f64>)> = Vec::with_capacity(ends.len());
     for (end, g, along) in ends {
         let Some(k) = end.point else {
@@ -3360,10 +3367,10 @@ fn end_points_covariance(
             None => by_point.push((k, d)),
         }
     }
-    by_point
-        .iter()
-        .map(|(k, m)| m * inliers[*k].cov_m2 * m.transpose())
-        .fold(Matrix2::zeros(), |acc, c| acc + c)
+    by_point.iter().fold(
+        jacobian * lines_cov * jacobian.transpose(),
+        |acc, (k, m)| acc + m * inliers[*k].cov_m2 * m.transpose(),
+    )
 }
 
 /// One end of a face: its coordinate along the face (`s_m`), that coordinate's derivatives by
@@ -3386,15 +3393,6 @@ impl FaceEnd {
             (n1, -n0)
         } else {
             (-n0, n1)
-        }
-    }
-
-    /// The face's middle: the mean of its two ends (no point of its own).
-    fn middle(lo: &Self, hi: &Self) -> Self {
-        Self {
-            s_m: 0.5 * (lo.s_m + hi.s_m),
-            d_lines: 0.5 * (lo.d_lines + hi.d_lines),
-            point: None,
         }
     }
 }
@@ -3467,7 +3465,7 @@ fn face_ends(
 /// `s1 n0 + s0 n1`. The covariance: the end points' (each moves its face's middle by half its
 /// move along the face; the corner point can end both faces) and the lines' parameters'
 /// (`lines_cov`, `[angle, offset0, offset1]`), each through the centre's derivatives by them
-/// ([`FaceEnd`], [`end_points_covariance`]). With
+/// ([`FaceEnd`], [`centre_covariance`]). With
 /// `to_crossing` each face runs on to the lines' crossing ([`face_ends`]). `None` if a face has
 /// no inlier.
 fn face_centre(
@@ -3480,25 +3478,23 @@ fn face_centre(
     let [n0, n1] = lines.normals();
     let (lo0, hi0) = face_ends(lines, 0, sides, inliers, to_crossing)?;
     let (lo1, hi1) = face_ends(lines, 1, sides, inliers, to_crossing)?;
-    let m0 = FaceEnd::middle(&lo0, &hi0);
-    let m1 = FaceEnd::middle(&lo1, &hi1);
-    // d (s1 n0 + s0 n1) / d [angle, offset0, offset1].
-    let jacobian = n0 * m1.d_lines.transpose()
-        + n1 * m0.d_lines.transpose()
-        + (n1 * m1.s_m - n0 * m0.s_m) * Vector3::x().transpose();
+    let (s0, s1) = (0.5 * (lo0.s_m + hi0.s_m), 0.5 * (lo1.s_m + hi1.s_m));
+    // d (s1 n0 + s0 n1) / d angle with s0 and s1 held fixed.
+    let frame = (n1 * s1 - n0 * s0) * Vector3::x().transpose();
     Some(FaceCentre {
-        centre: Point2::from(n0 * m1.s_m + n1 * m0.s_m),
+        centre: Point2::from(n0 * s1 + n1 * s0),
         lengths_m: [hi0.s_m - lo0.s_m, hi1.s_m - lo1.s_m],
-        cov_m2: jacobian * lines_cov * jacobian.transpose()
-            + end_points_covariance(
-                inliers,
-                &[
-                    (&lo0, n1 * 0.5, n1),
-                    (&hi0, n1 * 0.5, n1),
-                    (&lo1, n0 * 0.5, n0),
-                    (&hi1, n0 * 0.5, n0),
-                ],
-            ),
+        cov_m2: centre_covariance(
+            inliers,
+            lines_cov,
+            frame,
+            &[
+                (&lo0, n1 * 0.5, n1),
+                (&hi0, n1 * 0.5, n1),
+                (&lo1, n0 * 0.5, n0),
+                (&hi1, n0 * 0.5, n0),
+            ],
+        ),
     })
 }
 
