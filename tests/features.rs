@@ -4,14 +4,17 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+use nalgebra::Point2;
 use stereograsp::experiment::features::{
-    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_guided, evaluate_rendered_wide,
-    MatchCounts, MatchSummary, Refused,
+    evaluate_rendered, evaluate_rendered_again, evaluate_rendered_guided, evaluate_rendered_rivals,
+    evaluate_rendered_wide, ideal_rectified_rig, MatchCounts, MatchSummary, Refused, RivalCounts,
 };
 use stereograsp::experiment::repeatability::{
     left_view_square, repeatability as repeatability_share, warp, Turn,
 };
-use stereograsp::perception::features::pipeline::{MatcherKind, StereoFeatureConfig};
+use stereograsp::geometry::rectify::Rectification;
+use stereograsp::geometry::ImageSize;
+use stereograsp::perception::features::pipeline::{rival_match, MatcherKind, StereoFeatureConfig};
 use stereograsp::perception::features::{detect_and_describe, Keypoint, PixelRect, SurfConfig};
 use stereograsp::perception::image::GrayImage;
 use stereograsp::sim::config::SceneConfig;
@@ -436,4 +439,92 @@ fn guided_matches_refine_as_their_noise_model_says() {
     assert!(w.wide_matches >= 500, "{w:?}");
     assert!(w.precision_wide >= 0.975, "{w:?}");
     assert_noise_ratio(&w, "guided_pixel_sigma_px");
+}
+
+/// The localisation's ambiguity attempt (`ambiguity_attempt`) leaves out the matches whose
+/// patch also refines elsewhere on the stretch of their line that the guided matches search.
+/// Here, on the guided test's scenes: the refined matches in the objects' truth boxes, the
+/// truth table plane. Wrong matches are rare there, and those with a rival are wrong more often:
+/// when this test was written 183 of 1694 matches had a rival, 7 of them wrong (more than 1 px
+/// from the truth: 3.8 %), against 18 of the 1511 without (1.2 %). Seven wrong is few: the
+/// one-sided 95 % lower limit of a Poisson count of 7 is 3.3, 1.8 % of 183, still above 1.2 %,
+/// so the test holds only that the share is higher with a rival.
+#[test]
+fn matches_with_a_rival_along_their_line_are_wrong_more_often() {
+    let shipped = shipped_locate_config();
+    let height = shipped["guided_max_height_m"].as_float().unwrap();
+    let low = shipped["min_object_height_m"].as_float().unwrap();
+    let config = StereoFeatureConfig::default();
+    let mut c = RivalCounts::default();
+    for seed in 1..9 {
+        let s = scene("tabletop_visible", seed);
+        c.add(&evaluate_rendered_rivals(&s, &config, height, low).unwrap());
+    }
+    assert!(c.with_rival >= 100 && c.without_rival >= 1000, "{c:?}");
+    assert!(
+        c.with_rival_wrong * c.without_rival > c.without_rival_wrong * c.with_rival,
+        "{c:?}"
+    );
+}
+
+/// [`rival_match`] on an ideal rectified pair whose right image is the left one shifted by
+/// 40 px, scanned from starts 9 px apart over 27 px either side of the match: on stripes across
+/// the line, 12 px apart, the patch also refines a whole number of periods away; on an
+/// aperiodic texture (value noise) it refines at the match alone.
+#[test]
+fn a_patch_on_stripes_has_a_rival_whole_periods_away_and_one_on_noise_none() {
+    const W: usize = 240;
+    const H: usize = 80;
+    const SHIFT: f64 = 40.0;
+    const PERIOD: f64 = 12.0;
+    let rig = ideal_rectified_rig(
+        ImageSize {
+            width_px: W as u32,
+            height_px: H as u32,
+        },
+        500.0,
+        0.1,
+    )
+    .unwrap();
+    let rect = Rectification::new(&rig).unwrap();
+    let image = |f: &dyn Fn(f64, f64) -> f64, dx: f64| GrayImage {
+        width: W,
+        height: H,
+        data: (0..W * H)
+            .map(|k| f((k % W) as f64 + dx, (k / W) as f64) as f32)
+            .collect(),
+    };
+    let stripes = |x: f64, _y: f64| 0.5 + 0.3 * (std::f64::consts::TAU * x / PERIOD).sin();
+    // Value noise: a hash per 3 px lattice cell, interpolated bilinearly.
+    let hash = |i: i64, j: i64| {
+        let h = (i.wrapping_mul(73_856_093) ^ j.wrapping_mul(19_349_663)) as u64;
+        let h = h.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
+        (h % 1000) as f64 / 1000.0
+    };
+    let noise = |x: f64, y: f64| {
+        let (u, v) = (x / 3.0, y / 3.0);
+        let (i, j) = (u.floor() as i64, v.floor() as i64);
+        let (fu, fv) = (u - u.floor(), v - v.floor());
+        let a = hash(i, j) * (1.0 - fu) + hash(i + 1, j) * fu;
+        let b = hash(i, j + 1) * (1.0 - fu) + hash(i + 1, j + 1) * fu;
+        0.2 + 0.6 * (a * (1.0 - fv) + b * fv)
+    };
+    let left_px = Point2::new(150.0, 40.0);
+    let right_px = Point2::new(150.0 - SHIFT, 40.0);
+    let starts: Vec<Point2<f64>> = (-3..=3)
+        .map(|k| Point2::new(right_px.x + 9.0 * f64::from(k), right_px.y))
+        .collect();
+    let config = StereoFeatureConfig::default();
+    let rival = |f: &dyn Fn(f64, f64) -> f64| {
+        let (left, right) = (image(f, 0.0), image(f, SHIFT));
+        rival_match(&rect, &left, &right, &left_px, &right_px, &starts, &config)
+    };
+    let on_stripes = rival(&stripes).expect("stripes: a rival");
+    let periods = (on_stripes.x - right_px.x) / PERIOD;
+    assert!(
+        periods.abs() >= 0.5 && (periods - periods.round()).abs() < 0.05,
+        "stripes: the rival lies {periods:.3} periods from the match"
+    );
+    assert!((on_stripes.y - right_px.y).abs() < 1e-6, "{on_stripes:?}");
+    assert_eq!(rival(&noise), None, "noise");
 }

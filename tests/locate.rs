@@ -1298,3 +1298,34 @@ fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
         SEEDS_RESCUED.len()
     );
 }
+
+/// The ambiguity attempt (`ambiguity_attempt`) only ever adds ([`rescued_by`]): a box whose
+/// points still contradict its shape after every other attempt is tried once more without the
+/// matches whose patch also refines elsewhere on its line, and each object it rescues lies
+/// within 20 mm of its truth. It rescues few (6 of 4151 objects with truth boxes on the tuning
+/// and fresh seeds, README), so five scenes in which it rescued one (SEEDS_RESCUED; 0.09-2.07
+/// mm off when this test was written) are added to 20 fresh ones (none rescued there).
+#[test]
+fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() {
+    const SEEDS_RESCUED: [u64; 5] = [9_200_097, 9_300_063, 9_300_151, 9_400_051, 9_400_154];
+    let on = LocateConfig::default();
+    assert!(
+        on.ambiguity_attempt,
+        "the ambiguity attempt is on by default"
+    );
+    let off = LocateConfig {
+        ambiguity_attempt: false,
+        ..on.clone()
+    };
+    let rescued = rescued_by(
+        (8_893_000..8_893_020u64).chain(SEEDS_RESCUED),
+        &on,
+        &off,
+        |o| o.ambiguous_matches,
+    );
+    assert!(
+        rescued >= SEEDS_RESCUED.len(),
+        "the ambiguity attempt rescued {rescued} objects, fewer than the {} scenes it rescued one in",
+        SEEDS_RESCUED.len()
+    );
+}

@@ -37,9 +37,10 @@ import sys
 
 SHAPES = ("cylinder", "cone", "cube", "later_attempt")
 
-# The output's counts of matches that only a later attempt adds: an object with any of them
-# gets `later_attempt`'s model error in place of its shape's (`ModelSigma::later_attempt`).
-LATER_MATCHES = ("wide_patch_matches", "guided_matches", "wide_search_matches")
+# The output's counts of matches that only a later attempt adds (or leaves out, as ambiguous):
+# an object with any of them gets `later_attempt`'s model error in place of its shape's
+# (`ModelSigma::later_attempt`).
+LATER_MATCHES = ("wide_patch_matches", "guided_matches", "wide_search_matches", "ambiguous_matches")
 
 
 def located(path):

@@ -13,7 +13,7 @@ use serde::Serialize;
 use crate::geometry::rectify::Rectification;
 use crate::geometry::{Distortion, ImageSize, PinholeCamera, RigError, StereoRig};
 use crate::perception::features::pipeline::{
-    guided_match, guided_starts, refine_again, stereo_features, StereoFeatureConfig,
+    guided_match, guided_starts, refine_again, rival_match, stereo_features, StereoFeatureConfig,
     StereoFeatures, StereoMatch,
 };
 use crate::perception::features::refine::RefineConfig;
@@ -350,6 +350,77 @@ pub fn evaluate_rendered_guided(
             continue;
         };
         c.add_second((r.right_px - t).norm());
+    }
+    Ok(c)
+}
+
+/// The refined matches in the objects' boxes of [`evaluate_rendered_rivals`], by whether their
+/// patch also refines elsewhere on their line ([`rival_match`]) and whether they are wrong
+/// (the refined right point more than 1 px from the truth).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct RivalCounts {
+    pub with_rival: usize,
+    pub with_rival_wrong: usize,
+    pub without_rival: usize,
+    pub without_rival_wrong: usize,
+}
+
+impl RivalCounts {
+    pub fn add(&mut self, other: &RivalCounts) {
+        self.with_rival += other.with_rival;
+        self.with_rival_wrong += other.with_rival_wrong;
+        self.without_rival += other.without_rival;
+        self.without_rival_wrong += other.without_rival_wrong;
+    }
+}
+
+/// The localisation's ambiguity attempt (`ambiguity_attempt`) leaves out the matches whose
+/// patch also refines elsewhere on the stretch of their epipolar line between the support
+/// plane and `max_height_m` above it. Here: the refined matches whose left point lies in an
+/// object's truth box and has a ground truth, the truth table plane, counted by rival and by
+/// truth.
+pub fn evaluate_rendered_rivals(
+    scene: &RenderedScene,
+    config: &StereoFeatureConfig,
+    max_height_m: f64,
+    min_object_height_m: f64,
+) -> Result<RivalCounts, crate::geometry::rectify::RectifyError> {
+    let (left, right, result, rect) = first_pass(scene, config)?;
+    let plane = &scene.truth.table_plane_in_left;
+    let normal = nalgebra::Vector3::from(plane.normal);
+    let in_an_object_box = |p: &[f64; 2]| {
+        scene.truth.objects.iter().any(|o| {
+            o.box_left_px
+                .is_some_and(|b| p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3])
+        })
+    };
+    let mut c = RivalCounts::default();
+    for m in result
+        .matches
+        .iter()
+        .filter(|m| in_an_object_box(&m.left_px))
+    {
+        let lp = Point2::from(m.left_px);
+        let Some(t) = rendered_truth(scene, &lp) else {
+            continue;
+        };
+        let rp = Point2::from(m.right_px);
+        let wrong = usize::from((rp - t).norm() > 1.0);
+        let starts = guided_starts(
+            &scene.rig,
+            &lp,
+            &normal,
+            plane.offset_m,
+            [-3.0 * min_object_height_m, max_height_m],
+            [config.min_depth_m, config.max_depth_m],
+        );
+        if rival_match(&rect, &left, &right, &lp, &rp, &starts, config).is_some() {
+            c.with_rival += 1;
+            c.with_rival_wrong += wrong;
+        } else {
+            c.without_rival += 1;
+            c.without_rival_wrong += wrong;
+        }
     }
     Ok(c)
 }

@@ -209,6 +209,8 @@ pub struct ObjectOutcome {
     /// The keypoints matched by their patch alone, added on the attempt after the wide patch's
     /// (0 when an earlier one located the object).
     pub guided_matches: Option<usize>,
+    /// The matches the last attempt left out as ambiguous (`LocatedObject::ambiguous_matches`).
+    pub ambiguous_matches: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -238,6 +240,7 @@ impl ObjectOutcome {
             wide_patch_matches: None,
             wide_search_matches: None,
             guided_matches: None,
+            ambiguous_matches: None,
             reason: Some(reason),
             detail,
         }
@@ -607,6 +610,7 @@ pub fn evaluate(
                             wide_patch_matches: Some(o.wide_patch_matches),
                             wide_search_matches: Some(o.wide_search_matches),
                             guided_matches: Some(o.guided_matches),
+                            ambiguous_matches: Some(o.ambiguous_matches),
                             reason: None,
                             detail: None,
                         });

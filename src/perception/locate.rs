@@ -20,7 +20,8 @@
 //!    that no match holds, each matched by its patch alone along the stretch of its epipolar
 //!    line above the support plane where it refines at one disparity only ([`guided_match`]);
 //!    then (off by default) those whose correlation peak lay at the search's edge, searched
-//!    wider.
+//!    wider. A box whose points still contradict its shape is tried last without the matches
+//!    whose patch also refines elsewhere along that stretch ([`rival_match`]: stripes).
 //! 2. The support plane: fitted (RANSAC, [`PlaneFit`]) to the ring points, or its normal from the
 //!    camera pose and only its offset fitted ([`LevelFit`]), or given. Its normal points to the
 //!    camera ("up"). Nothing assumes the camera's x-z plane is horizontal.
@@ -95,7 +96,7 @@ use serde::{Deserialize, Serialize};
 use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
 use super::features::pipeline::{
-    guided_match, guided_starts, refine_again, stereo_features_capped, MatcherKind,
+    guided_match, guided_starts, refine_again, rival_match, stereo_features_capped, MatcherKind,
     StereoFeatureConfig, StereoMatch,
 };
 use super::features::refine::RefineConfig;
@@ -244,6 +245,14 @@ pub struct LocateConfig {
     /// box tried this way had 70 such keypoints on average and took 8 ms on 2 cores, 4 ms with
     /// at most 40, which found 164 matches instead of 290 and located one object fewer).
     pub guided_max_keypoints: usize,
+    /// A box whose points still contradict its shape after every other attempt (its fit
+    /// rejected, or degenerate) is tried once more without the matches whose patch also refines
+    /// elsewhere on the stretch of its line that the guided matches search (from the table to
+    /// `guided_max_height_m`; [`rival_match`]): a striped or spiral print lets the descriptor
+    /// pick the neighbouring stripe, and such matches agree with each other on a surface that is
+    /// not there. Each match costs a search along its line, so only those boxes are tried.
+    /// Off where `guided_max_height_m` is 0 (no stretch to search).
+    pub ambiguity_attempt: bool,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
     /// corners, matched left-right and triangulated, count with its points (its top face still
     /// needs `min_top_points` of them): its faces are fitted to both.
@@ -363,6 +372,7 @@ impl Default for LocateConfig {
             guided_pixel_sigma_px: 0.17,
             guided_max_disparity_sigma_px: 0.05,
             guided_max_keypoints: 100,
+            ambiguity_attempt: true,
             min_points: 8,
             min_inliers: 6,
             min_top_points: 3,
@@ -416,12 +426,13 @@ pub struct ModelSigma {
     pub cube: [f64; 2],
     /// In place of its shape's, for an object that only a later attempt located: its points
     /// include matches that the 9 x 9 patch did not refine, the wide patch's, guided ones or
-    /// the wider search's (`wide_patch_matches`, `guided_matches` or `wide_search_matches` of
-    /// the output above 0). Those objects are the ones at the limit of what the matches hold,
+    /// the wider search's, or leave out those with a rival along their line
+    /// (`wide_patch_matches`, `guided_matches`, `wide_search_matches` or `ambiguous_matches`
+    /// of the output above 0). Those objects are the ones at the limit of what the matches hold,
     /// and their errors exceed their shape's model error: with the shapes' model errors, their
     /// mean normalised error was 18.2 on the held-out scenes (19 objects, truth boxes) and 6.8
     /// on the tuning seeds 9 500 000 (22), against 3 for an honest covariance. Calibrated
-    /// with the shapes' (`tools/calibrate_model_sigma.py`), on fewer objects: 17 on the two
+    /// with the shapes' (`tools/calibrate_model_sigma.py`), on fewer objects: 18 on the two
     /// seed sets.
     pub later_attempt: [f64; 2],
 }
@@ -432,7 +443,7 @@ impl Default for ModelSigma {
             cylinder: [1.44, 0.23],
             cone: [0.88, 1.28],
             cube: [0.67, 0.42],
-            later_attempt: [1.58, 1.57],
+            later_attempt: [1.82, 1.49],
         }
     }
 }
@@ -450,7 +461,8 @@ impl ModelSigma {
 }
 
 /// Which of a box's attempts a localisation is: the first, with the 9 x 9 patch's matches
-/// alone, or a later one, with matches that it did not refine ([`ModelSigma::later_attempt`]).
+/// alone, or a later one, with matches that it did not refine or without those with a rival
+/// ([`ModelSigma::later_attempt`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Attempt {
     First,
@@ -591,6 +603,10 @@ pub struct LocatedObject {
     /// added on the attempt after the wide patch's when that one still lacked points (too few
     /// matches, or a degenerate fit); 0 when an earlier attempt decided.
     pub guided_matches: usize,
+    /// The matches a last attempt left out because their patch also refines elsewhere along
+    /// the line (`LocateConfig::ambiguity_attempt`): only for a box whose points contradicted
+    /// its shape in every earlier attempt; 0 when an earlier attempt decided.
+    pub ambiguous_matches: usize,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -994,24 +1010,24 @@ pub fn locate_objects(
         .as_ref()
         .map(|(found, _)| found.matches.iter().map(|m| m.left).collect())
         .unwrap_or_default();
+    // The right-image starts along a left point's epipolar line, from a little below the plane
+    // (its own error) to `guided_max_height_m` above it ([`guided_starts`]).
+    let starts_of = |plane: &SupportPlane, p: &Point2<f64>| {
+        guided_starts(
+            rig,
+            p,
+            &Vector3::from(plane.normal_in_left),
+            plane.offset_m,
+            [
+                -3.0 * config.min_object_height_m,
+                config.guided_max_height_m,
+            ],
+            config.depth_range_m,
+        )
+    };
     let guided_points = |pair: &StereoPair, plane: &SupportPlane| -> Vec<ScenePoint> {
         let Some((found, rectification)) = &features else {
             return Vec::new();
-        };
-        let normal = Vector3::from(plane.normal_in_left);
-        let starts_of = |p: &Point2<f64>| {
-            guided_starts(
-                rig,
-                p,
-                &normal,
-                plane.offset_m,
-                // A little below the plane: its own error.
-                [
-                    -3.0 * config.min_object_height_m,
-                    config.guided_max_height_m,
-                ],
-                config.depth_range_m,
-            )
         };
         let mut candidates: Vec<usize> = (0..found.keypoints_left.len())
             .filter(|k| !matched_left.contains(k))
@@ -1037,7 +1053,7 @@ pub fn locate_objects(
                     images.left,
                     images.right,
                     &lp,
-                    &starts_of(&lp),
+                    &starts_of(plane, &lp),
                     &feature_config,
                     config.guided_max_disparity_sigma_px,
                 )?;
@@ -1186,20 +1202,65 @@ pub fn locate_objects(
                     return third;
                 }
                 let search = extra(Again::WideSearch);
-                if search.is_empty() {
-                    return third;
+                let fourth = if search.is_empty() {
+                    third
+                } else {
+                    let all: Vec<&ScenePoint> = mine
+                        .iter()
+                        .copied()
+                        .chain(&patch)
+                        .chain(&guided)
+                        .chain(&search)
+                        .collect();
+                    LocatedObject {
+                        wide_patch_matches: patch.len(),
+                        guided_matches: guided.len(),
+                        wide_search_matches: search.len(),
+                        ..run(&all, Attempt::Later)
+                    }
+                };
+                // Points that contradict the box's shape (a fit rejected, no top face): a last
+                // attempt without the ambiguous matches (`LocateConfig::ambiguity_attempt`).
+                // Guided matches are unambiguous already.
+                let contradicts = matches!(
+                    fourth.failure,
+                    Some(FailureReason::FitRejected { .. } | FailureReason::Degenerate { .. })
+                );
+                if !contradicts || !config.ambiguity_attempt || config.guided_max_height_m <= 0.0 {
+                    return fourth;
                 }
-                let all: Vec<&ScenePoint> = mine
-                    .iter()
+                let Some((_, rectification)) = &features else {
+                    return fourth;
+                };
+                let others: Vec<&ScenePoint> =
+                    mine.iter().copied().chain(&patch).chain(&search).collect();
+                let clear: Vec<&ScenePoint> = others
+                    .par_iter()
                     .copied()
-                    .chain(&patch)
-                    .chain(&guided)
-                    .chain(&search)
+                    .filter(|p| {
+                        let lp = Point2::from(p.left_px);
+                        rival_match(
+                            rectification,
+                            images.left,
+                            images.right,
+                            &lp,
+                            &Point2::from(p.right_px),
+                            &starts_of(&plane, &lp),
+                            &feature_config,
+                        )
+                        .is_none()
+                    })
                     .collect();
+                let ambiguous = others.len() - clear.len();
+                if ambiguous == 0 {
+                    return fourth;
+                }
+                let all: Vec<&ScenePoint> = clear.into_iter().chain(&guided).collect();
                 LocatedObject {
-                    wide_patch_matches: patch.len(),
-                    guided_matches: guided.len(),
-                    wide_search_matches: search.len(),
+                    wide_patch_matches: fourth.wide_patch_matches,
+                    guided_matches: fourth.guided_matches,
+                    wide_search_matches: fourth.wide_search_matches,
+                    ambiguous_matches: ambiguous,
                     ..run(&all, Attempt::Later)
                 }
             };
@@ -1320,6 +1381,7 @@ impl LocatedObject {
             wide_patch_matches: 0,
             wide_search_matches: 0,
             guided_matches: 0,
+            ambiguous_matches: 0,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),

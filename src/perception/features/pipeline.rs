@@ -415,7 +415,8 @@ fn refine_checked(
     }
 }
 
-/// Two refined disparities closer than this, rectified pixels, are one peak ([`guided_match`]).
+/// Two refined disparities closer than this, rectified pixels, are one peak ([`guided_match`]);
+/// as two refined right points, right-image pixels ([`rival_match`]).
 const GUIDED_SAME_PEAK_PX: f64 = 1.0;
 
 /// The integer search of each of [`guided_match`]'s starts spans this many pixels either side
@@ -454,14 +455,7 @@ pub fn guided_match(
     max_disparity_sigma_px: f64,
 ) -> Option<Refined> {
     let mut peak: Option<Refined> = None;
-    let scan = RefineConfig {
-        search_px: GUIDED_SEARCH_PX,
-        ..config.refine
-    };
-    for start in starts {
-        let Ok(r) = refine_match(rect, left, right, left_px, start, &scan) else {
-            continue;
-        };
+    for r in scan_along(rect, left, right, left_px, starts, config) {
         match &peak {
             None => peak = Some(r),
             Some(p) if (p.disparity_px - r.disparity_px).abs() <= GUIDED_SAME_PEAK_PX => {
@@ -485,6 +479,44 @@ pub fn guided_match(
     )
     .ok()
     .filter(|r| r.disparity_sigma_px <= max_disparity_sigma_px)
+}
+
+/// The refinements of `left_px`'s patch from each of `starts` that converge ([`guided_match`]'s
+/// scan: `config.refine` with an integer search of `GUIDED_SEARCH_PX` either side), lazily.
+fn scan_along<'a>(
+    rect: &'a Rectification,
+    left: &'a GrayImage,
+    right: &'a GrayImage,
+    left_px: &'a Point2<f64>,
+    starts: &'a [Point2<f64>],
+    config: &StereoFeatureConfig,
+) -> impl Iterator<Item = Refined> + 'a {
+    let scan = RefineConfig {
+        search_px: GUIDED_SEARCH_PX,
+        ..config.refine
+    };
+    starts
+        .iter()
+        .filter_map(move |start| refine_match(rect, left, right, left_px, start, &scan).ok())
+}
+
+/// A right-image point other than `right_px` at which `left_px`'s patch also refines, scanned
+/// from `starts` as [`guided_match`] scans them (farther than `GUIDED_SAME_PEAK_PX` from
+/// `right_px`); `None` when the patch refines there alone, or nowhere. A match whose patch
+/// refines at two places along its line (a stripe, a spiral, a repeated print) may be either:
+/// its descriptor's choice between them is not evidence enough.
+pub fn rival_match(
+    rect: &Rectification,
+    left: &GrayImage,
+    right: &GrayImage,
+    left_px: &Point2<f64>,
+    right_px: &Point2<f64>,
+    starts: &[Point2<f64>],
+    config: &StereoFeatureConfig,
+) -> Option<Point2<f64>> {
+    scan_along(rect, left, right, left_px, starts, config)
+        .map(|r| r.right_px)
+        .find(|p| (p - right_px).norm() > GUIDED_SAME_PEAK_PX)
 }
 
 /// The starts of [`guided_match`] for `left_px`: the right-image projections of the points on
