@@ -55,18 +55,24 @@ fn locate(
 const CHI2_3_999: f64 = 16.27;
 
 /// Two grasp points of one object from two boxes: the same when both boxes were located from
-/// the same points (the same `wide_patch_matches` and `wide_search_matches`: the fits are the
-/// same); when one needed a later attempt (more points, refined by a less precise patch or a
-/// wider search) the two must agree within the covariance of `reference`: their normalised
-/// difference below [`CHI2_3_999`].
+/// the same points (the same counts of every later attempt's matches: the fits are the same);
+/// when one needed a later attempt (more points, refined by a less precise patch, guided or by
+/// a wider search, or fewer, without the ambiguous ones) the two must agree within the
+/// covariance of `reference`: their normalised difference below [`CHI2_3_999`].
 fn assert_same_grasp(
     located: &stereograsp::perception::locate::LocatedObject,
     reference: &stereograsp::perception::locate::LocatedObject,
     context: &str,
 ) {
-    if (located.wide_patch_matches, located.wide_search_matches)
-        == (reference.wide_patch_matches, reference.wide_search_matches)
-    {
+    let attempts = |o: &stereograsp::perception::locate::LocatedObject| {
+        (
+            o.wide_patch_matches,
+            o.guided_matches,
+            o.wide_search_matches,
+            o.ambiguous_matches,
+        )
+    };
+    if attempts(located) == attempts(reference) {
         assert_eq!(
             located.grasp_point_in_left_m, reference.grasp_point_in_left_m,
             "{context}"
