@@ -314,27 +314,12 @@ pub fn evaluate_rendered_guided(
     let truth = |p: &Point2<f64>| rendered_truth(scene, p);
     let mut c = count(&result, truth);
     let matched: std::collections::HashSet<usize> = result.matches.iter().map(|m| m.left).collect();
-    let plane = &scene.truth.table_plane_in_left;
-    let normal = nalgebra::Vector3::from(plane.normal);
-    let in_an_object_box = |x: f64, y: f64| {
-        scene.truth.objects.iter().any(|o| {
-            o.box_left_px
-                .is_some_and(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
-        })
-    };
     for (k, kp) in result.keypoints_left.iter().enumerate() {
-        if matched.contains(&k) || !in_an_object_box(kp.x_px, kp.y_px) {
+        let lp = Point2::new(kp.x_px, kp.y_px);
+        if matched.contains(&k) || !in_an_object_box(scene, &lp) {
             continue;
         }
-        let lp = Point2::new(kp.x_px, kp.y_px);
-        let starts = guided_starts(
-            &scene.rig,
-            &lp,
-            &normal,
-            plane.offset_m,
-            [-3.0 * min_object_height_m, max_height_m],
-            [config.min_depth_m, config.max_depth_m],
-        );
+        let starts = truth_plane_starts(scene, &lp, config, max_height_m, min_object_height_m);
         let Some(r) = guided_match(
             &rect,
             &left,
@@ -352,6 +337,34 @@ pub fn evaluate_rendered_guided(
         c.add_second((r.right_px - t).norm());
     }
     Ok(c)
+}
+
+/// Whether a left pixel lies in some object's truth box.
+fn in_an_object_box(scene: &RenderedScene, p: &Point2<f64>) -> bool {
+    scene.truth.objects.iter().any(|o| {
+        o.box_left_px
+            .is_some_and(|b| p.x >= b[0] && p.x <= b[2] && p.y >= b[1] && p.y <= b[3])
+    })
+}
+
+/// The localisation's guided starts for a left pixel ([`guided_starts`]) on the truth table
+/// plane: from three times `min_object_height_m` below it to `max_height_m` above it.
+fn truth_plane_starts(
+    scene: &RenderedScene,
+    left_px: &Point2<f64>,
+    config: &StereoFeatureConfig,
+    max_height_m: f64,
+    min_object_height_m: f64,
+) -> Vec<Point2<f64>> {
+    let plane = &scene.truth.table_plane_in_left;
+    guided_starts(
+        &scene.rig,
+        left_px,
+        &nalgebra::Vector3::from(plane.normal),
+        plane.offset_m,
+        [-3.0 * min_object_height_m, max_height_m],
+        [config.min_depth_m, config.max_depth_m],
+    )
 }
 
 /// The refined matches in the objects' boxes of [`evaluate_rendered_rivals`], by whether their
@@ -386,34 +399,18 @@ pub fn evaluate_rendered_rivals(
     min_object_height_m: f64,
 ) -> Result<RivalCounts, crate::geometry::rectify::RectifyError> {
     let (left, right, result, rect) = first_pass(scene, config)?;
-    let plane = &scene.truth.table_plane_in_left;
-    let normal = nalgebra::Vector3::from(plane.normal);
-    let in_an_object_box = |p: &[f64; 2]| {
-        scene.truth.objects.iter().any(|o| {
-            o.box_left_px
-                .is_some_and(|b| p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3])
-        })
-    };
     let mut c = RivalCounts::default();
-    for m in result
-        .matches
-        .iter()
-        .filter(|m| in_an_object_box(&m.left_px))
-    {
+    for m in &result.matches {
         let lp = Point2::from(m.left_px);
+        if !in_an_object_box(scene, &lp) {
+            continue;
+        }
         let Some(t) = rendered_truth(scene, &lp) else {
             continue;
         };
         let rp = Point2::from(m.right_px);
         let wrong = usize::from((rp - t).norm() > 1.0);
-        let starts = guided_starts(
-            &scene.rig,
-            &lp,
-            &normal,
-            plane.offset_m,
-            [-3.0 * min_object_height_m, max_height_m],
-            [config.min_depth_m, config.max_depth_m],
-        );
+        let starts = truth_plane_starts(scene, &lp, config, max_height_m, min_object_height_m);
         if rival_match(&rect, &left, &right, &lp, &rp, &starts, config).is_some() {
             c.with_rival += 1;
             c.with_rival_wrong += wrong;
