@@ -504,8 +504,8 @@ fn bad_locate_input_is_a_clear_error() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--camera-pose"), "{err}");
-    // A model error with a negative part, one in the older metric form, and a negative
-    // height-to-radius share.
+    // A model error with a negative part, one in the older metric form, and negative
+    // height-to-radius shares.
     for (text, expected) in [
         (
             "[locate.model_sigma_px]\ncone = [0.8, -1.0]\n",
@@ -515,6 +515,10 @@ fn bad_locate_input_is_a_clear_error() {
         (
             "[locate]\nmin_cylinder_height_to_radius = -1.0\n",
             "min_cylinder_height_to_radius",
+        ),
+        (
+            "[locate]\nmin_cone_height_to_radius = -0.5\n",
+            "min_cone_height_to_radius",
         ),
         (
             "[locate]\nkeypoint_grid_cells = 1000\n",
@@ -1104,6 +1108,65 @@ fn a_box_of_class_cylinder_on_a_flat_box_is_refused() {
     assert!(
         located_unchecked > 0 && refused >= located_unchecked,
         "{flat} flat boxes: {refused} refused for their height, {located_unchecked} located without the check"
+    );
+}
+
+/// A cone stands at least 0.9 times as tall as its base radius (`min_cone_height_to_radius`).
+/// A flat box (a distractor, 8-20 mm tall) boxed as a cone can show a slope that makes a squat
+/// cone, its apex above the box's top. On scenes of flat boxes only (three each), boxed as cones:
+/// every box that is located without the check as a cone squatter than that is refused with it,
+/// for that reason, and the check refuses nothing else (every other box and every graspable
+/// object gets the same outcome and grasp point both ways). 3 such cones in these 30 scenes when
+/// this test was written.
+#[test]
+fn a_box_of_class_cone_on_a_flat_box_is_no_squat_cone() {
+    let mut config =
+        SceneConfig::read(&root().join("config/scenes/tabletop_visible.toml")).unwrap();
+    config.objects.distractor.kinds = vec![stereograsp::sim::config::DistractorKind::FlatBox];
+    config.objects.distractor.count = stereograsp::sim::config::CountRange::new(3, 3);
+    let renderer = Renderer::new(&config).unwrap();
+    let checked = LocateConfig::default();
+    let unchecked = LocateConfig {
+        min_cone_height_to_radius: 0.0,
+        ..LocateConfig::default()
+    };
+    let ratio = checked.min_cone_height_to_radius;
+    let squat = |o: &stereograsp::perception::locate::LocatedObject| {
+        o.status == Status::Located
+            && o.shape == Some("cone")
+            && o.height_m.unwrap() < ratio * o.radius_m.unwrap()
+    };
+    let (mut flat, mut squat_unchecked) = (0, 0);
+    for seed in 8_890_000..8_890_030u64 {
+        let scene = renderer.render(seed).unwrap();
+        let boxes = distractors_seen_by_both(&scene, stereograsp::io::truth::Shape::Box);
+        let (first, pairs) = with_distractors_as(&scene, &boxes, "cone");
+        let out = locate(&scene, &pairs, &checked);
+        let without = locate(&scene, &pairs, &unchecked);
+        for (k, (o, w)) in out.iter().zip(&without).enumerate() {
+            flat += usize::from(k >= first);
+            assert!(!squat(o), "seed {seed}: {o:?}");
+            if k >= first && squat(w) {
+                squat_unchecked += 1;
+                assert_ne!(o.status, Status::Located, "seed {seed}: {o:?}");
+                let reason = o.reason.as_deref().unwrap();
+                assert!(
+                    reason.contains("min_cone_height_to_radius"),
+                    "seed {seed}: {reason}"
+                );
+            } else {
+                assert_eq!(o.status, w.status, "seed {seed}, box {k}: {o:?}");
+                assert_eq!(
+                    o.grasp_point_in_left_m, w.grasp_point_in_left_m,
+                    "seed {seed}, box {k}"
+                );
+            }
+        }
+    }
+    assert!(flat >= 60, "only {flat} flat boxes in 30 scenes");
+    assert!(
+        squat_unchecked > 0,
+        "no flat box of {flat} located as a squat cone without the check: the test tests nothing"
     );
 }
 

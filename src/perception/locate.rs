@@ -42,7 +42,9 @@
 //!      cone (a third of them on it suffices there) is fitted as a cylinder, with the same
 //!      checks (`cylinder_in_cone_box`): the detector boxes some cylinders as cones. A ball
 //!      boxed as a cone meets the rival-ball check (none of the tests' 27 is located), and a
-//!      pointed cone has no top face (README.md).
+//!      pointed cone has no top face (README.md). Points that show a cone lower than
+//!      `min_cone_height_to_radius` times its base radius are refused: a flat box's faces and
+//!      top can pass for a squat cone's slanted side.
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
 //!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
 //!      the edge is its image coordinate, a measurement of its height.
@@ -305,6 +307,13 @@ pub struct LocateConfig {
     /// their radius; flat boxes (8-20 mm tall) fitted cylinders 0.26-0.94 times. Lower it
     /// for squat cans (a tuna can stands about 0.95 times its radius); 0 turns it off.
     pub min_cylinder_height_to_radius: f64,
+    /// A cone whose apex is lower than this multiple of its base radius is refused: its points
+    /// show a slope, so they are no cylinder either. A flat box the detector
+    /// calls a cone (or a cylinder) can fit a squat cone whose apex lies above its top (its
+    /// faces and top pass for a slanted side): such boxes located as cones on the distractor
+    /// scenes stood 0.64-0.73 times their fitted radius, and the shipped scenes' cones stand 1.1
+    /// to 4.8 times (fitted, 1.13 at the lowest: README.md). 0 turns the check off.
+    pub min_cone_height_to_radius: f64,
     /// Standard deviation of a box edge, pixels: the shipped detector's edges are 0.75 px off
     /// at the median and 3.3 px at p95 on held-out scenes (models/README.md). A cone's apex is
     /// measured by the box edges it defines (0 turns that off).
@@ -391,6 +400,7 @@ impl Default for LocateConfig {
             max_face_mismatch: 0.25,
             min_cube_height_to_side: 0.8,
             min_cylinder_height_to_radius: 1.0,
+            min_cone_height_to_radius: 0.9,
             box_edge_sigma_px: 1.5,
             apex_margin_px: 3.0,
             max_apex_change: 0.25,
@@ -2036,6 +2046,22 @@ fn fit_round(
                     } else {
                         (fitted, fitted_cov)
                     };
+                    // The points show a cone (the slope is significant), but one squatter than
+                    // a cone stands: neither a cone nor a cylinder, so the box is refused (a
+                    // cylinder tried on them located flat boxes the cone had kept from the arm).
+                    if let (true, Some(apex)) = (is_cone, cone.apex_height_m()) {
+                        if apex < config.min_cone_height_to_radius * cone.base_radius_m {
+                            return Err(FailureReason::FitRejected {
+                                model: "cone",
+                                detail: format!(
+                                    "{cone_detail}: {:.1} mm tall with a base radius of {:.1} mm, and a cone is at least {} times as tall as its base radius (min_cone_height_to_radius)",
+                                    apex * 1e3,
+                                    cone.base_radius_m * 1e3,
+                                    config.min_cone_height_to_radius
+                                ),
+                            });
+                        }
+                    }
                     if let (true, Some(apex)) = (is_cone, cone.apex_height_m()) {
                         let f = config.grasp_height_fraction;
                         // grasp = (cx, cy, f * apex), apex = -r0 / k.
