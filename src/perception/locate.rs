@@ -308,11 +308,11 @@ pub struct LocateConfig {
     /// for squat cans (a tuna can stands about 0.95 times its radius); 0 turns it off.
     pub min_cylinder_height_to_radius: f64,
     /// A cone whose apex is lower than this multiple of its base radius is refused: its points
-    /// show a slope, so they are no cylinder either. A flat box the detector
-    /// calls a cone (or a cylinder) can fit a squat cone whose apex lies above its top (its
-    /// faces and top pass for a slanted side): such boxes located as cones on the distractor
-    /// scenes stood 0.64-0.73 times their fitted radius, and the shipped scenes' cones stand 1.1
-    /// to 4.8 times (fitted, 1.13 at the lowest: README.md). 0 turns the check off.
+    /// show a slope, so they are no cylinder either. A flat box the detector calls a cone (or
+    /// a cylinder) can fit a squat cone whose apex lies above its top (its faces and top pass
+    /// for a slanted side): on flat-box scenes such cones stood 0.22-0.86 times their fitted
+    /// radius, and the shipped scenes' cones stand 1.1 to 4.8 times (1.13 fitted at the
+    /// lowest: README.md). Lower it for squat cones; 0 turns the check off.
     pub min_cone_height_to_radius: f64,
     /// Standard deviation of a box edge, pixels: the shipped detector's edges are 0.75 px off
     /// at the median and 3.3 px at p95 on held-out scenes (models/README.md). A cone's apex is
