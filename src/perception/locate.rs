@@ -2046,10 +2046,10 @@ fn fit_round(
                     } else {
                         (fitted, fitted_cov)
                     };
-                    // The points show a cone (the slope is significant), but one squatter than
-                    // a cone stands: neither a cone nor a cylinder, so the box is refused (a
-                    // cylinder tried on them located flat boxes the cone had kept from the arm).
                     if let (true, Some(apex)) = (is_cone, cone.apex_height_m()) {
+                        // The points show a cone (its slope is significant), but one squatter
+                        // than a cone stands: neither a cone nor a cylinder, so the box is
+                        // refused (trying a cylinder on such points located flat boxes: README.md).
                         if apex < config.min_cone_height_to_radius * cone.base_radius_m {
                             return Err(FailureReason::FitRejected {
                                 model: "cone",
@@ -2061,8 +2061,6 @@ fn fit_round(
                                 ),
                             });
                         }
-                    }
-                    if let (true, Some(apex)) = (is_cone, cone.apex_height_m()) {
                         let f = config.grasp_height_fraction;
                         // grasp = (cx, cy, f * apex), apex = -r0 / k.
                         let (r0, k) = (cone.base_radius_m, cone.slope);
