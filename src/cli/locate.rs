@@ -263,18 +263,16 @@ impl LocateFileConfig {
                 l.min_cube_height_to_side
             );
         }
-        if !(l.min_cylinder_height_to_radius >= 0.0 && l.min_cylinder_height_to_radius.is_finite())
-        {
-            anyhow::bail!(
-                "min_cylinder_height_to_radius must be a number >= 0 (0: no check), found {}",
-                l.min_cylinder_height_to_radius
-            );
-        }
-        if !(l.min_cone_height_to_radius >= 0.0 && l.min_cone_height_to_radius.is_finite()) {
-            anyhow::bail!(
-                "min_cone_height_to_radius must be a number >= 0 (0: no check), found {}",
-                l.min_cone_height_to_radius
-            );
+        for (key, ratio) in [
+            (
+                "min_cylinder_height_to_radius",
+                l.min_cylinder_height_to_radius,
+            ),
+            ("min_cone_height_to_radius", l.min_cone_height_to_radius),
+        ] {
+            if !(ratio >= 0.0 && ratio.is_finite()) {
+                anyhow::bail!("{key} must be a number >= 0 (0: no check), found {ratio}");
+            }
         }
         let r = &l.rim;
         if !(r.step_m >= 1e-5 && r.rays >= 3 && r.rays <= 3600 && r.half_patch_px >= 1) {
