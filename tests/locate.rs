@@ -6,8 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use nalgebra::{Matrix3, Point3};
+use nalgebra::{Matrix3, Point3, Vector3};
 use stereograsp::experiment::locate::{graspable_objects, truth_pairs};
+use stereograsp::perception::detect::iou;
 use stereograsp::perception::detect::pairing::StereoPair;
 use stereograsp::perception::image::GrayImage;
 use stereograsp::perception::locate::{
@@ -528,6 +529,10 @@ fn bad_locate_input_is_a_clear_error() {
             "detector_confidence_threshold = 1.5\n",
             "detector_confidence_threshold",
         ),
+        (
+            "faint_partner_threshold = -0.1\n",
+            "faint_partner_threshold",
+        ),
         // A wide patch no wider than the refinement's own, and a wide patch without noise.
         (
             "[locate]\nwide_refine_half_window_px = 4\n",
@@ -588,6 +593,167 @@ fn the_chains_detector_threshold_replaces_the_detector_configs() {
         let objects = v["objects"].as_array().unwrap();
         assert_eq!(!objects.is_empty(), finds, "{}: {v}", config.display());
     }
+}
+
+/// A pairing gate out of range in the detector config the localisation config names is refused
+/// with that file, its section and the key; nothing is written.
+#[test]
+fn a_bad_pairing_gate_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    render(&scene, 8_900_001);
+    let shipped = std::fs::read_to_string(root().join("config/detect.toml")).unwrap();
+    for (line, key) in [
+        ("max_epipolar_px = -12.0", "max_epipolar_px"),
+        ("depth_range_m = [5.0, 0.1]", "depth_range_m"),
+        ("faint_below = 1.5", "faint_below"),
+    ] {
+        let detect = dir.path().join("bad detect.toml");
+        let text = shipped
+            .replace(
+                "../models/",
+                &format!("{}/", root().join("models").display()),
+            )
+            .replace("max_epipolar_px = 12.0", "")
+            .replace("depth_range_m = [0.1, 5.0]", "")
+            .replace("[pairing]", &format!("[pairing]\n{line}"));
+        std::fs::write(&detect, text).unwrap();
+        let config = dir.path().join("locate.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "detect_config = {:?}\ndetector_model = {:?}\n",
+                detect,
+                root().join("models/shapes_yolov8n_int8.onnx")
+            ),
+        )
+        .unwrap();
+        let json = dir.path().join("out.json");
+        let out = locate_pair(&scene, &config, &[], &json);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("bad detect.toml") && err.contains("[pairing]") && err.contains(key),
+            "{err}"
+        );
+        assert!(!json.exists());
+    }
+}
+
+/// A cone that the shipped chain's detector finds at 0.22 in the left image and only at 0.105
+/// in the right, below the chain's 0.15 (tuning seed 9 500 127), pairs with that faint box
+/// (`faint_partner_threshold`) and is located, its grasp point within the covariance's 99.9 %
+/// ellipsoid of the truth; without faint partners its left box stays alone. Every object
+/// located without them is located with them.
+#[test]
+fn an_object_found_faintly_in_one_view_takes_that_box_as_its_partner() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    render(&scene, 9_500_127);
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(scene.join("truth.json")).unwrap()).unwrap();
+    let boxed = |v: &serde_json::Value| -> Option<[f64; 4]> {
+        let b: Vec<f64> = v.as_array()?.iter().filter_map(|x| x.as_f64()).collect();
+        (b.len() == 4).then(|| [b[0], b[1], b[2], b[3]])
+    };
+    let vector = |v: &serde_json::Value| Vector3::from_fn(|i, _| v[i].as_f64().unwrap());
+    let graspable: Vec<&serde_json::Value> = truth["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["class"] != "distractor" && boxed(&o["box_left_px"]).is_some())
+        .collect();
+    let shipped = root().join("config/locate.toml");
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    assert!(text.contains("\nfaint_partner_threshold = "), "{text}");
+    let without = dir.path().join("no faint partners.toml");
+    let absolute = |l: &str| {
+        l.replace(
+            "\"detect.toml\"",
+            &format!("{:?}", root().join("config/detect.toml")),
+        )
+        .replace(
+            "\"../models/shapes_yolov8n_int8.onnx\"",
+            &format!("{:?}", root().join("models/shapes_yolov8n_int8.onnx")),
+        )
+    };
+    let lines: Vec<String> = text
+        .lines()
+        .filter(|l| !l.starts_with("faint_partner_threshold"))
+        .map(absolute)
+        .collect();
+    std::fs::write(&without, lines.join("\n")).unwrap();
+    // Per truth object, the located output on it (left box IoU >= 0.5), if any, and the
+    // outputs' reasons.
+    let mut runs = Vec::new();
+    for config in [&shipped, &without] {
+        let json = dir.path().join("out.json");
+        let out = locate_pair(&scene, config, &[], &json);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let objects = v["objects"].as_array().unwrap().clone();
+        let on = |t: &serde_json::Value, o: &serde_json::Value| {
+            let (Some(a), Some(b)) = (boxed(&o["box_left_px"]), boxed(&t["box_left_px"])) else {
+                return false;
+            };
+            iou(&a, &b) >= 0.5
+        };
+        let located: Vec<Option<serde_json::Value>> = graspable
+            .iter()
+            .map(|t| {
+                objects
+                    .iter()
+                    .find(|o| o["status"] == "located" && on(t, o))
+                    .cloned()
+            })
+            .collect();
+        let reasons: Vec<Vec<String>> = graspable
+            .iter()
+            .map(|t| {
+                objects
+                    .iter()
+                    .filter(|o| on(t, o))
+                    .filter_map(|o| o["reason"].as_str().map(String::from))
+                    .collect()
+            })
+            .collect();
+        runs.push((located, reasons));
+    }
+    let (with, _) = &runs[0];
+    let (alone, alone_reasons) = &runs[1];
+    let mut rescued = 0;
+    for (k, t) in graspable.iter().enumerate() {
+        match (&with[k], &alone[k]) {
+            (None, Some(_)) => panic!("object {k} ({}) lost with faint partners", t["class"]),
+            (Some(o), None) => {
+                rescued += 1;
+                assert_eq!(t["class"], "cone");
+                assert_eq!(o["class"], "cone");
+                assert!(
+                    alone_reasons[k]
+                        .iter()
+                        .any(|r| r.starts_with("box unpaired")),
+                    "{:?}",
+                    alone_reasons[k]
+                );
+                let e = vector(&o["grasp_point_in_left_m"]) - vector(&t["grasp_point_in_left_m"]);
+                let c = Matrix3::from_fn(|i, j| o["covariance_m2"][i][j].as_f64().unwrap());
+                let nees = (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+                // The 99.9 % point of the chi-square distribution with 3 degrees of freedom.
+                assert!(
+                    nees < 16.27,
+                    "normalised error {nees:.1}, error {:.2} mm",
+                    e.norm() * 1e3
+                );
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(rescued, 1);
 }
 
 /// `stereograsp experiment locate`: the shipped chain and the four ablations on the same

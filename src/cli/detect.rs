@@ -66,6 +66,10 @@ impl DetectFileConfig {
             .detector
             .validate()
             .with_context(|| format!("{}: [detector]", path.display()))?;
+        config
+            .pairing
+            .validate()
+            .with_context(|| format!("{}: [pairing]", path.display()))?;
         Ok(config)
     }
 }

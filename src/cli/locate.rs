@@ -72,6 +72,11 @@ pub struct LocateFileConfig {
     /// refuses a box whose points do not fit its shape, so it can take fainter boxes (shipped:
     /// 0.15, README.md).
     pub detector_confidence_threshold: Option<f32>,
+    /// The detector also keeps boxes down to this confidence (0 to 1, below the chain's
+    /// threshold), as faint partners only: a box at or above the chain's threshold whose
+    /// partner the other view's detections lack may pair with one
+    /// (`PairingConfig::faint_below`). None: off.
+    pub faint_partner_threshold: Option<f32>,
     /// Run the detector's mirror pass (twice the detection time); `false` overrides the
     /// detector config's `flip_test` for the localisation chain.
     pub mirror_pass: bool,
@@ -90,6 +95,7 @@ impl Default for LocateFileConfig {
             detect_config: PathBuf::from("detect.toml"),
             detector_model: None,
             detector_confidence_threshold: None,
+            faint_partner_threshold: None,
             mirror_pass: false,
             parallel_views: true,
             locate: LocateConfig::default(),
@@ -111,14 +117,16 @@ impl LocateFileConfig {
         if let Some(model) = config.detector_model.as_mut().filter(|m| m.is_relative()) {
             *model = folder.join(&*model);
         }
-        if let Some(t) = config
-            .detector_confidence_threshold
-            .filter(|t| !(0.0..=1.0).contains(t))
-        {
-            anyhow::bail!(
-                "{}: detector_confidence_threshold must be within 0..=1, found {t}",
-                path.display()
-            );
+        for (key, value) in [
+            (
+                "detector_confidence_threshold",
+                config.detector_confidence_threshold,
+            ),
+            ("faint_partner_threshold", config.faint_partner_threshold),
+        ] {
+            if let Some(t) = value.filter(|t| !(0.0..=1.0).contains(t)) {
+                anyhow::bail!("{}: {key} must be within 0..=1, found {t}", path.display());
+            }
         }
         config
             .validate()
@@ -138,6 +146,12 @@ impl LocateFileConfig {
         }
         if let Some(t) = self.detector_confidence_threshold {
             detect.detector.confidence_threshold = t;
+        }
+        if let Some(faint) = self.faint_partner_threshold {
+            // The boxes at the chain's threshold do not depend on the detector's
+            // (`YoloDetector::detect`): those below it come as faint partners only.
+            detect.pairing.faint_below = detect.detector.confidence_threshold;
+            detect.detector.confidence_threshold = detect.detector.confidence_threshold.min(faint);
         }
         // The localisation after detection runs on the same cores: no thread may spin there.
         detect.detector.spinning = false;

@@ -15,12 +15,21 @@
 //! counting with confidence 0 (it was not found as this class). The localisation tries the
 //! more confident first and the other where the geometry refutes it. Boxes left without any
 //! partner are reported with the reason their class gave.
+//!
+//! An object the detector finds well in one view can be faint in the other (the shipped int8
+//! model scores some at 0.03-0.1 in one image and far above the chain's 0.15 in the other). With
+//! `faint_below` set, the boxes below it are faint: each pairs only with a box at or above it
+//! that found no partner among those, through the same gates, same class first and then across
+//! classes, and only where no paired box of its own view overlaps it by `FAINT_SAME_OBJECT_IOU`
+//! (that object is taken). A faint box left without a partner is no detection: it is dropped,
+//! not reported. Run the detector at the faint threshold to use it; the boxes above the
+//! threshold do not depend on it (`YoloDetector::detect`).
 
 use nalgebra::{Matrix3, Point2};
 use pathfinding::prelude::{kuhn_munkres_min, Matrix};
 use serde::{Deserialize, Serialize};
 
-use super::Detection;
+use super::{iou, Detection};
 use crate::geometry::epipolar::symmetric_epipolar_distance_px;
 use crate::geometry::triangulate::{triangulate_in_left, Method, TriangulationConfig};
 use crate::geometry::StereoRig;
@@ -42,7 +51,62 @@ pub struct PairingConfig {
     /// Pair the boxes left without a partner of their class with each other across classes,
     /// offering both classes (see the module doc).
     pub cross_class: bool,
+    /// Boxes below this confidence are faint: each may only be the partner of a box at or
+    /// above it that has no partner otherwise (see the module doc). 0: every box is a
+    /// detection.
+    pub faint_below: f32,
 }
+
+impl PairingConfig {
+    /// Checks the gates; errors name the offending key.
+    pub fn validate(&self) -> Result<(), super::DetectError> {
+        let bad = |field: &str, problem: String| {
+            Err(super::DetectError::Config {
+                field: field.to_string(),
+                problem,
+            })
+        };
+        if !(self.max_epipolar_px > 0.0 && self.max_epipolar_px.is_finite()) {
+            return bad(
+                "max_epipolar_px",
+                format!(
+                    "expected a positive number of pixels, found {}",
+                    self.max_epipolar_px
+                ),
+            );
+        }
+        let [near, far] = self.depth_range_m;
+        if !(near > 0.0 && far > near && far.is_finite()) {
+            return bad(
+                "depth_range_m",
+                format!("expected [near, far] with 0 < near < far, found [{near}, {far}]"),
+            );
+        }
+        if !(self.max_size_ratio >= 1.0 && self.max_size_ratio.is_finite()) {
+            return bad(
+                "max_size_ratio",
+                format!("expected at least 1, found {}", self.max_size_ratio),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.min_vertical_overlap) {
+            return bad(
+                "min_vertical_overlap",
+                format!("expected 0..=1, found {}", self.min_vertical_overlap),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.faint_below) {
+            return bad(
+                "faint_below",
+                format!("expected 0 (off) to 1, found {}", self.faint_below),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A faint box overlapping a paired box of its own view by at least this IoU is taken to be a
+/// second box on that box's object, which has its pair.
+pub const FAINT_SAME_OBJECT_IOU: f64 = 0.5;
 
 impl Default for PairingConfig {
     fn default() -> Self {
@@ -52,6 +116,7 @@ impl Default for PairingConfig {
             max_size_ratio: 1.5,
             min_vertical_overlap: 0.5,
             cross_class: true,
+            faint_below: 0.0,
         }
     }
 }
@@ -262,38 +327,84 @@ pub fn pair_stereo_detections(
         .iter()
         .map(|l| right.iter().map(|r| gate(rig, &f, l, r, config)).collect())
         .collect();
+    let faint = |d: &Detection| d.confidence < config.faint_below;
     let cost_if = |i: usize, j: usize, same_class: bool| match gates.get(i).and_then(|g| g.get(j)) {
         Some(Gate::Pass { cost, .. }) if (left[i].class_id == right[j].class_id) == same_class => {
             Some(*cost)
         }
         _ => None,
     };
-    let mut assigned = assign(left.len(), right.len(), |i, j| cost_if(i, j, true));
-    assigned.sort_unstable();
-
-    // The boxes without a partner of their class, across classes.
-    let mut crossed: Vec<(usize, usize)> = Vec::new();
-    if config.cross_class {
+    // One assignment among the boxes not yet taken that `eligible` admits, of admissible pairs
+    // only, as (left, right) indices.
+    let assign_free = |taken: &[(usize, usize)],
+                       eligible_left: &dyn Fn(usize) -> bool,
+                       eligible_right: &dyn Fn(usize) -> bool,
+                       cost: &dyn Fn(usize, usize) -> Option<f64>| {
         let free_left: Vec<usize> = (0..left.len())
-            .filter(|i| assigned.iter().all(|&(a, _)| a != *i))
+            .filter(|&i| eligible_left(i) && taken.iter().all(|&(a, _)| a != i))
             .collect();
         let free_right: Vec<usize> = (0..right.len())
-            .filter(|j| assigned.iter().all(|&(_, b)| b != *j))
+            .filter(|&j| eligible_right(j) && taken.iter().all(|&(_, b)| b != j))
             .collect();
-        crossed = assign(free_left.len(), free_right.len(), |a, b| {
-            cost_if(free_left[a], free_right[b], false)
+        let mut got: Vec<(usize, usize)> = assign(free_left.len(), free_right.len(), |a, b| {
+            cost(free_left[a], free_right[b])
         })
         .into_iter()
         .map(|(a, b)| (free_left[a], free_right[b]))
         .collect();
-        crossed.sort_unstable();
+        got.sort_unstable();
+        got
+    };
+    let strong_left = |i: usize| !faint(&left[i]);
+    let strong_right = |j: usize| !faint(&right[j]);
+    let assigned = assign_free(&[], &strong_left, &strong_right, &|i, j| {
+        cost_if(i, j, true)
+    });
+
+    // The boxes without a partner of their class, across classes.
+    let mut crossed: Vec<(usize, usize)> = Vec::new();
+    if config.cross_class {
+        crossed = assign_free(&assigned, &strong_left, &strong_right, &|i, j| {
+            cost_if(i, j, false)
+        });
+    }
+
+    // Faint partners for the boxes still alone: one box of each pair at or above
+    // `faint_below`, the faint one on no paired box's object.
+    let mut faint_same: Vec<(usize, usize)> = Vec::new();
+    let mut faint_crossed: Vec<(usize, usize)> = Vec::new();
+    if left.iter().chain(right).any(faint) {
+        let paired: Vec<(usize, usize)> = assigned.iter().chain(&crossed).copied().collect();
+        let paired_left: Vec<[f64; 4]> = paired.iter().map(|&(a, _)| left[a].box_px).collect();
+        let paired_right: Vec<[f64; 4]> = paired.iter().map(|&(_, b)| right[b].box_px).collect();
+        let on_paired_object = |b: &[f64; 4], paired_boxes: &[[f64; 4]]| {
+            paired_boxes
+                .iter()
+                .any(|p| iou(b, p) >= FAINT_SAME_OBJECT_IOU)
+        };
+        let eligible_left =
+            |i: usize| !faint(&left[i]) || !on_paired_object(&left[i].box_px, &paired_left);
+        let eligible_right =
+            |j: usize| !faint(&right[j]) || !on_paired_object(&right[j].box_px, &paired_right);
+        let one_faint = |i: usize, j: usize| faint(&left[i]) != faint(&right[j]);
+        faint_same = assign_free(&paired, &eligible_left, &eligible_right, &|i, j| {
+            cost_if(i, j, true).filter(|_| one_faint(i, j))
+        });
+        if config.cross_class {
+            let taken: Vec<(usize, usize)> = paired.iter().chain(&faint_same).copied().collect();
+            faint_crossed = assign_free(&taken, &eligible_left, &eligible_right, &|i, j| {
+                cost_if(i, j, false).filter(|_| one_faint(i, j))
+            });
+        }
     }
 
     let mut result = StereoPairing::default();
     let all = assigned
         .iter()
         .map(|&p| (p, false))
-        .chain(crossed.iter().map(|&p| (p, true)));
+        .chain(crossed.iter().map(|&p| (p, true)))
+        .chain(faint_same.iter().map(|&p| (p, false)))
+        .chain(faint_crossed.iter().map(|&p| (p, true)));
     for ((i, j), cross) in all {
         let (
             Some(l),
@@ -357,14 +468,23 @@ pub fn pair_stereo_detections(
             None => UnpairedReason::NoCandidateOfClass,
         }
     };
+    // The boxes at or above `faint_below` left alone, each with what its class's candidates
+    // among those (the faint boxes are no detections) gave.
+    let taken: Vec<(usize, usize)> = assigned
+        .iter()
+        .chain(&crossed)
+        .chain(&faint_same)
+        .chain(&faint_crossed)
+        .copied()
+        .collect();
     for (i, l) in left.iter().enumerate() {
-        if assigned.iter().chain(&crossed).any(|&(a, _)| a == i) {
+        if faint(l) || taken.iter().any(|&(a, _)| a == i) {
             continue;
         }
         let candidates = right
             .iter()
             .enumerate()
-            .filter(|(_, r)| r.class_id == l.class_id)
+            .filter(|(_, r)| r.class_id == l.class_id && !faint(r))
             .filter_map(|(j, _)| gates.get(i).and_then(|g| g.get(j)))
             .collect();
         result.unpaired.push(Unpaired {
@@ -378,13 +498,13 @@ pub fn pair_stereo_detections(
         });
     }
     for (j, r) in right.iter().enumerate() {
-        if assigned.iter().chain(&crossed).any(|&(_, b)| b == j) {
+        if faint(r) || taken.iter().any(|&(_, b)| b == j) {
             continue;
         }
         let candidates = left
             .iter()
             .enumerate()
-            .filter(|(_, l)| l.class_id == r.class_id)
+            .filter(|(_, l)| l.class_id == r.class_id && !faint(l))
             .filter_map(|(i, _)| gates.get(i).and_then(|g| g.get(j)))
             .collect();
         result.unpaired.push(Unpaired {
@@ -532,6 +652,134 @@ mod tests {
         let pairing = pair_stereo_detections(&rig, &left, &right, &strict);
         assert_eq!(pairing.pairs.len(), 1);
         assert_eq!(pairing.unpaired.len(), 2);
+    }
+
+    /// With `faint_below` at 0.15: a box found at 0.9 in the left image and only at 0.07 in the
+    /// right pairs with that faint box; a faint box on an object already paired in its view
+    /// takes no partner (the left faint cone on the paired cube's box), two faint boxes never
+    /// pair, and faint boxes left alone are not reported. With `faint_below` at 0 every box is
+    /// a detection, and the two faint boxes pair too.
+    #[test]
+    fn a_box_without_a_partner_takes_a_faint_one_of_the_other_view() {
+        let rig = parallel_rig();
+        let faint = |mut d: Detection| {
+            d.confidence = 0.07;
+            d
+        };
+        let left = [
+            det(0, 500.0, 300.0),        // its partner is faint
+            det(2, 800.0, 300.0),        // paired with the right cube
+            faint(det(1, 801.0, 300.0)), // a second box on the paired cube
+            faint(det(1, 300.0, 200.0)), // its partner is faint too
+            det(1, 1000.0, 500.0),       // no partner at all
+        ];
+        let right = [
+            faint(det(0, 450.0, 300.0)),
+            det(2, 750.0, 300.0),
+            faint(det(1, 751.0, 300.0)), // could pair with the left faint cone on the cube
+            faint(det(1, 250.0, 200.0)),
+        ];
+        let config = PairingConfig {
+            faint_below: 0.15,
+            ..PairingConfig::default()
+        };
+        let pairing = pair_stereo_detections(&rig, &left, &right, &config);
+        let got: Vec<(usize, usize)> = pairing
+            .pairs
+            .iter()
+            .map(|p| (p.left_index, p.right_index))
+            .collect();
+        assert_eq!(got, vec![(1, 1), (0, 0)], "{pairing:?}");
+        assert!((pairing.pairs[1].confidence_right - 0.07).abs() < 1e-6);
+        let alone: Vec<(&str, usize)> =
+            pairing.unpaired.iter().map(|u| (u.side, u.index)).collect();
+        assert_eq!(alone, vec![("left", 4)], "{pairing:?}");
+        assert_eq!(
+            pairing.unpaired[0].reason,
+            UnpairedReason::NoCandidateOfClass
+        );
+
+        let every_box = pair_stereo_detections(&rig, &left, &right, &PairingConfig::default());
+        let got: Vec<(usize, usize)> = every_box
+            .pairs
+            .iter()
+            .map(|p| (p.left_index, p.right_index))
+            .collect();
+        assert_eq!(got, vec![(0, 0), (1, 1), (2, 2), (3, 3)], "{every_box:?}");
+    }
+
+    /// A faint box of another class is a partner across classes, offered as both classes as
+    /// any pair across classes, the detection's class first.
+    #[test]
+    fn a_faint_partner_of_another_class_pairs_across_classes() {
+        let rig = parallel_rig();
+        let mut cone = det(1, 450.0, 300.0);
+        cone.confidence = 0.05;
+        let config = PairingConfig {
+            faint_below: 0.15,
+            ..PairingConfig::default()
+        };
+        let pairing =
+            pair_stereo_detections(&rig, &[det(0, 500.0, 300.0)], &[cone.clone()], &config);
+        let got: Vec<(&str, f32, f32)> = pairing
+            .pairs
+            .iter()
+            .map(|p| (p.class_name.as_str(), p.confidence_left, p.confidence_right))
+            .collect();
+        assert_eq!(got, vec![("cylinder", 0.9, 0.0), ("cone", 0.0, 0.05)]);
+        assert!(pairing.unpaired.is_empty());
+        let strict = PairingConfig {
+            cross_class: false,
+            ..config
+        };
+        let pairing = pair_stereo_detections(&rig, &[det(0, 500.0, 300.0)], &[cone], &strict);
+        assert!(pairing.pairs.is_empty());
+        assert_eq!(pairing.unpaired.len(), 1);
+    }
+
+    #[test]
+    fn bad_pairing_gates_name_their_key() {
+        for (config, key) in [
+            (
+                PairingConfig {
+                    max_epipolar_px: 0.0,
+                    ..PairingConfig::default()
+                },
+                "max_epipolar_px",
+            ),
+            (
+                PairingConfig {
+                    depth_range_m: [1.0, 0.5],
+                    ..PairingConfig::default()
+                },
+                "depth_range_m",
+            ),
+            (
+                PairingConfig {
+                    max_size_ratio: 0.9,
+                    ..PairingConfig::default()
+                },
+                "max_size_ratio",
+            ),
+            (
+                PairingConfig {
+                    min_vertical_overlap: f64::NAN,
+                    ..PairingConfig::default()
+                },
+                "min_vertical_overlap",
+            ),
+            (
+                PairingConfig {
+                    faint_below: 1.5,
+                    ..PairingConfig::default()
+                },
+                "faint_below",
+            ),
+        ] {
+            let err = config.validate().unwrap_err().to_string();
+            assert!(err.contains(key), "{err}");
+        }
+        assert!(PairingConfig::default().validate().is_ok());
     }
 
     #[test]
