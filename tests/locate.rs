@@ -616,6 +616,7 @@ fn a_bad_pairing_gate_is_a_clear_error() {
             )
             .replace("max_epipolar_px = 12.0", "")
             .replace("depth_range_m = [0.1, 5.0]", "")
+            .replace("faint_below = 0.0", "")
             .replace("[pairing]", &format!("[pairing]\n{line}"));
         std::fs::write(&detect, text).unwrap();
         let config = dir.path().join("locate.toml");
