@@ -46,8 +46,8 @@
 //!      `min_cone_height_to_radius` times its base radius are refused: a flat box's faces and
 //!      top can pass for a squat cone's slanted side.
 //!      A cone's apex, extrapolated from the slope, is corrected by the box edges it defines
-//!      ([`apex_from_boxes`]): where the projected apex lies beyond the projected base circle,
-//!      the edge is its image coordinate, a measurement of its height.
+//!      ([`apex_from_boxes`]): where a box edge lies beyond the projected base circle, only the
+//!      apex reaches it, and the edge is its image coordinate, a measurement of its height.
 //!    - cubes: the top face's height (from the hull corners below where the points give none,
 //!      [`corner_top_level`]), an HSV segmentation of the box in both images
 //!      ([`segment_in_box`]), the hull corners matched left-right under the epipolar constraint,
@@ -2133,10 +2133,13 @@ fn fit_round(
 /// The cone's apex measured by its boxes, and the cone and covariance `[cx, cy, r0, k]` updated
 /// with it. The side points rarely reach the apex, whose height is extrapolated from the slope
 /// (a 0.01 slope error moves a 35 mm cone's apex by 9 mm). But the projected cone is the hull of
-/// its base circle and its apex, and where the apex is its extreme in a box edge's direction (in
-/// either image, beyond the base circle's projection by `apex_margin_px`), that edge is the
-/// apex's image coordinate: the height on the axis that projects onto the edge is a measurement
-/// of the apex height with the edge's standard deviation (`box_edge_sigma_px`). Each is added to
+/// its base circle and its apex, so a box edge beyond the base circle's projection (in either
+/// image, by `apex_margin_px`) is reached by the apex alone: that edge is the apex's image
+/// coordinate, and the height on the axis that projects onto it (where the apex is still the
+/// extreme) is a measurement of the apex height with the edge's standard deviation
+/// (`box_edge_sigma_px`). An earlier version also required the fitted apex itself to project
+/// beyond the base circle; that ignored the edges of the cones whose fitted apex was too low,
+/// exactly those that needed them (README.md). Each is added to
 /// the fit as a Kalman update (the apex `-r0 / k` linearised), unless it moves the apex by more
 /// than `max_apex_change` of its height (a box edge on something else). Only boxes of class cone
 /// are used: a cylinder's box ends at its rim. A gate in standard
@@ -2184,8 +2187,7 @@ fn apex_from_boxes(
                 .map(outward)
                 .fold(f64::NEG_INFINITY, f64::max);
             let at = |h: f64| project(&Point3::new(centre.x, centre.y, h)).map(|px| outward(&px));
-            let Some(a) = at(apex_fit) else { continue };
-            if !(a > base_extreme + config.apex_margin_px) {
+            if at(apex_fit).is_none() || !(edge > base_extreme + config.apex_margin_px) {
                 continue;
             }
             // Newton on the height, until the apex's coordinate is the edge's (px_per_m: how
@@ -3690,6 +3692,51 @@ mod tests {
             "apex {apex} +- {sd}"
         );
         assert!(sd < 0.5 * apex_sd(&fitted, &cov), "sd {sd}");
+    }
+
+    /// Seen 70 degrees above the table, a fitted apex 18 mm low (82 of 100 mm) projects no
+    /// farther up than the base circle, while the true apex, and so the box's top edge, does:
+    /// that edge still measures the apex (only the apex can reach it), and the apex comes back
+    /// to within 3 of its standard deviations of the truth, those well below the fit's 10 mm.
+    #[test]
+    fn a_box_edge_beyond_the_base_corrects_an_apex_too_low_to_reach_it() {
+        let (rig, plane, pair, truth) = cone_scene(70.0);
+        let fitted = UprightCone {
+            slope: -0.035 / 0.082,
+            ..truth
+        };
+        let apex_per_slope = fitted.base_radius_m / (fitted.slope * fitted.slope);
+        let sd_k = 0.01 / apex_per_slope;
+        let cov = nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(
+            1e-8,
+            1e-8,
+            1e-8,
+            sd_k * sd_k,
+        ));
+        let config = LocateConfig::default();
+        // The case: the fitted apex is not beyond the base circle's top in either image, the box
+        // edge is.
+        let base = circle_points(&fitted.centre, fitted.base_radius_m, 0.0);
+        for (camera, from_left, b) in [
+            (&rig.left, Isometry3::identity(), pair.box_left_px),
+            (&rig.right, rig.right_from_left, pair.box_right_px),
+        ] {
+            let top = |solid: &[Point3<f64>]| {
+                projected_extent(camera, &from_left, &plane, solid).unwrap()[1]
+            };
+            let mut with_apex = base.clone();
+            with_apex.push(Point3::new(0.0, 0.0, 0.082));
+            assert!(top(&base) - top(&with_apex) < config.apex_margin_px);
+            assert!(top(&base) - b[1] > config.apex_margin_px + 5.0);
+        }
+        let (cone, cov_after) = apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &config);
+        let apex = cone.apex_height_m().unwrap();
+        let sd = apex_sd(&cone, &cov_after);
+        assert!(
+            (apex - truth.apex_height_m().unwrap()).abs() < 3.0 * sd,
+            "apex {apex} +- {sd}"
+        );
+        assert!(sd < 0.3 * apex_sd(&fitted, &cov), "sd {sd}");
     }
 
     #[test]
