@@ -3656,13 +3656,19 @@ mod tests {
     /// The fit's cone with the slope off so that its apex is 10 mm low, and a slope standard
     /// deviation that puts the apex 5 mm either way.
     fn cone_fit_10mm_low() -> (UprightCone, nalgebra::Matrix4<f64>) {
+        cone_fit(0.09, 0.005)
+    }
+
+    /// [`cone_scene`]'s cone as a fit with its apex at `apex_m` and a slope standard deviation
+    /// that puts the apex `apex_sd_m` either way.
+    fn cone_fit(apex_m: f64, apex_sd_m: f64) -> (UprightCone, nalgebra::Matrix4<f64>) {
         let cone = UprightCone {
             centre: Point2::origin(),
             base_radius_m: 0.035,
-            slope: -0.035 / 0.09,
+            slope: -0.035 / apex_m,
         };
         let apex_per_slope = cone.base_radius_m / (cone.slope * cone.slope);
-        let sd_k = 0.005 / apex_per_slope;
+        let sd_k = apex_sd_m / apex_per_slope;
         let cov = nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(
             1e-8,
             1e-8,
@@ -3677,21 +3683,33 @@ mod tests {
         (jac * cov * jac.transpose())[(0, 0)].sqrt()
     }
 
-    #[test]
-    fn the_box_edges_the_apex_defines_correct_an_extrapolated_apex() {
-        let (rig, plane, pair, truth) = cone_scene(45.0);
-        let (fitted, cov) = cone_fit_10mm_low();
-        let config = LocateConfig::default();
-        let (cone, cov_after) = apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &config);
+    /// `apex_from_boxes` on the scene's exact boxes brings the fit's apex back within 3 of its
+    /// (box-edge) standard deviations of the truth, and that deviation below `share` of the
+    /// fit's.
+    fn assert_apex_corrected(
+        tilt_deg: f64,
+        fitted: &UprightCone,
+        cov: &nalgebra::Matrix4<f64>,
+        share: f64,
+    ) {
+        let (rig, plane, pair, truth) = cone_scene(tilt_deg);
+        let (cone, cov_after) =
+            apex_from_boxes(&rig, &pair, &plane, fitted, cov, &LocateConfig::default());
         let apex = cone.apex_height_m().unwrap();
         let sd = apex_sd(&cone, &cov_after);
-        // Exact boxes: the apex is back within 3 of its (box-edge) standard deviations, which is
-        // well below the fit's 5 mm.
         assert!(
             (apex - truth.apex_height_m().unwrap()).abs() < 3.0 * sd,
             "apex {apex} +- {sd}"
         );
-        assert!(sd < 0.5 * apex_sd(&fitted, &cov), "sd {sd}");
+        assert!(sd < share * apex_sd(fitted, cov), "sd {sd}");
+    }
+
+    #[test]
+    fn the_box_edges_the_apex_defines_correct_an_extrapolated_apex() {
+        // Exact boxes: the apex is back within 3 of its (box-edge) standard deviations, which is
+        // well below the fit's 5 mm.
+        let (fitted, cov) = cone_fit_10mm_low();
+        assert_apex_corrected(45.0, &fitted, &cov, 0.5);
     }
 
     /// Seen 70 degrees above the table, a fitted apex 18 mm low (82 of 100 mm) projects no
@@ -3700,19 +3718,8 @@ mod tests {
     /// to within 3 of its standard deviations of the truth, those well below the fit's 10 mm.
     #[test]
     fn a_box_edge_beyond_the_base_corrects_an_apex_too_low_to_reach_it() {
-        let (rig, plane, pair, truth) = cone_scene(70.0);
-        let fitted = UprightCone {
-            slope: -0.035 / 0.082,
-            ..truth
-        };
-        let apex_per_slope = fitted.base_radius_m / (fitted.slope * fitted.slope);
-        let sd_k = 0.01 / apex_per_slope;
-        let cov = nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(
-            1e-8,
-            1e-8,
-            1e-8,
-            sd_k * sd_k,
-        ));
+        let (rig, plane, pair, _) = cone_scene(70.0);
+        let (fitted, cov) = cone_fit(0.082, 0.01);
         let config = LocateConfig::default();
         // The case: the fitted apex is not beyond the base circle's top in either image, the box
         // edge is.
@@ -3729,14 +3736,7 @@ mod tests {
             assert!(top(&base) - top(&with_apex) < config.apex_margin_px);
             assert!(top(&base) - b[1] > config.apex_margin_px + 5.0);
         }
-        let (cone, cov_after) = apex_from_boxes(&rig, &pair, &plane, &fitted, &cov, &config);
-        let apex = cone.apex_height_m().unwrap();
-        let sd = apex_sd(&cone, &cov_after);
-        assert!(
-            (apex - truth.apex_height_m().unwrap()).abs() < 3.0 * sd,
-            "apex {apex} +- {sd}"
-        );
-        assert!(sd < 0.3 * apex_sd(&fitted, &cov), "sd {sd}");
+        assert_apex_corrected(70.0, &fitted, &cov, 0.3);
     }
 
     #[test]
