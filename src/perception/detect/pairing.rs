@@ -17,7 +17,7 @@
 //! partner are reported with the reason their class gave.
 //!
 //! An object the detector finds well in one view can be faint in the other (the shipped int8
-//! model scores some at 0.03-0.1 in one image and far above the chain's 0.15 in the other). With
+//! model scores some at 0.03-0.13 in one image and far above the chain's 0.15 in the other). With
 //! `faint_below` set, the boxes below it are faint: each pairs only with a box at or above it
 //! that found no partner among those, through the same gates, same class first and then across
 //! classes, and only where no paired box of its own view overlaps it by `FAINT_SAME_OBJECT_IOU`
