@@ -550,6 +550,10 @@ fn bad_locate_input_is_a_clear_error() {
             "[locate]\nwide_search_pixel_sigma_px = -0.1\n",
             "wide_search_pixel_sigma_px",
         ),
+        // A top sweep whose planes would be too fine to bound, and one whose rival test
+        // could never refuse.
+        ("[locate.top_sweep]\nstep_px = 0.0\n", "top_sweep"),
+        ("[locate.top_sweep]\nmax_rival_share = 1.5\n", "top_sweep"),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -1481,7 +1485,12 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
 #[test]
 fn guided_matches_only_try_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_100_102, 9_100_118, 9_200_060];
-    let on = LocateConfig::default();
+    // The top sweep after it is off for both (its own test below), so that the guided
+    // matches' effect shows.
+    let on = LocateConfig {
+        top_sweep_attempt: false,
+        ..LocateConfig::default()
+    };
     assert!(
         on.guided_max_height_m > 0.0,
         "the guided attempt is on by default"
@@ -1544,7 +1553,12 @@ fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
 #[test]
 fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() {
     const SEEDS_RESCUED: [u64; 5] = [9_200_097, 9_300_063, 9_300_151, 9_400_051, 9_400_154];
-    let on = LocateConfig::default();
+    // The top sweep is off for both (it may rescue some of these before this attempt, and
+    // follows it for others), so that the attempt's own effect shows.
+    let on = LocateConfig {
+        top_sweep_attempt: false,
+        ..LocateConfig::default()
+    };
     assert!(
         on.ambiguity_attempt,
         "the ambiguity attempt is on by default"
@@ -1562,6 +1576,35 @@ fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() 
     assert!(
         rescued >= SEEDS_RESCUED.len(),
         "the ambiguity attempt rescued {rescued} objects, fewer than the {} scenes it rescued one in",
+        SEEDS_RESCUED.len()
+    );
+}
+
+/// The top face's plane sweep (`top_sweep_attempt`) only ever adds ([`rescued_by`]): it tries
+/// a cylinder's or cube's box that the guided matches left short of points, matching its top
+/// face's patches near the one plane the sweep found unrivalled, and each object it rescues
+/// lies within 20 mm of its truth. Striped top faces are what it is for (the descriptors and
+/// the guided search take one stripe for the next); the tuning scenes in which it rescued one
+/// (SEEDS_RESCUED: four striped cylinders, 0.24-1.04 mm off when this test was written) are
+/// added to 20 fresh ones.
+#[test]
+fn the_top_sweep_only_tries_boxes_the_guided_matches_leave_short_of_points() {
+    const SEEDS_RESCUED: [u64; 4] = [9_100_073, 9_100_101, 9_200_092, 9_500_040];
+    let on = LocateConfig::default();
+    assert!(on.top_sweep_attempt, "the top sweep is on by default");
+    let off = LocateConfig {
+        top_sweep_attempt: false,
+        ..on.clone()
+    };
+    let rescued = rescued_by(
+        (8_894_000..8_894_020u64).chain(SEEDS_RESCUED),
+        &on,
+        &off,
+        |o| o.top_sweep_matches,
+    );
+    assert!(
+        rescued >= SEEDS_RESCUED.len(),
+        "the top sweep rescued {rescued} objects, fewer than the {} scenes it rescued one in",
         SEEDS_RESCUED.len()
     );
 }

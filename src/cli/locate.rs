@@ -297,6 +297,32 @@ impl LocateFileConfig {
                 r.half_patch_px
             );
         }
+        let t = &l.top_sweep;
+        if !((1..=64).contains(&t.stride_px)
+            && (100..=1_000_000).contains(&t.max_patches)
+            && (1..=15).contains(&t.half_patch_px)
+            && t.step_px >= 0.05
+            && t.step_px.is_finite()
+            && t.agree_zncc > -1.0
+            && t.agree_zncc <= 1.0
+            && t.min_agreeing >= 1
+            && t.max_rival_share > 0.0
+            && t.max_rival_share <= 1.0
+            && t.peak_half_width_px >= 0.0
+            && t.peak_half_width_px.is_finite())
+        {
+            anyhow::bail!(
+                "top_sweep: stride_px must be in 1..=64, max_patches in 100..=1000000, half_patch_px in 1..=15, step_px >= 0.05 px, agree_zncc in (-1, 1], min_agreeing >= 1, max_rival_share in (0, 1] and peak_half_width_px >= 0; found {}, {}, {}, {}, {}, {}, {} and {}",
+                t.stride_px,
+                t.max_patches,
+                t.half_patch_px,
+                t.step_px,
+                t.agree_zncc,
+                t.min_agreeing,
+                t.max_rival_share,
+                t.peak_half_width_px
+            );
+        }
         let g = &l.segment;
         if !(g.hue_tolerance_deg > 0.0
             && g.polygon_epsilon_px > 0.0

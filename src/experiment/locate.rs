@@ -209,6 +209,9 @@ pub struct ObjectOutcome {
     /// The keypoints matched by their patch alone, added on the attempt after the wide patch's
     /// (0 when an earlier one located the object).
     pub guided_matches: Option<usize>,
+    /// The top face's patches matched near the plane its sweep found
+    /// (`LocatedObject::top_sweep_matches`).
+    pub top_sweep_matches: Option<usize>,
     /// The matches the last attempt left out as ambiguous (`LocatedObject::ambiguous_matches`).
     pub ambiguous_matches: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
@@ -240,6 +243,7 @@ impl ObjectOutcome {
             wide_patch_matches: None,
             wide_search_matches: None,
             guided_matches: None,
+            top_sweep_matches: None,
             ambiguous_matches: None,
             reason: Some(reason),
             detail,
@@ -610,6 +614,7 @@ pub fn evaluate(
                             wide_patch_matches: Some(o.wide_patch_matches),
                             wide_search_matches: Some(o.wide_search_matches),
                             guided_matches: Some(o.guided_matches),
+                            top_sweep_matches: Some(o.top_sweep_matches),
                             ambiguous_matches: Some(o.ambiguous_matches),
                             reason: None,
                             detail: None,

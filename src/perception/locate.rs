@@ -19,8 +19,10 @@
 //!    patch refused for want of texture, refined with the wide patch; then its left keypoints
 //!    that no match holds, each matched by its patch alone along the stretch of its epipolar
 //!    line above the support plane where it refines at one disparity only ([`guided_match`]);
-//!    then (off by default) those whose correlation peak lay at the search's edge, searched
-//!    wider. A box whose points still contradict its shape is tried last without the matches
+//!    then, for a cylinder's or cube's box still short of points, the patches of its flat top
+//!    face, matched near the one plane on which most of the box's patches agree
+//!    ([`sweep_top`]: a striped top defeats the descriptors, not the sweep); then (off by
+//!    default) those whose correlation peak lay at the search's edge, searched wider. A box whose points still contradict its shape is tried last without the matches
 //!    whose patch also refines elsewhere along that stretch ([`rival_match`]: stripes).
 //! 2. The support plane: fitted (RANSAC, [`PlaneFit`]) to the ring points, or its normal from the
 //!    camera pose and only its offset fitted ([`LevelFit`]), or given. Its normal points to the
@@ -104,7 +106,7 @@ use super::features::pipeline::{
 use super::features::refine::RefineConfig;
 use super::features::PixelRect;
 use super::image::GrayImage;
-use super::rim::{sweep_rim, RimConfig};
+use super::rim::{sweep_rim, sweep_top, RimConfig, TopSweepConfig};
 use super::segment::{segment_in_box, HsvSegmentConfig};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
@@ -255,6 +257,19 @@ pub struct LocateConfig {
     /// not there. Each match costs a search along its line, so only those boxes are tried.
     /// Off where `guided_max_height_m` is 0 (no stretch to search).
     pub ambiguity_attempt: bool,
+    /// A cylinder's or cube's box that the guided matches leave short of points (too few, or
+    /// degenerate), or that the ambiguity attempt leaves so, is swept for its flat top face
+    /// ([`sweep_top`]: the plane, from `3 min_object_height_m` to `guided_max_height_m` above
+    /// the table, on which most of the box's patches agree, and that no other plane rivals).
+    /// Its agreeing patches, the most textured first and at most `guided_max_keypoints`, are
+    /// then matched by their patch alone from starts within `top_sweep.peak_half_width_px` of
+    /// that plane ([`guided_match`], with the guided matches' noise model), and kept only if
+    /// their points lie on one level ([`flat_level`]: not a ball's cap). A striped top face
+    /// defeats the descriptors and the guided search (each stripe looks like the next) but not
+    /// the sweep, which the face's outline decides. Off where `guided_max_height_m` is 0.
+    pub top_sweep_attempt: bool,
+    /// The top face's plane sweep ([`sweep_top`]).
+    pub top_sweep: TopSweepConfig,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
     /// corners, matched left-right and triangulated, count with its points (its top face still
     /// needs `min_top_points` of them): its faces are fitted to both.
@@ -414,6 +429,8 @@ impl Default for LocateConfig {
             },
             segment: HsvSegmentConfig::default(),
             rim: RimConfig::default(),
+            top_sweep_attempt: true,
+            top_sweep: TopSweepConfig::default(),
             min_rim_points: 12,
             rim_sigma_px: 0.5,
             model_sigma_px: ModelSigma::default(),
@@ -613,6 +630,10 @@ pub struct LocatedObject {
     /// added on the attempt after the wide patch's when that one still lacked points (too few
     /// matches, or a degenerate fit); 0 when an earlier attempt decided.
     pub guided_matches: usize,
+    /// The patches of the box's flat top face matched near the plane its sweep found
+    /// (`LocateConfig::top_sweep_attempt`), added when the guided matches still left the box
+    /// short of points, or once its ambiguous matches were left out; 0 otherwise.
+    pub top_sweep_matches: usize,
     /// The matches a last attempt left out because their patch also refines elsewhere along
     /// the line (`LocateConfig::ambiguity_attempt`): only for a box whose points contradicted
     /// its shape in every earlier attempt; 0 when an earlier attempt decided.
@@ -1035,6 +1056,24 @@ pub fn locate_objects(
             config.depth_range_m,
         )
     };
+    // A left point matched by its patch alone from `starts` ([`guided_match`]), triangulated
+    // with the guided matches' noise.
+    let guided_point = |rectification: &Rectification, lp: &Point2<f64>, starts: &[Point2<f64>]| {
+        let r = guided_match(
+            rectification,
+            images.left,
+            images.right,
+            lp,
+            starts,
+            &feature_config,
+            config.guided_max_disparity_sigma_px,
+        )?;
+        scene_point(
+            [lp.x, lp.y],
+            [r.right_px.x, r.right_px.y],
+            config.guided_pixel_sigma_px,
+        )
+    };
     let guided_points = |pair: &StereoPair, plane: &SupportPlane| -> Vec<ScenePoint> {
         let Some((found, rectification)) = &features else {
             return Vec::new();
@@ -1058,22 +1097,62 @@ pub fn locate_objects(
             .filter_map(|&k| {
                 let l = &found.keypoints_left[k];
                 let lp = Point2::new(l.x_px, l.y_px);
-                let r = guided_match(
-                    rectification,
-                    images.left,
-                    images.right,
-                    &lp,
-                    &starts_of(plane, &lp),
-                    &feature_config,
-                    config.guided_max_disparity_sigma_px,
-                )?;
-                scene_point(
-                    [lp.x, lp.y],
-                    [r.right_px.x, r.right_px.y],
-                    config.guided_pixel_sigma_px,
-                )
+                guided_point(rectification, &lp, &starts_of(plane, &lp))
             })
             .collect()
+    };
+
+    // The patches of a box's flat top face, found by a plane sweep, matched by their patch
+    // alone near that plane (`LocateConfig::top_sweep_attempt`), but for those within a pixel
+    // of a point the box has already.
+    let top_points = |pair: &StereoPair, plane: &SupportPlane, have: &[&ScenePoint]| {
+        let Some((_, rectification)) = &features else {
+            return Vec::new();
+        };
+        let normal = Vector3::from(plane.normal_in_left);
+        let Some(top) = sweep_top(
+            images.left,
+            images.right,
+            rig,
+            &normal,
+            plane.offset_m,
+            &pair.box_left_px,
+            [3.0 * config.min_object_height_m, config.guided_max_height_m],
+            &config.top_sweep,
+        ) else {
+            return Vec::new();
+        };
+        let candidates: Vec<Point2<f64>> = top
+            .agreeing
+            .iter()
+            .map(|(p, _)| *p)
+            .filter(|p| {
+                have.iter()
+                    .all(|q| (Point2::from(q.left_px) - p).norm() > 1.0)
+            })
+            .take(config.guided_max_keypoints)
+            .collect();
+        let found = candidates
+            .par_iter()
+            .filter_map(|lp| {
+                let starts = guided_starts(
+                    rig,
+                    lp,
+                    &normal,
+                    plane.offset_m,
+                    top.stretch_m,
+                    config.depth_range_m,
+                );
+                guided_point(rectification, lp, &starts)
+            })
+            .collect::<Vec<ScenePoint>>();
+        // The points of a flat top: one level, not a dome (a ball's cap agrees with a plane
+        // near its top too).
+        if flat_level(&found, plane) {
+            found
+        } else {
+            Vec::new()
+        }
     };
 
     // 2. The support plane.
@@ -1197,7 +1276,7 @@ pub fn locate_objects(
                 } else {
                     Vec::new()
                 };
-                let third = if guided.is_empty() {
+                let mut third = if guided.is_empty() {
                     second
                 } else {
                     let all: Vec<&ScenePoint> =
@@ -1208,6 +1287,38 @@ pub fn locate_objects(
                         ..run(&all, Attempt::Later)
                     }
                 };
+                // Still short of points: the top face's plane sweep adds to the guided matches
+                // (tried once: here, or after the ambiguous matches are set aside below).
+                let flat_top = matches!(pair.class_name.as_str(), "cylinder" | "cube");
+                let sweep_for = |o: &LocatedObject| {
+                    config.top_sweep_attempt
+                        && config.guided_max_height_m > 0.0
+                        && flat_top
+                        && matches!(
+                            o.failure,
+                            Some(
+                                FailureReason::TooFewMatches { .. }
+                                    | FailureReason::Degenerate { .. }
+                            )
+                        )
+                };
+                let swept = sweep_for(&third);
+                let mut top = Vec::new();
+                if swept {
+                    let have: Vec<&ScenePoint> =
+                        mine.iter().copied().chain(&patch).chain(&guided).collect();
+                    top = top_points(pair, &plane, &have);
+                    top.retain(|p| in_box(&p));
+                    if !top.is_empty() {
+                        let all: Vec<&ScenePoint> = have.into_iter().chain(&top).collect();
+                        third = LocatedObject {
+                            wide_patch_matches: patch.len(),
+                            guided_matches: guided.len(),
+                            top_sweep_matches: top.len(),
+                            ..run(&all, Attempt::Later)
+                        };
+                    }
+                }
                 if !retry(&third) {
                     return third;
                 }
@@ -1220,18 +1331,21 @@ pub fn locate_objects(
                         .copied()
                         .chain(&patch)
                         .chain(&guided)
+                        .chain(&top)
                         .chain(&search)
                         .collect();
                     LocatedObject {
                         wide_patch_matches: patch.len(),
                         guided_matches: guided.len(),
+                        top_sweep_matches: top.len(),
                         wide_search_matches: search.len(),
                         ..run(&all, Attempt::Later)
                     }
                 };
                 // Points that contradict the box's shape (a fit rejected, no top face): a last
                 // attempt without the ambiguous matches (`LocateConfig::ambiguity_attempt`).
-                // Guided matches are unambiguous already.
+                // Guided matches are unambiguous already, and the top sweep's are on the one
+                // plane that the sweep found unrivalled.
                 let contradicts = matches!(
                     fourth.failure,
                     Some(FailureReason::FitRejected { .. } | FailureReason::Degenerate { .. })
@@ -1265,12 +1379,33 @@ pub fn locate_objects(
                 if ambiguous == 0 {
                     return fourth;
                 }
-                let all: Vec<&ScenePoint> = clear.into_iter().chain(&guided).collect();
-                LocatedObject {
+                let mut all: Vec<&ScenePoint> =
+                    clear.into_iter().chain(&guided).chain(&top).collect();
+                let fifth = LocatedObject {
                     wide_patch_matches: fourth.wide_patch_matches,
                     guided_matches: fourth.guided_matches,
+                    top_sweep_matches: fourth.top_sweep_matches,
                     wide_search_matches: fourth.wide_search_matches,
                     ambiguous_matches: ambiguous,
+                    ..run(&all, Attempt::Later)
+                };
+                if swept || !sweep_for(&fifth) {
+                    return fifth;
+                }
+                // Without its ambiguous matches the box lacks points: the top sweep, not tried
+                // above.
+                let mut top = top_points(pair, &plane, &all);
+                top.retain(|p| in_box(&p));
+                if top.is_empty() {
+                    return fifth;
+                }
+                all.extend(&top);
+                LocatedObject {
+                    wide_patch_matches: fifth.wide_patch_matches,
+                    guided_matches: fifth.guided_matches,
+                    top_sweep_matches: top.len(),
+                    wide_search_matches: fifth.wide_search_matches,
+                    ambiguous_matches: fifth.ambiguous_matches,
                     ..run(&all, Attempt::Later)
                 }
             };
@@ -1391,12 +1526,73 @@ impl LocatedObject {
             wide_patch_matches: 0,
             wide_search_matches: 0,
             guided_matches: 0,
+            top_sweep_matches: 0,
             ambiguous_matches: 0,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),
         }
     }
+}
+
+/// The chi-square distribution's 99.9 % point for `dof` degrees of freedom (Wilson and
+/// Hilferty's cube-root approximation: 2 % high at 2 and 3 degrees of freedom, within 1 %
+/// from 10 up).
+fn chi2_999(dof: usize) -> f64 {
+    let k = dof.max(1) as f64;
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3)
+}
+
+/// Whether points (at least 3) lie on one level above the support plane, as a flat top face's
+/// do: their heights scatter about their weighted mean within their own standard deviations
+/// (chi-square at 99.9 %), and do not fall with the squared distance from their centre (the
+/// slope of `height = a + b rho^2` not below zero by more than 3.09 of its standard
+/// deviations: 99.9 % one-sided). A ball's cap near its top agrees with a plane sweep as a flat
+/// face does, but its points form a dome.
+fn flat_level(points: &[ScenePoint], plane: &SupportPlane) -> bool {
+    if points.len() < 3 {
+        return false;
+    }
+    let normal = Vector3::from(plane.normal_in_left);
+    let support_from_left = plane.left_from_support.inverse();
+    // Per point: support-frame (x, y), height and weight (1 / its height's variance).
+    let data: Vec<(f64, f64, f64, f64)> = points
+        .iter()
+        .map(|p| {
+            let q = support_from_left * p.p_in_left;
+            let var = (normal.transpose() * p.cov_m2 * normal)[(0, 0)];
+            (q.x, q.y, q.z, 1.0 / var)
+        })
+        .collect();
+    if !data.iter().all(|d| d.3.is_finite() && d.3 > 0.0) {
+        return false;
+    }
+    let w: f64 = data.iter().map(|d| d.3).sum();
+    let mean =
+        |f: fn(&(f64, f64, f64, f64)) -> f64| data.iter().map(|d| d.3 * f(d)).sum::<f64>() / w;
+    let (cx, cy, level) = (mean(|d| d.0), mean(|d| d.1), mean(|d| d.2));
+    let chi2: f64 = data.iter().map(|d| d.3 * (d.2 - level).powi(2)).sum();
+    if !(chi2 <= chi2_999(points.len() - 1)) {
+        return false;
+    }
+    // Weighted least squares of height = a + b rho^2: the normal equations' 2 x 2 system.
+    let (mut n, mut rhs) = (
+        nalgebra::Matrix2::<f64>::zeros(),
+        nalgebra::Vector2::<f64>::zeros(),
+    );
+    for d in &data {
+        let row = nalgebra::Vector2::new(1.0, (d.0 - cx).powi(2) + (d.1 - cy).powi(2));
+        n += row * row.transpose() * d.3;
+        rhs += row * (d.3 * d.2);
+    }
+    let Some(inverse) = n.try_inverse() else {
+        // All at one distance from their centre: no curvature to test.
+        return true;
+    };
+    let b = (inverse * rhs)[1];
+    let sd = inverse[(1, 1)].sqrt();
+    !(b < -3.090_232 * sd)
 }
 
 fn threshold(config: &LocateConfig, sigmas: impl Iterator<Item = f64>) -> f64 {
@@ -4430,5 +4626,67 @@ mod tests {
             on_ball < on_cylinder,
             "{on_ball} on a ball, {on_cylinder} on the cylinder"
         );
+    }
+
+    /// Points of a level at `height(x, y)` above the plane of [`cone_scene`] (tilted 60
+    /// degrees), each at its own offset `noise` (in standard deviations, from a fixed list)
+    /// along the normal, with a 1 mm height standard deviation.
+    fn level_points(
+        height: impl Fn(f64, f64) -> f64,
+        scale: f64,
+    ) -> (Vec<ScenePoint>, SupportPlane) {
+        let (_, plane, _, _) = cone_scene(60.0);
+        let normal = Vector3::from(plane.normal_in_left);
+        let noise = [
+            0.3, -1.1, 0.7, -0.2, 1.4, -0.8, 0.1, 0.9, -1.5, 0.5, -0.4, 1.0,
+        ];
+        let sd = 1e-3;
+        let mut points = Vec::new();
+        for i in 0..12 {
+            for j in 0..12 {
+                let (x, y) = (-0.022 + 0.004 * f64::from(i), -0.022 + 0.004 * f64::from(j));
+                let e = noise[(i * 5 + j * 7) as usize % noise.len()] * sd * scale;
+                let p = plane.left_from_support * Point3::new(x, y, height(x, y) + e);
+                // Round in the plane, `sd` along the normal.
+                let cov = Matrix3::identity() * 1e-8 + normal * normal.transpose() * (sd * sd);
+                points.push(ScenePoint {
+                    left_px: [0.0, 0.0],
+                    right_px: [0.0, 0.0],
+                    p_in_left: p,
+                    cov_m2: cov,
+                });
+            }
+        }
+        (points, plane)
+    }
+
+    /// A flat top with its points' own noise is one level; the same points scattered three
+    /// times wider than their standard deviations are not, nor is a ball's cap of radius 30 mm
+    /// (its points within 31 mm of the top fall by up to 16 mm), nor a shallower one of radius
+    /// 100 mm (2.4 mm over the points' 22 mm half width), nor two points.
+    #[test]
+    fn only_points_on_one_level_are_a_flat_top() {
+        let (flat, plane) = level_points(|_, _| 0.08, 1.0);
+        assert!(flat_level(&flat, &plane));
+        let (scattered, _) = level_points(|_, _| 0.08, 3.0);
+        assert!(!flat_level(&scattered, &plane));
+        let cap = |r: f64| move |x: f64, y: f64| 0.08 - r + (r * r - x * x - y * y).max(0.0).sqrt();
+        let (dome, _) = level_points(cap(0.03), 1.0);
+        assert!(!flat_level(&dome, &plane));
+        let (shallow, _) = level_points(cap(0.1), 1.0);
+        assert!(!flat_level(&shallow, &plane));
+        assert!(!flat_level(&flat[..2], &plane));
+    }
+
+    #[test]
+    fn the_chi_square_points_are_wilson_and_hilfertys() {
+        // Tabulated 99.9 % points: 16.27 (3), 29.59 (10), 86.66 (50).
+        for (dof, table, within) in [(3, 16.27, 0.02), (10, 29.59, 0.01), (50, 86.66, 0.01)] {
+            let q = chi2_999(dof);
+            assert!(
+                (q / table - 1.0).abs() < within,
+                "{dof}: {q} against {table}"
+            );
+        }
     }
 }
