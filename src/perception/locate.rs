@@ -22,7 +22,8 @@
 //!    then, for a cylinder's or cube's box still short of points, the patches of its flat top
 //!    face, matched near the one plane on which most of the box's patches agree
 //!    ([`sweep_top`]: a striped top defeats the descriptors, not the sweep); then (off by
-//!    default) those whose correlation peak lay at the search's edge, searched wider. A box whose points still contradict its shape is tried last without the matches
+//!    default) those whose correlation peak lay at the search's edge, searched wider. A box
+//!    whose points still contradict its shape is tried last without the matches
 //!    whose patch also refines elsewhere along that stretch ([`rival_match`]: stripes).
 //! 2. The support plane: fitted (RANSAC, [`PlaneFit`]) to the ring points, or its normal from the
 //!    camera pose and only its offset fitted ([`LevelFit`]), or given. Its normal points to the
