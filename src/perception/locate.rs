@@ -1105,8 +1105,11 @@ pub fn locate_objects(
 
     // The patches of a box's flat top face, found by a plane sweep, matched by their patch
     // alone near that plane (`LocateConfig::top_sweep_attempt`), but for those within a pixel
-    // of a point the box has already.
-    let top_points = |pair: &StereoPair, plane: &SupportPlane, have: &[&ScenePoint]| {
+    // of a point the box has already; of a flat top, those `in_box` keeps.
+    let top_points = |pair: &StereoPair,
+                      plane: &SupportPlane,
+                      have: &[&ScenePoint],
+                      in_box: &dyn Fn(&ScenePoint) -> bool| {
         let Some((_, rectification)) = &features else {
             return Vec::new();
         };
@@ -1150,7 +1153,7 @@ pub fn locate_objects(
         // The points of a flat top: one level, not a dome (a ball's cap agrees with a plane
         // near its top too).
         if flat_level(&found, plane) {
-            found
+            found.into_iter().filter(|p| in_box(p)).collect()
         } else {
             Vec::new()
         }
@@ -1308,8 +1311,7 @@ pub fn locate_objects(
                 if swept {
                     let have: Vec<&ScenePoint> =
                         mine.iter().copied().chain(&patch).chain(&guided).collect();
-                    top = top_points(pair, &plane, &have);
-                    top.retain(|p| in_box(&p));
+                    top = top_points(pair, &plane, &have, &|p| in_box(&p));
                     if !top.is_empty() {
                         let all: Vec<&ScenePoint> = have.into_iter().chain(&top).collect();
                         third = LocatedObject {
@@ -1395,8 +1397,7 @@ pub fn locate_objects(
                 }
                 // Without its ambiguous matches the box lacks points: the top sweep, not tried
                 // above.
-                let mut top = top_points(pair, &plane, &all);
-                top.retain(|p| in_box(&p));
+                let top = top_points(pair, &plane, &all, &|p| in_box(&p));
                 if top.is_empty() {
                     return fifth;
                 }
