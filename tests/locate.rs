@@ -1457,13 +1457,14 @@ fn rescued_by(
 /// with it off. Over 30 fresh
 /// scenes it rescues at least one object (2 when this test was written; 13 of 1311 on the 300
 /// held-out scenes, README), each within 20 mm of its truth (not a wrong object). The later
-/// attempts (the guided matches, the wider search) are off for both, so that the patch's own
-/// effect shows (the next tests check theirs).
+/// attempts (the guided matches, the wider search, the cube's outline) are off for both, so
+/// that the patch's own effect shows (the next tests check theirs).
 #[test]
 fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
     let on = LocateConfig {
         wide_search_px: 0,
         guided_max_height_m: 0.0,
+        cube_outline_attempt: false,
         ..LocateConfig::default()
     };
     let off = LocateConfig {
@@ -1485,10 +1486,11 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
 #[test]
 fn guided_matches_only_try_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_100_102, 9_100_118, 9_200_060];
-    // The top sweep after it is off for both (its own test below), so that the guided
-    // matches' effect shows.
+    // The top sweep and the outline attempt after it are off for both (their own tests
+    // below), so that the guided matches' effect shows.
     let on = LocateConfig {
         top_sweep_attempt: false,
+        cube_outline_attempt: false,
         ..LocateConfig::default()
     };
     assert!(
@@ -1517,13 +1519,14 @@ fn guided_matches_only_try_boxes_the_earlier_attempts_cannot_locate() {
 /// 20 mm of its truth. It rescues few (12 of 1311 on the 300 held-out scenes, README), so
 /// the tuning scenes in which it rescued one (SEEDS_RESCUED) are added to 20 fresh ones; when
 /// this test was written it rescued those 4 and 2 in the fresh scenes (0.34-7.40 mm off). The
-/// guided attempt before it is off for both (it rescues two of those objects itself), so that
-/// the search's own effect shows.
+/// guided attempt before it is off for both (it rescues two of those objects itself), and so
+/// is the cube's outline attempt after it, so that the search's own effect shows.
 #[test]
 fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_200_034, 9_200_094, 9_200_097];
     let off = LocateConfig {
         guided_max_height_m: 0.0,
+        cube_outline_attempt: false,
         ..LocateConfig::default()
     };
     assert_eq!(off.wide_search_px, 0, "the wider search is off by default");
@@ -1607,4 +1610,57 @@ fn the_top_sweep_only_tries_boxes_the_guided_matches_leave_short_of_points() {
         "the top sweep rescued {rescued} objects, fewer than the {} scenes it rescued one in",
         SEEDS_RESCUED.len()
     );
+}
+
+/// The outline attempt (`cube_outline_attempt`) only ever adds ([`rescued_by`]): a cube whose
+/// points, after every other attempt, give no square or contradict it is fitted to its outline
+/// in both images. On the tuning scenes 9 500 000 (300, truth boxes) it located 6 more cubes,
+/// in SEEDS_RESCUED (five striped, one speckled; 0.07-0.68 mm off when this test was written),
+/// and changed nothing else; here each of them must be rescued, and within its covariance (the
+/// normalised error below the 99.9 % point of chi-square, [`CHI2_3_999`]), with 10 fresh
+/// scenes added.
+#[test]
+fn the_outline_only_tries_cubes_the_points_cannot_locate() {
+    const SEEDS_RESCUED: [u64; 6] = [
+        9_500_024, 9_500_063, 9_500_091, 9_500_136, 9_500_246, 9_500_289,
+    ];
+    let on = LocateConfig::default();
+    assert!(
+        on.cube_outline_attempt,
+        "the outline attempt is on by default"
+    );
+    let off = LocateConfig {
+        cube_outline_attempt: false,
+        ..on.clone()
+    };
+    let rescued = rescued_by(
+        (8_895_000..8_895_010u64).chain(SEEDS_RESCUED),
+        &on,
+        &off,
+        |o| usize::from(o.from_outline),
+    );
+    assert!(
+        rescued >= SEEDS_RESCUED.len(),
+        "the outline rescued {rescued} cubes, fewer than the {} scenes it rescued one in",
+        SEEDS_RESCUED.len()
+    );
+    let renderer = renderer("tabletop_visible.toml");
+    for seed in SEEDS_RESCUED {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let out = locate(&scene, &truth_pairs(&truth), &on);
+        for (o, t) in out.iter().zip(&truth).filter(|(o, _)| o.from_outline) {
+            assert_eq!(o.status, Status::Located, "seed {seed}");
+            assert_eq!(o.shape, Some("cube"), "seed {seed}");
+            let e = Point3::from(o.grasp_point_in_left_m.unwrap())
+                - Point3::from(t.grasp_point_in_left_m);
+            let c = Matrix3::from(o.covariance_m2.unwrap()).transpose();
+            let q = (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+            assert!(
+                q < CHI2_3_999,
+                "seed {seed}: {:.2} mm off, normalised error {q:.1}",
+                e.norm() * 1e3
+            );
+        }
+    }
 }

@@ -214,6 +214,8 @@ pub struct ObjectOutcome {
     pub top_sweep_matches: Option<usize>,
     /// The matches the last attempt left out as ambiguous (`LocatedObject::ambiguous_matches`).
     pub ambiguous_matches: Option<usize>,
+    /// Whether a cube was located by its outline (`LocatedObject::from_outline`).
+    pub from_outline: Option<bool>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -245,6 +247,7 @@ impl ObjectOutcome {
             guided_matches: None,
             top_sweep_matches: None,
             ambiguous_matches: None,
+            from_outline: None,
             reason: Some(reason),
             detail,
         }
@@ -616,6 +619,7 @@ pub fn evaluate(
                             guided_matches: Some(o.guided_matches),
                             top_sweep_matches: Some(o.top_sweep_matches),
                             ambiguous_matches: Some(o.ambiguous_matches),
+                            from_outline: Some(o.from_outline),
                             reason: None,
                             detail: None,
                         });

@@ -6,6 +6,7 @@ pub mod camera;
 pub mod distortion;
 pub mod epipolar;
 pub mod fit;
+pub mod outline;
 pub mod ransac;
 pub mod rectify;
 pub mod rig;

@@ -68,7 +68,9 @@
 //!      column is at least as tall as its side: a lower one (a flat box boxed as a cube) is refused
 //!      (`min_cube_height_to_side`), and so is one whose points lie on a ball resting on the
 //!      table by two points more than on the square column ([`column_distance`]; a ball's cap
-//!      boxed as a cube).
+//!      boxed as a cube). A cube that every attempt leaves refused or degenerate is fitted to
+//!      its outline in both images instead ([`fit_cube_to_outlines`]: a square column whose
+//!      projected hull fits both silhouettes' hull corners within their noise).
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
@@ -108,12 +110,13 @@ use super::features::refine::RefineConfig;
 use super::features::PixelRect;
 use super::image::GrayImage;
 use super::rim::{sweep_rim, sweep_top, RimConfig, TopSweepConfig};
-use super::segment::{segment_in_box, HsvSegmentConfig};
+use super::segment::{segment_in_box, HsvSegmentConfig, Silhouette};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
     Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
     PlanePoint, SupportPoint, UprightCone, WlsSolution,
 };
+use crate::geometry::outline::{fit_square_column_to_outlines, SquareColumn};
 use crate::geometry::ransac::{
     least_squares, ransac, Admissible, Consensus, Estimator, RansacConfig,
 };
@@ -269,6 +272,9 @@ pub struct LocateConfig {
     /// defeats the descriptors and the guided search (each stripe looks like the next) but not
     /// the sweep, which the face's outline decides. Off where `guided_max_height_m` is 0.
     pub top_sweep_attempt: bool,
+    /// A cube still not located after every attempt, its points contradicting it or giving no
+    /// square, is fitted to its outline in both images ([`fit_cube_to_outlines`]).
+    pub cube_outline_attempt: bool,
     /// The top face's plane sweep ([`sweep_top`]).
     pub top_sweep: TopSweepConfig,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
@@ -431,6 +437,7 @@ impl Default for LocateConfig {
             segment: HsvSegmentConfig::default(),
             rim: RimConfig::default(),
             top_sweep_attempt: true,
+            cube_outline_attempt: true,
             top_sweep: TopSweepConfig::default(),
             min_rim_points: 12,
             rim_sigma_px: 0.5,
@@ -495,6 +502,9 @@ impl ModelSigma {
 enum Attempt {
     First,
     Later,
+    /// A cube fitted to its outline in both images ([`fit_cube_to_outlines`]), its points
+    /// having failed every other attempt.
+    Outline,
 }
 
 /// The two images of a pair. Colour images are needed for cubes (HSV segmentation).
@@ -531,6 +541,29 @@ pub struct SupportPlane {
     pub rms_m: f64,
     #[serde(skip)]
     pub left_from_support: Isometry3<f64>,
+}
+
+impl FailureReason {
+    /// A cube's reason with its outline fit's ([`fit_cube_to_outlines`]) added to the detail;
+    /// other reasons as they are.
+    fn with_outline_reason(self, outline: &FailureReason) -> FailureReason {
+        let also = |detail: String| match outline {
+            FailureReason::FitRejected { detail: d, .. }
+            | FailureReason::Degenerate { detail: d, .. } => format!("{detail}; {d}"),
+            other => format!("{detail}; its outline: {other}"),
+        };
+        match self {
+            FailureReason::FitRejected { model, detail } => FailureReason::FitRejected {
+                model,
+                detail: also(detail),
+            },
+            FailureReason::Degenerate { model, detail } => FailureReason::Degenerate {
+                model,
+                detail: also(detail),
+            },
+            other => other,
+        }
+    }
 }
 
 /// Why an object was not located.
@@ -639,6 +672,10 @@ pub struct LocatedObject {
     /// the line (`LocateConfig::ambiguity_attempt`): only for a box whose points contradicted
     /// its shape in every earlier attempt; 0 when an earlier attempt decided.
     pub ambiguous_matches: usize,
+    /// A cube located by its outline in both images (`LocateConfig::cube_outline_attempt`),
+    /// its points having failed; `inliers` then counts the outline's corners and `rms_m` is
+    /// their RMS distance to the fitted outline, at the grasp point's depth.
+    pub from_outline: bool,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -1204,16 +1241,22 @@ pub fn locate_objects(
             }
         }
         Some(Ok(plane)) => {
-            let locate_box = |pair: &StereoPair| {
-                let in_box = |p: &&ScenePoint| {
-                    inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
-                        && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
-                };
-                let mine: Vec<&ScenePoint> = points.iter().filter(in_box).collect();
-                let keypoints = keypoints_left
+            // A match is a box's when it lies in both its boxes; the box's keypoints are the
+            // left image's within its left box.
+            let in_boxes = |pair: &StereoPair, p: &ScenePoint| {
+                inside(&pair.box_left_px, config.box_margin_px, &p.left_px)
+                    && inside(&pair.box_right_px, config.box_margin_px, &p.right_px)
+            };
+            let box_keypoints = |pair: &StereoPair| {
+                keypoints_left
                     .iter()
                     .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
-                    .count();
+                    .count()
+            };
+            let locate_from_points = |pair: &StereoPair| {
+                let in_box = |p: &&ScenePoint| in_boxes(pair, p);
+                let mine: Vec<&ScenePoint> = points.iter().filter(in_box).collect();
+                let keypoints = box_keypoints(pair);
                 let run = |points: &[&ScenePoint], attempt| {
                     locate_one(
                         images, rig, pair, points, keypoints, &plane, config, attempt,
@@ -1411,6 +1454,51 @@ pub fn locate_objects(
                     ..run(&all, Attempt::Later)
                 }
             };
+            // A cube whose points, after every attempt, contradict it or give no square (a
+            // striped or checkered face matched a period off, a face seen in part) is fitted
+            // to its outline in both images (`LocateConfig::cube_outline_attempt`); where that
+            // fails too, both reasons are given.
+            let locate_box = |pair: &StereoPair| {
+                let from_points = locate_from_points(pair);
+                let contradicts = matches!(
+                    from_points.failure,
+                    Some(FailureReason::FitRejected { .. } | FailureReason::Degenerate { .. })
+                );
+                if pair.class_name != "cube" || !contradicts || !config.cube_outline_attempt {
+                    return from_points;
+                }
+                let mine: Vec<&ScenePoint> = points.iter().filter(|p| in_boxes(pair, p)).collect();
+                let outline = locate_one(
+                    images,
+                    rig,
+                    pair,
+                    &mine,
+                    box_keypoints(pair),
+                    &plane,
+                    config,
+                    Attempt::Outline,
+                );
+                match (&from_points.failure, &outline.failure) {
+                    (_, None) => LocatedObject {
+                        from_outline: true,
+                        wide_patch_matches: from_points.wide_patch_matches,
+                        guided_matches: from_points.guided_matches,
+                        top_sweep_matches: from_points.top_sweep_matches,
+                        wide_search_matches: from_points.wide_search_matches,
+                        ambiguous_matches: from_points.ambiguous_matches,
+                        ..outline
+                    },
+                    (Some(first), Some(second)) => {
+                        let reason = first.clone().with_outline_reason(second);
+                        LocatedObject {
+                            reason: Some(reason.to_string()),
+                            failure: Some(reason),
+                            ..from_points
+                        }
+                    }
+                    (None, Some(_)) => from_points,
+                }
+            };
             // The objects are independent (each fit seeds its own generator): in parallel.
             // A box whose class the geometry refutes (its fit rejected or degenerate) gives way
             // to the first of its twins, the same object boxed as another class, that locates:
@@ -1530,6 +1618,7 @@ impl LocatedObject {
             guided_matches: 0,
             top_sweep_matches: 0,
             ambiguous_matches: 0,
+            from_outline: false,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),
@@ -1834,6 +1923,9 @@ fn locate_one(
     let data: Vec<SupportPoint> = above.iter().map(|(s, _)| *s).collect();
     let result = match pair.class_name.as_str() {
         "cylinder" | "cone" => fit_round(images, rig, pair, plane, &data, config),
+        "cube" if attempt == Attempt::Outline => {
+            fit_cube_to_outlines(images, rig, pair, plane, config)
+        }
         "cube" => fit_cube(images, rig, pair, &data, plane, config),
         other => Err(FailureReason::UnsupportedClass {
             class: other.to_string(),
@@ -2788,22 +2880,17 @@ fn convex_hull(points: &[PlanePoint]) -> Vec<PlanePoint> {
     hull
 }
 
-fn fit_cube(
+/// The object segmented in its left and right boxes ([`segment_in_box`]).
+fn segment_pair(
     images: &StereoImages,
-    rig: &StereoRig,
     pair: &StereoPair,
-    data: &[SupportPoint],
-    plane: &SupportPlane,
     config: &LocateConfig,
-) -> Result<ShapeResult, FailureReason> {
-    let degenerate = |detail: String| FailureReason::Degenerate {
-        model: "cube",
-        detail,
-    };
+) -> Result<(Silhouette, Silhouette), FailureReason> {
     let (Some(left_rgb), Some(right_rgb)) = (images.left_rgb, images.right_rgb) else {
-        return Err(degenerate(
-            "no colour images for the HSV segmentation".to_string(),
-        ));
+        return Err(FailureReason::Degenerate {
+            model: "cube",
+            detail: "no colour images for the HSV segmentation".to_string(),
+        });
     };
     let seg = |img: &RgbImage, b: &[f64; 4], side: &str| {
         segment_in_box(img, b, &config.segment).map_err(|e| FailureReason::FitRejected {
@@ -2817,7 +2904,22 @@ fn fit_cube(
         || seg(left_rgb, &pair.box_left_px, "left"),
         || seg(right_rgb, &pair.box_right_px, "right"),
     );
-    let (sl, sr) = (sl?, sr?);
+    Ok((sl?, sr?))
+}
+
+fn fit_cube(
+    images: &StereoImages,
+    rig: &StereoRig,
+    pair: &StereoPair,
+    data: &[SupportPoint],
+    plane: &SupportPlane,
+    config: &LocateConfig,
+) -> Result<ShapeResult, FailureReason> {
+    let degenerate = |detail: String| FailureReason::Degenerate {
+        model: "cube",
+        detail,
+    };
+    let (sl, sr) = segment_pair(images, pair, config)?;
     // Corners paired left-right by the smallest Sampson distance, mutually.
     let f = rig.fundamental();
     let undistorted =
@@ -3146,6 +3248,129 @@ fn fit_cube(
         inliers: inliers.len(),
         rms_m,
         outline_in_support: outline,
+    })
+}
+
+/// A cube fitted to its outline in both images: the segmentation's hull corners
+/// ([`segment_pair`]) through [`fit_square_column_to_outlines`], started from the left box's
+/// centre on the support plane with a side from the box's width.
+/// Refused when the corners stray from the fitted outline beyond their noise
+/// (`corner_sigma_px`; chi-square at 99.9 %: a ball's or a capsule's round outline, or a
+/// silhouette that lost part of the object to a dark stripe or a shadow), when the fitted
+/// outline reaches beyond the measured one by as much, or when it is lower than its side
+/// (`min_cube_height_to_side`: a flat box). The box's points are not asked to agree: they are
+/// what failed (a striped face matched a period off lifts them by whole periods), and a
+/// round outline is refused by a wide margin (README).
+fn fit_cube_to_outlines(
+    images: &StereoImages,
+    rig: &StereoRig,
+    pair: &StereoPair,
+    plane: &SupportPlane,
+    config: &LocateConfig,
+) -> Result<ShapeResult, FailureReason> {
+    let rejected = |detail: String| FailureReason::FitRejected {
+        model: "cube",
+        detail,
+    };
+    let (sl, sr) = segment_pair(images, pair, config)?;
+    let outline = |s: &Silhouette| -> Vec<Point2<f64>> {
+        s.corners_px
+            .iter()
+            .map(|c| Point2::new(c[0], c[1]))
+            .collect()
+    };
+    let (left, right) = (outline(&sl), outline(&sr));
+    // The start: the left box centre's ray meets the table at a range that gives the box's
+    // width in metres; the column's side is taken as that width over 1.4 (a square seen
+    // across its diagonal is 1.41 sides wide) and its centre where the ray is at half that
+    // height.
+    let b = pair.box_left_px;
+    let support_from_left = plane.left_from_support.inverse();
+    let centre_px = Point2::new(0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]));
+    let no_start = || rejected("its outline: the box centre's ray does not meet the table".into());
+    let ray = rig.left.pixel_ray(&centre_px).ok_or_else(no_start)?;
+    let eye = support_from_left * Point3::origin();
+    let dir = support_from_left.rotation * ray.into_inner();
+    let at_height = |z: f64| {
+        let t = (z - eye.z) / dir.z;
+        (t > 0.0 && t.is_finite()).then(|| (eye + dir * t, t))
+    };
+    let (_, range_m) = at_height(0.0).ok_or_else(no_start)?;
+    let side_m = (b[2] - b[0]) * range_m / rig.left.fx_px / 1.4;
+    let (foot, _) = at_height(0.5 * side_m).ok_or_else(no_start)?;
+    let start = SquareColumn {
+        centre_m: Point2::new(foot.x, foot.y),
+        yaw_rad: 0.0,
+        side_m,
+        height_m: side_m,
+    };
+    let sigma_px = config.corner_sigma_px;
+    let fit = fit_square_column_to_outlines(
+        rig,
+        &plane.left_from_support,
+        [&left, &right],
+        &start,
+        sigma_px,
+    )
+    .ok_or_else(|| rejected("its outline: no square column fits it".into()))?;
+    let column = fit.column;
+    let corner_limit = chi2_999(fit.corner_dof);
+    let (side_m, top_m) = (column.side_m, column.height_m);
+    if fit.corner_chi2 > corner_limit {
+        return Err(rejected(format!(
+            "its outline: {} corners lie {:.2} px RMS from the fitted column's outline (chi-square {:.1}, limit {:.1} at {} px)",
+            left.len() + right.len(),
+            fit.corner_rms_px,
+            fit.corner_chi2,
+            corner_limit,
+            sigma_px
+        )));
+    }
+    let excess_limit = chi2_999(16);
+    if fit.excess_chi2 > excess_limit {
+        return Err(rejected(format!(
+            "its outline: the fitted column reaches beyond it (chi-square {:.1} over its 16 projected corners, limit {:.1} at {} px)",
+            fit.excess_chi2, excess_limit, sigma_px
+        )));
+    }
+    if top_m < config.min_cube_height_to_side * side_m {
+        return Err(rejected(format!(
+            "its outline: {:.1} mm tall on a side of {:.1} mm: a cube or square column is at least {} times as tall as its side (min_cube_height_to_side)",
+            top_m * 1e3,
+            side_m * 1e3,
+            config.min_cube_height_to_side
+        )));
+    }
+    // The grasp point (x, y, fh h) from the parameters (x, y, psi, s, h).
+    let fh = config.grasp_height_fraction;
+    let c = &fit.covariance;
+    let mut c3 = Matrix3::zeros();
+    for i in 0..2 {
+        for j in 0..2 {
+            c3[(i, j)] = c[(i, j)];
+        }
+        c3[(i, 2)] = fh * c[(i, 4)];
+        c3[(2, i)] = fh * c[(4, i)];
+    }
+    c3[(2, 2)] = fh * fh * c[(4, 4)];
+    let yaw = (column.yaw_rad + std::f64::consts::FRAC_PI_4)
+        .rem_euclid(std::f64::consts::FRAC_PI_2)
+        - std::f64::consts::FRAC_PI_4;
+    let grasp_in_support = Point3::new(column.centre_m.x, column.centre_m.y, fh * top_m);
+    let depth_m = (plane.left_from_support * grasp_in_support).z;
+    let top = column.vertices_in_support();
+    let outline_in_support = [4, 5, 7, 6, 4].iter().map(|&k| top[k]).collect();
+    Ok(ShapeResult {
+        shape: "cube",
+        grasp_in_support,
+        cov_in_support: c3,
+        yaw_rad: Some(yaw),
+        radius_m: None,
+        size_m: [side_m, side_m, top_m],
+        height_m: top_m,
+        inliers: left.len() + right.len(),
+        rms_m: fit.corner_rms_px * depth_m / rig.left.fx_px,
+        outline_in_support,
     })
 }
 

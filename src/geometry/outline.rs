@@ -1,0 +1,431 @@
+//! A square column (a cube, or a square prism standing on one end) on a support plane, fitted to
+//! its outline in both images of a stereo rig.
+//!
+//! The column stands on the plane `z = 0` of a support frame (z up, `left_from_support` maps it
+//! into the left camera's frame): footprint centre `(x, y)`, yaw `psi` about z, side `s`,
+//! height `h`. Its eight vertices `left_from_support * (x + R(psi) (+-s/2, +-s/2), {0, h})`
+//! project into each image; the convex hull of the projections is the column's outline there.
+//! The measured outline is a convex polygon per image (a segmentation's hull corners, pixels).
+//! The fit minimises, over both images,
+//!
+//! `sum_c (d(c, hull(q)) / sigma)^2 + sum_v (out(v(q), polygon) / sigma)^2`
+//!
+//! where `c` runs over the measured corners, `d` is a point's distance to the projected hull's
+//! boundary, `v` over the eight projected vertices and `out` is how far a vertex lies outside the
+//! measured polygon (zero inside). The first term pulls the model's outline through the
+//! measured corners; the second keeps it from reaching beyond the measured outline where the
+//! corners alone would allow it (a corner lies on an edge of a larger outline as well). The
+//! residual count is fixed (corners plus eight per image), so Levenberg-Marquardt
+//! ([`weighted_least_squares`]) applies, with a central-difference Jacobian.
+//!
+//! The parameter covariance is `(J^T J)^-1` of the whitened residuals at the solution (a vertex
+//! inside the measured outline adds nothing to it). Where the corners' residuals exceed `sigma`
+//! (their chi-square per degree of freedom above 1), it is scaled up by that ratio. On
+//! synthetic outlines with `sigma` of noise on each corner coordinate it is conservative by
+//! about a factor of two (a unit test), as a corner's distance to the outline is taken to the
+//! nearer of two edges.
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix5, Point2, Point3, Vector5};
+
+use super::fit::weighted_least_squares;
+use super::StereoRig;
+
+/// A square column on the support plane, support-frame coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SquareColumn {
+    pub centre_m: Point2<f64>,
+    pub yaw_rad: f64,
+    pub side_m: f64,
+    pub height_m: f64,
+}
+
+impl SquareColumn {
+    fn params(&self) -> Vector5<f64> {
+        Vector5::new(
+            self.centre_m.x,
+            self.centre_m.y,
+            self.yaw_rad,
+            self.side_m,
+            self.height_m,
+        )
+    }
+
+    fn from_params(q: &[f64]) -> Self {
+        Self {
+            centre_m: Point2::new(q[0], q[1]),
+            yaw_rad: q[2],
+            side_m: q[3],
+            height_m: q[4],
+        }
+    }
+
+    /// The eight vertices in the support frame: the base's four (z = 0), then the top's.
+    pub fn vertices_in_support(&self) -> [Point3<f64>; 8] {
+        let (c, s) = (self.yaw_rad.cos(), self.yaw_rad.sin());
+        let half = 0.5 * self.side_m;
+        std::array::from_fn(|k| {
+            let a = if k & 1 == 0 { -half } else { half };
+            let b = if k & 2 == 0 { -half } else { half };
+            let z = if k & 4 == 0 { 0.0 } else { self.height_m };
+            Point3::new(
+                self.centre_m.x + c * a - s * b,
+                self.centre_m.y + s * a + c * b,
+                z,
+            )
+        })
+    }
+}
+
+/// The result of [`fit_square_column_to_outlines`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutlineFit {
+    pub column: SquareColumn,
+    /// Covariance of `(x, y, psi, s, h)` (metres, radians) from the corner terms (module doc).
+    pub covariance: Matrix5<f64>,
+    /// `sum_c (d(c, hull) / sigma)^2` over both images' corners at the solution.
+    pub corner_chi2: f64,
+    /// Corners minus the five parameters.
+    pub corner_dof: usize,
+    /// RMS of the corners' distances to the fitted outline, pixels.
+    pub corner_rms_px: f64,
+    /// `sum_v (out(v) / sigma)^2`: how far the fitted outline reaches beyond the measured one.
+    pub excess_chi2: f64,
+}
+
+/// Yaw starts of the fit: a square's yaw is defined modulo 90 degrees.
+const YAW_STARTS: usize = 9;
+/// Central-difference steps of `(x, y, psi, s, h)`.
+const STEPS: [f64; 5] = [1e-5, 1e-5, 1e-4, 1e-5, 1e-5];
+/// Levenberg-Marquardt iterations at most, per start.
+const MAX_ITERATIONS: usize = 60;
+
+/// Fits a [`SquareColumn`] to the measured outlines `[left, right]` (convex polygons in
+/// order, image pixels; at least three corners each), starting from `start` with its yaw
+/// replaced by each of nine values over 90 degrees (`YAW_STARTS`); the best fit by total cost.
+/// `None` when no start converges to a column with positive side and height that projects
+/// into both images.
+pub fn fit_square_column_to_outlines(
+    rig: &StereoRig,
+    left_from_support: &Isometry3<f64>,
+    outlines: [&[Point2<f64>]; 2],
+    start: &SquareColumn,
+    sigma_px: f64,
+) -> Option<OutlineFit> {
+    if outlines.iter().any(|o| o.len() < 3) || !(sigma_px > 0.0) {
+        return None;
+    }
+    let corners = outlines[0].len() + outlines[1].len();
+    if corners <= 5 {
+        return None;
+    }
+    let residuals = |q: &[f64]| -> Option<DVector<f64>> {
+        let column = SquareColumn::from_params(q);
+        if !(column.side_m > 0.0 && column.height_m > 0.0) {
+            return None;
+        }
+        let vertices = column.vertices_in_support();
+        let mut r = Vec::with_capacity(corners + 16);
+        let mut excess = Vec::with_capacity(16);
+        for (side, outline) in outlines.iter().enumerate() {
+            let mut projected = Vec::with_capacity(8);
+            for v in &vertices {
+                let p_in_left = left_from_support * v;
+                let uv = if side == 0 {
+                    rig.left.project(&p_in_left)
+                } else {
+                    rig.right.project(&(rig.right_from_left * p_in_left))
+                }?;
+                projected.push(uv);
+            }
+            let hull = convex_hull(&projected);
+            if hull.len() < 3 {
+                return None;
+            }
+            r.extend(
+                outline
+                    .iter()
+                    .map(|c| boundary_distance(c, &hull) / sigma_px),
+            );
+            excess.extend(
+                projected
+                    .iter()
+                    .map(|v| outside_distance(v, outline) / sigma_px),
+            );
+        }
+        r.extend(excess);
+        Some(DVector::from_vec(r))
+    };
+    let jacobian = |q: &DVector<f64>, r: &DVector<f64>| -> Option<DMatrix<f64>> {
+        let mut j = DMatrix::zeros(r.len(), 5);
+        for k in 0..5 {
+            let (mut a, mut b) = (q.clone(), q.clone());
+            a[k] += STEPS[k];
+            b[k] -= STEPS[k];
+            let d = (residuals(a.as_slice())? - residuals(b.as_slice())?) / (2.0 * STEPS[k]);
+            j.set_column(k, &d);
+        }
+        Some(j)
+    };
+    let eval = |q: &DVector<f64>| {
+        let r = residuals(q.as_slice())?;
+        let j = jacobian(q, &r)?;
+        Some((r, j))
+    };
+    let base = start.params();
+    let mut best: Option<(f64, DVector<f64>)> = None;
+    for k in 0..YAW_STARTS {
+        let mut q0 = DVector::from_column_slice(base.as_slice());
+        q0[2] = k as f64 * std::f64::consts::FRAC_PI_2 / YAW_STARTS as f64;
+        let Some(solution) = weighted_least_squares(q0, eval, MAX_ITERATIONS) else {
+            continue;
+        };
+        if best.as_ref().map_or(true, |(c, _)| solution.chi2 < *c) {
+            best = Some((solution.chi2, solution.x));
+        }
+    }
+    let (_, q) = best?;
+    let r = residuals(q.as_slice())?;
+    let j = jacobian(&q, &r)?;
+    let corner_chi2 = r.rows(0, corners).norm_squared();
+    let excess_chi2 = r.rows(corners, r.len() - corners).norm_squared();
+    let corner_dof = corners - 5;
+    let information = j.transpose() * &j;
+    let scale = (corner_chi2 / corner_dof as f64).max(1.0);
+    let covariance: Matrix5<f64> = information.try_inverse()?.fixed_view::<5, 5>(0, 0) * scale;
+    if !covariance.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some(OutlineFit {
+        column: SquareColumn::from_params(q.as_slice()),
+        covariance,
+        corner_chi2,
+        corner_dof,
+        corner_rms_px: sigma_px * (corner_chi2 / corners as f64).sqrt(),
+        excess_chi2,
+    })
+}
+
+/// Convex hull of image points (Andrew's monotone chain), counter-clockwise in a y-up frame.
+fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
+    let mut p: Vec<Point2<f64>> = points.to_vec();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    let cross = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| (a - o).perp(&(b - o));
+    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let ordered: Box<dyn Iterator<Item = &Point2<f64>>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for q in ordered {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*q);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// Distance from `p` to the segment `a`-`b`.
+fn segment_distance(p: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>) -> f64 {
+    let d = b - a;
+    let len2 = d.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&d) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + d * t)).norm()
+}
+
+/// Distance from `p` to the boundary of the closed polygon `polygon`.
+fn boundary_distance(p: &Point2<f64>, polygon: &[Point2<f64>]) -> f64 {
+    polygon
+        .iter()
+        .zip(polygon.iter().cycle().skip(1))
+        .map(|(a, b)| segment_distance(p, a, b))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// How far `p` lies outside the convex polygon `polygon` (either orientation): zero inside,
+/// else its distance to the boundary.
+fn outside_distance(p: &Point2<f64>, polygon: &[Point2<f64>]) -> f64 {
+    let crosses: Vec<f64> = polygon
+        .iter()
+        .zip(polygon.iter().cycle().skip(1))
+        .map(|(a, b)| (b - a).perp(&(p - a)))
+        .collect();
+    let inside = crosses.iter().all(|&c| c >= 0.0) || crosses.iter().all(|&c| c <= 0.0);
+    if inside {
+        0.0
+    } else {
+        boundary_distance(p, polygon)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::test_rigs;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use rand::{Rng, SeedableRng};
+
+    /// The support frame of a table 0.6 m below the left camera's optical centre along its axis,
+    /// seen 40 degrees from straight down (z up, towards the camera).
+    fn table() -> Isometry3<f64> {
+        let rotation = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 130f64.to_radians());
+        Isometry3::from_parts(Translation3::new(0.0, 0.1, 0.6), rotation)
+    }
+
+    fn outlines(
+        rig: &StereoRig,
+        left_from_support: &Isometry3<f64>,
+        column: &SquareColumn,
+    ) -> [Vec<Point2<f64>>; 2] {
+        let vertices = column.vertices_in_support();
+        std::array::from_fn(|side| {
+            let projected: Vec<Point2<f64>> = vertices
+                .iter()
+                .map(|v| {
+                    let p = left_from_support * v;
+                    if side == 0 {
+                        rig.left.project(&p).unwrap()
+                    } else {
+                        rig.right.project(&(rig.right_from_left * p)).unwrap()
+                    }
+                })
+                .collect();
+            convex_hull(&projected)
+        })
+    }
+
+    #[test]
+    fn a_column_is_recovered_from_its_noisy_outlines_within_its_covariance() {
+        let rig = test_rigs::imperfect_converging_rig(0.001);
+        let left_from_support = table();
+        let truth = SquareColumn {
+            centre_m: Point2::new(0.03, -0.02),
+            yaw_rad: 0.3,
+            side_m: 0.04,
+            height_m: 0.05,
+        };
+        let sigma = 0.3;
+        let clean = outlines(&rig, &left_from_support, &truth);
+        assert!(clean.iter().all(|o| o.len() == 6), "a hexagon in each view");
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut nees = Vec::new();
+        for _ in 0..200 {
+            let noisy: [Vec<Point2<f64>>; 2] = std::array::from_fn(|side| {
+                clean[side]
+                    .iter()
+                    .map(|p| {
+                        let n: [f64; 2] = [
+                            rng.sample(rand_distr::StandardNormal),
+                            rng.sample(rand_distr::StandardNormal),
+                        ];
+                        Point2::new(p.x + sigma * n[0], p.y + sigma * n[1])
+                    })
+                    .collect()
+            });
+            let start = SquareColumn {
+                centre_m: truth.centre_m + nalgebra::Vector2::new(0.004, -0.003),
+                yaw_rad: 0.0,
+                side_m: 0.035,
+                height_m: 0.035,
+            };
+            let fit = fit_square_column_to_outlines(
+                &rig,
+                &left_from_support,
+                [&noisy[0], &noisy[1]],
+                &start,
+                sigma,
+            )
+            .unwrap();
+            let e = fit.column.params() - truth.params();
+            let mut e = e;
+            // Yaw modulo 90 degrees.
+            e[2] = (e[2] + std::f64::consts::FRAC_PI_4).rem_euclid(std::f64::consts::FRAC_PI_2)
+                - std::f64::consts::FRAC_PI_4;
+            let c2 = fit.covariance.fixed_view::<2, 2>(0, 0).into_owned();
+            let e2 = e.fixed_rows::<2>(0).into_owned();
+            nees.push((e2.transpose() * c2.try_inverse().unwrap() * e2)[(0, 0)]);
+            assert!(e2.norm() < 2e-3, "centre {:.2} mm off", e2.norm() * 1e3);
+        }
+        let mean = nees.iter().sum::<f64>() / nees.len() as f64;
+        // Two degrees of freedom; the mean of 200 draws has a standard error of about 0.14.
+        // It comes out near 1.1: the covariance is conservative by about a factor of two (a
+        // corner's distance to the outline takes the nearer of two edges), within the 50 %
+        // the localisation's covariance is held to.
+        assert!((1.0..3.0).contains(&mean), "mean planar NEES {mean:.2}");
+    }
+
+    #[test]
+    fn a_round_outline_is_not_a_square_column() {
+        let rig = test_rigs::imperfect_converging_rig(0.001);
+        let left_from_support = table();
+        // A ball of radius 20 mm resting on the table: its outline in each image is the
+        // projection of a circle of points around it, seen from the camera.
+        let centre = Point3::new(0.0, 0.0, 0.02);
+        let outline = |side: usize| -> Vec<Point2<f64>> {
+            let c_in_left = left_from_support * centre;
+            let eye = if side == 0 {
+                Point3::origin()
+            } else {
+                rig.right_center_in_left()
+            };
+            let view = (c_in_left - eye).normalize();
+            let u = view.cross(&Vector3::y()).normalize();
+            let v = view.cross(&u);
+            let pts: Vec<Point2<f64>> = (0..24)
+                .map(|k| {
+                    let a = k as f64 / 24.0 * std::f64::consts::TAU;
+                    let p = c_in_left + (u * a.cos() + v * a.sin()) * 0.02;
+                    if side == 0 {
+                        rig.left.project(&p).unwrap()
+                    } else {
+                        rig.right.project(&(rig.right_from_left * p)).unwrap()
+                    }
+                })
+                .collect();
+            convex_hull(&pts)
+        };
+        let (l, r) = (outline(0), outline(1));
+        let start = SquareColumn {
+            centre_m: Point2::origin(),
+            yaw_rad: 0.0,
+            side_m: 0.03,
+            height_m: 0.03,
+        };
+        let fit =
+            fit_square_column_to_outlines(&rig, &left_from_support, [&l, &r], &start, 0.3).unwrap();
+        // Its residuals are far beyond the 99.9 % point of chi-square for its dof.
+        let k = fit.corner_dof as f64;
+        let a = 2.0 / (9.0 * k);
+        let chi2_999 = k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3);
+        assert!(
+            fit.corner_chi2 > 10.0 * chi2_999,
+            "chi2 {:.1}, 99.9 % point {chi2_999:.1}",
+            fit.corner_chi2
+        );
+    }
+
+    #[test]
+    fn the_outside_distance_is_zero_inside_and_the_boundary_distance_outside() {
+        let square = [
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 1.0),
+            Point2::new(0.0, 1.0),
+        ];
+        assert_eq!(outside_distance(&Point2::new(0.5, 0.5), &square), 0.0);
+        assert!((outside_distance(&Point2::new(1.5, 0.5), &square) - 0.5).abs() < 1e-12);
+        let reversed: Vec<Point2<f64>> = square.iter().rev().copied().collect();
+        assert_eq!(outside_distance(&Point2::new(0.5, 0.5), &reversed), 0.0);
+        assert!((boundary_distance(&Point2::new(0.5, 0.4), &square) - 0.4).abs() < 1e-12);
+    }
+}
