@@ -205,15 +205,27 @@ pub fn fit_square_column_to_outlines(
     })
 }
 
-/// Convex hull of image points (Andrew's monotone chain), counter-clockwise in a y-up frame.
-fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
-    let mut p: Vec<Point2<f64>> = points.to_vec();
-    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
-    let cross = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| (a - o).perp(&(b - o));
-    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
+/// Convex hull of points in a plane (Andrew's monotone chain), counter-clockwise in a frame
+/// whose y axis is 90 degrees counter-clockwise from x (image pixels: clockwise on screen);
+/// `xy` gives each point's coordinates. Collinear points are left out; fewer than three
+/// points are returned sorted, as they are.
+pub fn convex_hull_by<T: Copy>(points: &[T], xy: impl Fn(&T) -> Point2<f64>) -> Vec<T> {
+    let mut p: Vec<T> = points.to_vec();
+    p.sort_by(|a, b| {
+        let (a, b) = (xy(a), xy(b));
+        a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y))
+    });
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: &T, a: &T, b: &T| {
+        let (o, a, b) = (xy(o), xy(a), xy(b));
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut hull: Vec<T> = Vec::with_capacity(2 * p.len());
     for pass in 0..2 {
         let start = hull.len();
-        let ordered: Box<dyn Iterator<Item = &Point2<f64>>> = if pass == 0 {
+        let ordered: Box<dyn Iterator<Item = &T>> = if pass == 0 {
             Box::new(p.iter())
         } else {
             Box::new(p.iter().rev())
@@ -229,6 +241,10 @@ fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
         hull.pop();
     }
     hull
+}
+
+fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
+    convex_hull_by(points, |p| *p)
 }
 
 /// Distance from `p` to the segment `a`-`b`.

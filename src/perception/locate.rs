@@ -116,7 +116,7 @@ use crate::geometry::fit::{
     Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
     PlanePoint, SupportPoint, UprightCone, WlsSolution,
 };
-use crate::geometry::outline::{fit_square_column_to_outlines, SquareColumn};
+use crate::geometry::outline::{convex_hull_by, fit_square_column_to_outlines, SquareColumn};
 use crate::geometry::ransac::{
     least_squares, ransac, Admissible, Consensus, Estimator, RansacConfig,
 };
@@ -2849,35 +2849,9 @@ fn circle_points(centre: &Point2<f64>, radius_m: f64, z_m: f64) -> Vec<Point3<f6
         .collect()
 }
 
-/// Convex hull of planar points (Andrew's monotone chain), counter-clockwise.
+/// Convex hull of support-plane points, counter-clockwise ([`convex_hull_by`]).
 fn convex_hull(points: &[PlanePoint]) -> Vec<PlanePoint> {
-    let mut p: Vec<PlanePoint> = points.to_vec();
-    p.sort_by(|a, b| a.p.x.total_cmp(&b.p.x).then(a.p.y.total_cmp(&b.p.y)));
-    if p.len() < 3 {
-        return p;
-    }
-    let cross = |o: &PlanePoint, a: &PlanePoint, b: &PlanePoint| {
-        (a.p.x - o.p.x) * (b.p.y - o.p.y) - (a.p.y - o.p.y) * (b.p.x - o.p.x)
-    };
-    let mut hull: Vec<PlanePoint> = Vec::with_capacity(2 * p.len());
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &PlanePoint>> = if pass == 0 {
-            Box::new(p.iter())
-        } else {
-            Box::new(p.iter().rev())
-        };
-        for q in iter {
-            while hull.len() >= start + 2
-                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(*q);
-        }
-        hull.pop();
-    }
-    hull
+    convex_hull_by(points, |q| q.p)
 }
 
 /// The object segmented in its left and right boxes ([`segment_in_box`]).
