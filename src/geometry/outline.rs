@@ -430,6 +430,48 @@ mod tests {
         );
     }
 
+    /// A cylinder (radius 20 mm, 40 mm tall) boxed as a cube: its outline, the hull of its base
+    /// and top circles (12 points each, as coarse as a segmentation's hull corners), is no
+    /// square column's: its chi-square is far beyond the 99.9 % point.
+    #[test]
+    fn a_cylinders_outline_is_not_a_square_column() {
+        let rig = test_rigs::imperfect_converging_rig(0.001);
+        let left_from_support = table();
+        let outline = |side: usize| -> Vec<Point2<f64>> {
+            let pts: Vec<Point2<f64>> = (0..24)
+                .map(|k| {
+                    let a = (k % 12) as f64 / 12.0 * std::f64::consts::TAU;
+                    let z = if k < 12 { 0.0 } else { 0.04 };
+                    let p = left_from_support * Point3::new(0.02 * a.cos(), 0.02 * a.sin(), z);
+                    if side == 0 {
+                        rig.left.project(&p).unwrap()
+                    } else {
+                        rig.right.project(&(rig.right_from_left * p)).unwrap()
+                    }
+                })
+                .collect();
+            convex_hull(&pts)
+        };
+        let (l, r) = (outline(0), outline(1));
+        let start = SquareColumn {
+            centre_m: Point2::origin(),
+            yaw_rad: 0.0,
+            side_m: 0.03,
+            height_m: 0.03,
+        };
+        let fit =
+            fit_square_column_to_outlines(&rig, &left_from_support, [&l, &r], &start, 0.3).unwrap();
+        let k = fit.corner_dof as f64;
+        let a = 2.0 / (9.0 * k);
+        let chi2_999 = k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3);
+        // 33 times it when this test was written.
+        assert!(
+            fit.corner_chi2 > 10.0 * chi2_999,
+            "chi2 {:.1}, 99.9 % point {chi2_999:.1}",
+            fit.corner_chi2
+        );
+    }
+
     #[test]
     fn the_outside_distance_is_zero_inside_and_the_boundary_distance_outside() {
         let square = [

@@ -1488,7 +1488,9 @@ pub fn locate_objects(
                         ambiguous_matches: from_points.ambiguous_matches,
                         ..outline
                     },
-                    (Some(first), Some(second)) => {
+                    // The same reason twice (no colour images, a box whose segmentation
+                    // fails) is given once.
+                    (Some(first), Some(second)) if first != second => {
                         let reason = first.clone().with_outline_reason(second);
                         LocatedObject {
                             reason: Some(reason.to_string()),
@@ -1496,7 +1498,7 @@ pub fn locate_objects(
                             ..from_points
                         }
                     }
-                    (None, Some(_)) => from_points,
+                    _ => from_points,
                 }
             };
             // The objects are independent (each fit seeds its own generator): in parallel.
