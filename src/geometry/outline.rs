@@ -303,21 +303,12 @@ mod tests {
         left_from_support: &Isometry3<f64>,
         column: &SquareColumn,
     ) -> [Vec<Point2<f64>>; 2] {
-        let vertices = column.vertices_in_support();
-        std::array::from_fn(|side| {
-            let projected: Vec<Point2<f64>> = vertices
-                .iter()
-                .map(|v| {
-                    let p = left_from_support * v;
-                    if side == 0 {
-                        rig.left.project(&p).unwrap()
-                    } else {
-                        rig.right.project(&(rig.right_from_left * p)).unwrap()
-                    }
-                })
-                .collect();
-            convex_hull(&projected)
-        })
+        let vertices: Vec<Point3<f64>> = column
+            .vertices_in_support()
+            .iter()
+            .map(|v| left_from_support * v)
+            .collect();
+        std::array::from_fn(|side| projected_hull(rig, side, &vertices))
     }
 
     #[test]
@@ -380,15 +371,59 @@ mod tests {
         assert!((1.0..3.0).contains(&mean), "mean planar NEES {mean:.2}");
     }
 
+    /// The hull of `points_in_left` projected into the left (`side` 0) or right image.
+    fn projected_hull(
+        rig: &StereoRig,
+        side: usize,
+        points_in_left: &[Point3<f64>],
+    ) -> Vec<Point2<f64>> {
+        let projected: Vec<Point2<f64>> = points_in_left
+            .iter()
+            .map(|p| {
+                if side == 0 {
+                    rig.left.project(p).unwrap()
+                } else {
+                    rig.right.project(&(rig.right_from_left * p)).unwrap()
+                }
+            })
+            .collect();
+        convex_hull(&projected)
+    }
+
+    /// A column fitted to `outlines` from a 30 mm start at the origin: its corners' chi-square
+    /// over the 99.9 % point of chi-square for its degrees of freedom.
+    fn chi2_over_limit(
+        rig: &StereoRig,
+        left_from_support: &Isometry3<f64>,
+        outlines: &[Vec<Point2<f64>>; 2],
+    ) -> f64 {
+        let start = SquareColumn {
+            centre_m: Point2::origin(),
+            yaw_rad: 0.0,
+            side_m: 0.03,
+            height_m: 0.03,
+        };
+        let fit = fit_square_column_to_outlines(
+            rig,
+            left_from_support,
+            [&outlines[0], &outlines[1]],
+            &start,
+            0.3,
+        )
+        .unwrap();
+        let k = fit.corner_dof as f64;
+        let a = 2.0 / (9.0 * k);
+        fit.corner_chi2 / (k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3))
+    }
+
     #[test]
     fn a_round_outline_is_not_a_square_column() {
         let rig = test_rigs::imperfect_converging_rig(0.001);
         let left_from_support = table();
         // A ball of radius 20 mm resting on the table: its outline in each image is the
         // projection of a circle of points around it, seen from the camera.
-        let centre = Point3::new(0.0, 0.0, 0.02);
-        let outline = |side: usize| -> Vec<Point2<f64>> {
-            let c_in_left = left_from_support * centre;
+        let c_in_left = left_from_support * Point3::new(0.0, 0.0, 0.02);
+        let outlines: [Vec<Point2<f64>>; 2] = std::array::from_fn(|side| {
             let eye = if side == 0 {
                 Point3::origin()
             } else {
@@ -397,79 +432,37 @@ mod tests {
             let view = (c_in_left - eye).normalize();
             let u = view.cross(&Vector3::y()).normalize();
             let v = view.cross(&u);
-            let pts: Vec<Point2<f64>> = (0..24)
+            let rim: Vec<Point3<f64>> = (0..24)
                 .map(|k| {
                     let a = k as f64 / 24.0 * std::f64::consts::TAU;
-                    let p = c_in_left + (u * a.cos() + v * a.sin()) * 0.02;
-                    if side == 0 {
-                        rig.left.project(&p).unwrap()
-                    } else {
-                        rig.right.project(&(rig.right_from_left * p)).unwrap()
-                    }
+                    c_in_left + (u * a.cos() + v * a.sin()) * 0.02
                 })
                 .collect();
-            convex_hull(&pts)
-        };
-        let (l, r) = (outline(0), outline(1));
-        let start = SquareColumn {
-            centre_m: Point2::origin(),
-            yaw_rad: 0.0,
-            side_m: 0.03,
-            height_m: 0.03,
-        };
-        let fit =
-            fit_square_column_to_outlines(&rig, &left_from_support, [&l, &r], &start, 0.3).unwrap();
-        // Its residuals are far beyond the 99.9 % point of chi-square for its dof.
-        let k = fit.corner_dof as f64;
-        let a = 2.0 / (9.0 * k);
-        let chi2_999 = k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3);
-        assert!(
-            fit.corner_chi2 > 10.0 * chi2_999,
-            "chi2 {:.1}, 99.9 % point {chi2_999:.1}",
-            fit.corner_chi2
-        );
+            projected_hull(&rig, side, &rim)
+        });
+        // Far beyond the 99.9 % point.
+        let ratio = chi2_over_limit(&rig, &left_from_support, &outlines);
+        assert!(ratio > 10.0, "chi-square {ratio:.1} times its 99.9 % point");
     }
 
     /// A cylinder (radius 20 mm, 40 mm tall) boxed as a cube: its outline, the hull of its base
     /// and top circles (12 points each, as coarse as a segmentation's hull corners), is no
-    /// square column's: its chi-square is far beyond the 99.9 % point.
+    /// square column's: its chi-square is far beyond the 99.9 % point (33 times it when this
+    /// test was written).
     #[test]
     fn a_cylinders_outline_is_not_a_square_column() {
         let rig = test_rigs::imperfect_converging_rig(0.001);
         let left_from_support = table();
-        let outline = |side: usize| -> Vec<Point2<f64>> {
-            let pts: Vec<Point2<f64>> = (0..24)
-                .map(|k| {
-                    let a = (k % 12) as f64 / 12.0 * std::f64::consts::TAU;
-                    let z = if k < 12 { 0.0 } else { 0.04 };
-                    let p = left_from_support * Point3::new(0.02 * a.cos(), 0.02 * a.sin(), z);
-                    if side == 0 {
-                        rig.left.project(&p).unwrap()
-                    } else {
-                        rig.right.project(&(rig.right_from_left * p)).unwrap()
-                    }
-                })
-                .collect();
-            convex_hull(&pts)
-        };
-        let (l, r) = (outline(0), outline(1));
-        let start = SquareColumn {
-            centre_m: Point2::origin(),
-            yaw_rad: 0.0,
-            side_m: 0.03,
-            height_m: 0.03,
-        };
-        let fit =
-            fit_square_column_to_outlines(&rig, &left_from_support, [&l, &r], &start, 0.3).unwrap();
-        let k = fit.corner_dof as f64;
-        let a = 2.0 / (9.0 * k);
-        let chi2_999 = k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3);
-        // 33 times it when this test was written.
-        assert!(
-            fit.corner_chi2 > 10.0 * chi2_999,
-            "chi2 {:.1}, 99.9 % point {chi2_999:.1}",
-            fit.corner_chi2
-        );
+        let circles: Vec<Point3<f64>> = (0..24)
+            .map(|k| {
+                let a = (k % 12) as f64 / 12.0 * std::f64::consts::TAU;
+                let z = if k < 12 { 0.0 } else { 0.04 };
+                left_from_support * Point3::new(0.02 * a.cos(), 0.02 * a.sin(), z)
+            })
+            .collect();
+        let outlines = std::array::from_fn(|side| projected_hull(&rig, side, &circles));
+        let ratio = chi2_over_limit(&rig, &left_from_support, &outlines);
+        assert!(ratio > 10.0, "chi-square {ratio:.1} times its 99.9 % point");
     }
 
     #[test]
