@@ -1346,7 +1346,8 @@ fn a_box_of_class_cone_on_a_flat_box_is_no_squat_cone() {
 /// tolerance beyond the old edge, falls short of the new one by more than
 /// `max_box_shortfall_px`, so the fit is refused as only part of the object; with the check
 /// off the same object is located. Boxes grown on the right, where no cone apex decides
-/// anything (cones are left out: their apex may define the top edge).
+/// anything (cones are left out: their apex may define the top edge). A cube located by its
+/// outline (`from_outline`) is refused for its outline's shortfall.
 #[test]
 fn a_fit_that_falls_short_of_its_box_is_refused() {
     let renderer = renderer("tabletop_visible.toml");
@@ -1381,8 +1382,17 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
             tried += 1;
             let out = locate(&scene, &wide, &config);
             match &out[k].failure {
-                Some(FailureReason::FitRejected { detail, .. }) => {
+                Some(FailureReason::FitRejected { detail, .. }) if !o.from_outline => {
                     assert!(detail.contains("inside the right edge"), "{detail}")
+                }
+                // A cube located by its outline: the points fail in the wide box as well (the
+                // reason they give comes first), and then its outline's solid falls short.
+                Some(
+                    FailureReason::FitRejected { detail, .. }
+                    | FailureReason::Degenerate { detail, .. },
+                ) if o.from_outline => {
+                    let outline = detail.split("; its outline: ").nth(1).unwrap_or_default();
+                    assert!(outline.contains("inside the right edge"), "{detail}")
                 }
                 other => panic!("seed {seed}: a box too wide gave {other:?}"),
             }
@@ -1557,9 +1567,11 @@ fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
 fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() {
     const SEEDS_RESCUED: [u64; 5] = [9_200_097, 9_300_063, 9_300_151, 9_400_051, 9_400_154];
     // The top sweep is off for both (it may rescue some of these before this attempt, and
-    // follows it for others), so that the attempt's own effect shows.
+    // follows it for others), and so is the cube's outline attempt after it (it locates a cube
+    // of 9 300 151 that this attempt locates), so that the attempt's own effect shows.
     let on = LocateConfig {
         top_sweep_attempt: false,
+        cube_outline_attempt: false,
         ..LocateConfig::default()
     };
     assert!(
@@ -1593,7 +1605,12 @@ fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() 
 #[test]
 fn the_top_sweep_only_tries_boxes_the_guided_matches_leave_short_of_points() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_073, 9_100_101, 9_200_092, 9_500_040];
-    let on = LocateConfig::default();
+    // The cube's outline attempt after it is off for both, so that the sweep's own effect
+    // shows.
+    let on = LocateConfig {
+        cube_outline_attempt: false,
+        ..LocateConfig::default()
+    };
     assert!(on.top_sweep_attempt, "the top sweep is on by default");
     let off = LocateConfig {
         top_sweep_attempt: false,

@@ -549,7 +549,10 @@ impl FailureReason {
     fn with_outline_reason(self, outline: &FailureReason) -> FailureReason {
         let also = |detail: String| match outline {
             FailureReason::FitRejected { detail: d, .. }
-            | FailureReason::Degenerate { detail: d, .. } => format!("{detail}; {d}"),
+            | FailureReason::Degenerate { detail: d, .. } => {
+                let d = d.strip_prefix("its outline: ").unwrap_or(d);
+                format!("{detail}; its outline: {d}")
+            }
             other => format!("{detail}; its outline: {other}"),
         };
         match self {
