@@ -56,6 +56,15 @@ impl SupportPoint {
     }
 }
 
+/// The chi-square distribution's 99.9 % point for `dof` degrees of freedom (Wilson and
+/// Hilferty's cube-root approximation: 2 % high at 2 and 3 degrees of freedom, within 1 %
+/// from 10 up).
+pub fn chi2_999(dof: usize) -> f64 {
+    let k = dof.max(1) as f64;
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3)
+}
+
 /// The result of [`weighted_least_squares`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct WlsSolution {

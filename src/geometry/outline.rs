@@ -80,7 +80,7 @@ impl SquareColumn {
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutlineFit {
     pub column: SquareColumn,
-    /// Covariance of `(x, y, psi, s, h)` (metres, radians) from the corner terms (module doc).
+    /// Covariance of `(x, y, psi, s, h)` (metres, radians; module doc).
     pub covariance: Matrix5<f64>,
     /// `sum_c (d(c, hull) / sigma)^2` over both images' corners at the solution.
     pub corner_chi2: f64,
@@ -90,6 +90,8 @@ pub struct OutlineFit {
     pub corner_rms_px: f64,
     /// `sum_v (out(v) / sigma)^2`: how far the fitted outline reaches beyond the measured one.
     pub excess_chi2: f64,
+    /// The projected vertices in that sum: eight per image.
+    pub excess_terms: usize,
 }
 
 /// Yaw starts of the fit: a square's yaw is defined modulo 90 degrees.
@@ -127,16 +129,10 @@ pub fn fit_square_column_to_outlines(
         let mut r = Vec::with_capacity(corners + 16);
         let mut excess = Vec::with_capacity(16);
         for (side, outline) in outlines.iter().enumerate() {
-            let mut projected = Vec::with_capacity(8);
-            for v in &vertices {
-                let p_in_left = left_from_support * v;
-                let uv = if side == 0 {
-                    rig.left.project(&p_in_left)
-                } else {
-                    rig.right.project(&(rig.right_from_left * p_in_left))
-                }?;
-                projected.push(uv);
-            }
+            let projected = vertices
+                .iter()
+                .map(|v| project_into(rig, side, &(left_from_support * v)))
+                .collect::<Option<Vec<Point2<f64>>>>()?;
             let hull = convex_hull(&projected);
             if hull.len() < 3 {
                 return None;
@@ -202,7 +198,17 @@ pub fn fit_square_column_to_outlines(
         corner_dof,
         corner_rms_px: sigma_px * (corner_chi2 / corners as f64).sqrt(),
         excess_chi2,
+        excess_terms: r.len() - corners,
     })
+}
+
+/// `p_in_left` projected into the left image (`side` 0) or the right one; `None` behind it.
+fn project_into(rig: &StereoRig, side: usize, p_in_left: &Point3<f64>) -> Option<Point2<f64>> {
+    if side == 0 {
+        rig.left.project(p_in_left)
+    } else {
+        rig.right.project(&(rig.right_from_left * p_in_left))
+    }
 }
 
 /// Convex hull of points in a plane (Andrew's monotone chain), counter-clockwise in a frame
@@ -287,6 +293,7 @@ fn outside_distance(p: &Point2<f64>, polygon: &[Point2<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::fit::chi2_999;
     use crate::geometry::test_rigs;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
     use rand::{Rng, SeedableRng};
@@ -379,13 +386,7 @@ mod tests {
     ) -> Vec<Point2<f64>> {
         let projected: Vec<Point2<f64>> = points_in_left
             .iter()
-            .map(|p| {
-                if side == 0 {
-                    rig.left.project(p).unwrap()
-                } else {
-                    rig.right.project(&(rig.right_from_left * p)).unwrap()
-                }
-            })
+            .map(|p| project_into(rig, side, p).unwrap())
             .collect();
         convex_hull(&projected)
     }
@@ -411,9 +412,7 @@ mod tests {
             0.3,
         )
         .unwrap();
-        let k = fit.corner_dof as f64;
-        let a = 2.0 / (9.0 * k);
-        fit.corner_chi2 / (k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3))
+        fit.corner_chi2 / chi2_999(fit.corner_dof)
     }
 
     #[test]

@@ -113,8 +113,8 @@ use super::rim::{sweep_rim, sweep_top, RimConfig, TopSweepConfig};
 use super::segment::{segment_in_box, HsvSegmentConfig, Silhouette};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
-    Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3, PlaneFit,
-    PlanePoint, SupportPoint, UprightCone, WlsSolution,
+    chi2_999, Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3,
+    PlaneFit, PlanePoint, SupportPoint, UprightCone, WlsSolution,
 };
 use crate::geometry::outline::{convex_hull_by, fit_square_column_to_outlines, SquareColumn};
 use crate::geometry::ransac::{
@@ -1629,15 +1629,6 @@ impl LocatedObject {
             outline_in_left: Vec::new(),
         }
     }
-}
-
-/// The chi-square distribution's 99.9 % point for `dof` degrees of freedom (Wilson and
-/// Hilferty's cube-root approximation: 2 % high at 2 and 3 degrees of freedom, within 1 %
-/// from 10 up).
-fn chi2_999(dof: usize) -> f64 {
-    let k = dof.max(1) as f64;
-    let a = 2.0 / (9.0 * k);
-    k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3)
 }
 
 /// Whether points (at least 3) lie on one level above the support plane, as a flat top face's
@@ -3305,11 +3296,11 @@ fn fit_cube_to_outlines(
             sigma_px
         )));
     }
-    let excess_limit = chi2_999(16);
+    let excess_limit = chi2_999(fit.excess_terms);
     if fit.excess_chi2 > excess_limit {
         return Err(rejected(format!(
-            "its outline: the fitted column reaches beyond it (chi-square {:.1} over its 16 projected corners, limit {:.1} at {} px)",
-            fit.excess_chi2, excess_limit, sigma_px
+            "its outline: the fitted column reaches beyond it (chi-square {:.1} over its {} projected corners, limit {:.1} at {} px)",
+            fit.excess_chi2, fit.excess_terms, excess_limit, sigma_px
         )));
     }
     if top_m < config.min_cube_height_to_side * side_m {
