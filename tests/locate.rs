@@ -1404,6 +1404,122 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
     assert!(tried >= 10, "only {tried} objects tried");
 }
 
+/// A box short of its object on one side, as the detector's boxes are where an edge has
+/// little contrast (README: a pale cone of the held-out scenes, its boxes 12-14 px short of its
+/// right side in both images). Each object's boxes (truth boxes) are cut short on the right in
+/// both images by 1.4 times the excess tolerance (`max_box_excess_px` plus
+/// `max_box_excess_fraction` of the width), so that a solid fitted to the points left in them
+/// reaches past the new edge by more than the tolerance. With the band off
+/// (`band_excess_factor` 1) such fits are refused; with it on, an edge whose image shows the
+/// solid is kept. The band only adds: no edge is kept with it off, and an object located with
+/// it off is located with it on, at the same grasp point (within the covariance where the band
+/// let an earlier attempt decide: [`assert_same_grasp`]). Each object it keeps lies within
+/// 20 mm of its truth (not a wrong object), and over these scenes it keeps at least half of
+/// those refused as beyond that edge (74 of 81 when this test was written).
+#[test]
+fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
+    let renderer = renderer("tabletop_visible.toml");
+    let on = LocateConfig::default();
+    let off = LocateConfig {
+        band_excess_factor: 1.0,
+        ..LocateConfig::default()
+    };
+    let mut refused = 0;
+    let mut errors_mm = Vec::new();
+    for seed in 8_860_000..8_860_020u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let mut pairs = truth_pairs(&truth);
+        for pair in &mut pairs {
+            for b in [&mut pair.box_left_px, &mut pair.box_right_px] {
+                b[2] -= 1.4 * (on.max_box_excess_px + on.max_box_excess_fraction * (b[2] - b[0]));
+            }
+        }
+        let with = locate(&scene, &pairs, &on);
+        let without = locate(&scene, &pairs, &off);
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            assert_eq!(b.edges_shown_past_box, 0, "seed {seed}: {b:?}");
+            if b.status == Status::Located {
+                assert_eq!(a.status, Status::Located, "seed {seed}: {a:?}");
+                if a.edges_shown_past_box == 0 {
+                    assert_eq!(
+                        a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                        "seed {seed}"
+                    );
+                } else {
+                    // The band kept an earlier attempt's fit, which the later one refines.
+                    assert_same_grasp(a, b, &format!("seed {seed}"));
+                }
+                continue;
+            }
+            let reason = b.reason.as_deref().unwrap_or_default();
+            refused += usize::from(reason.contains("beyond the right edge"));
+            if a.status == Status::Located {
+                assert!(a.edges_shown_past_box > 0, "seed {seed}: {a:?}");
+                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
+                let t = Point3::from(truth[k].grasp_point_in_left_m);
+                let off_mm = (g - t).norm() * 1e3;
+                assert!(off_mm < 20.0, "seed {seed}: kept {off_mm:.1} mm off");
+                errors_mm.push(off_mm);
+            }
+        }
+    }
+    errors_mm.sort_by(f64::total_cmp);
+    let kept = errors_mm.len();
+    let median = errors_mm.get(kept / 2).copied().unwrap_or(f64::NAN);
+    eprintln!("{kept} of {refused} kept, median {median:.2} mm off, {errors_mm:.2?}");
+    assert!(refused >= 10, "only {refused} fits beyond their cut boxes");
+    assert!(2 * kept >= refused, "{kept} of {refused} kept");
+}
+
+/// The band must not let a distractor through: balls, capsules and flat boxes boxed as each
+/// class (as the detector mislabels them), located with the band on and off. No distractor may
+/// be located with an edge kept by the band: where the fitted solid reaches past a
+/// distractor's box, the image there shows the table, or nothing either way (a flared base near
+/// the table). The test fails as well if the band never had to decide.
+#[test]
+fn the_band_keeps_no_distractor_beyond_its_box() {
+    use stereograsp::io::truth::Shape;
+    let renderer = renderer("tabletop_visible.toml");
+    let on = LocateConfig::default();
+    let off = LocateConfig {
+        band_excess_factor: 1.0,
+        ..LocateConfig::default()
+    };
+    let (mut tried, mut decided) = (0, 0);
+    for seed in 8_830_000..8_830_020u64 {
+        let scene = renderer.render(seed).unwrap();
+        let distractors: Vec<_> = [Shape::Sphere, Shape::Capsule, Shape::Box]
+            .into_iter()
+            .flat_map(|shape| distractors_seen_by_both(&scene, shape))
+            .collect();
+        if distractors.is_empty() {
+            continue;
+        }
+        for class in ["cone", "cylinder", "cube"] {
+            let (first, pairs) = with_distractors_as(&scene, &distractors, class);
+            let with = locate(&scene, &pairs, &on);
+            let without = locate(&scene, &pairs, &off);
+            for (a, b) in with[first..].iter().zip(&without[first..]) {
+                tried += 1;
+                assert_eq!(
+                    (a.edges_shown_past_box, a.status == Status::Located),
+                    (0, b.status == Status::Located),
+                    "seed {seed}, a distractor boxed as a {class}: {a:?}"
+                );
+                let reason = a.reason.as_deref().unwrap_or_default();
+                decided += usize::from(reason.contains("pixels past the edge"));
+            }
+        }
+    }
+    eprintln!("{decided} of {tried} distractor boxes refused by the band");
+    assert!(tried >= 60, "only {tried} distractor boxes");
+    assert!(
+        decided > 0,
+        "the band decided no distractor's edge: the test tests nothing"
+    );
+}
+
 /// Locates the graspable objects of each scene of `seeds` with `on` and with `off`, which differ
 /// in one later attempt whose added matches `added` counts, and checks that the attempt only
 /// ever adds: `off` never uses it; an object `off` locates, `on` locates exactly so (the same

@@ -216,6 +216,9 @@ pub struct ObjectOutcome {
     pub ambiguous_matches: Option<usize>,
     /// Whether a cube was located by its outline (`LocatedObject::from_outline`).
     pub from_outline: Option<bool>,
+    /// Box edges kept because the image past them shows the solid
+    /// (`LocatedObject::edges_shown_past_box`).
+    pub edges_shown_past_box: Option<usize>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -248,6 +251,7 @@ impl ObjectOutcome {
             top_sweep_matches: None,
             ambiguous_matches: None,
             from_outline: None,
+            edges_shown_past_box: None,
             reason: Some(reason),
             detail,
         }
@@ -620,6 +624,7 @@ pub fn evaluate(
                             top_sweep_matches: Some(o.top_sweep_matches),
                             ambiguous_matches: Some(o.ambiguous_matches),
                             from_outline: Some(o.from_outline),
+                            edges_shown_past_box: Some(o.edges_shown_past_box),
                             reason: None,
                             detail: None,
                         });

@@ -74,7 +74,10 @@
 //!
 //!    The fitted solid, projected into both images, must lie within its boxes (with
 //!    `max_box_excess_px` and `max_box_excess_fraction` of slack): a box on something else, a
-//!    ball boxed as a cone say, gets a fitted solid far larger than the ball and is refused. It
+//!    ball boxed as a cone say, gets a fitted solid far larger than the ball and is refused.
+//!    A detector's box can also fall short of its object (an edge of little contrast): up to
+//!    `band_excess_factor` times that slack, the image past the edge decides ([`band_votes`]:
+//!    do its pixels agree with the other image at the solid's surface or at the table?). It
 //!    must also reach each box edge (within `max_box_shortfall_px`): a solid that falls short
 //!    has found only part of the object. A cone whose top box edge would move its apex by more
 //!    than `max_apex_change` keeps its fitted apex, and is refused here when that edge is more
@@ -109,7 +112,7 @@ use super::features::pipeline::{
 use super::features::refine::RefineConfig;
 use super::features::PixelRect;
 use super::image::GrayImage;
-use super::rim::{sweep_rim, sweep_top, RimConfig, TopSweepConfig};
+use super::rim::{patch, sweep_rim, sweep_top, zncc, RimConfig, TopSweepConfig};
 use super::segment::{segment_in_box, HsvSegmentConfig, Silhouette};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
@@ -164,6 +167,16 @@ pub struct LocateConfig {
     /// plus this fraction of the box's width or height (the box's own error and the fit's).
     pub max_box_excess_px: f64,
     pub max_box_excess_fraction: f64,
+    /// A detector's box can fall short of its object where an edge has little contrast. Beyond
+    /// that tolerance, up to this many times it, an edge is kept where the image past it shows
+    /// the solid ([`band_votes`]): at least `band_min_votes` of the pixels there agree with the
+    /// other image at the solid's surface and not at the table behind it, and at most
+    /// `band_max_table_share` of that many the other way round. Where the solid reaches past
+    /// the box near the table (a cone's base, a ball's fitted cone) the two hypotheses look
+    /// alike and the edge is refused as before. 1 turns this off.
+    pub band_excess_factor: f64,
+    pub band_min_votes: usize,
+    pub band_max_table_share: f64,
     /// ... and must reach each edge of its box within this, pixels plus this fraction of the
     /// box's width or height: a fit that falls short of its box has found only part of the
     /// object (a cube face seen in part taken whole, a wrong corner). 12 px: when it was set,
@@ -389,6 +402,9 @@ impl Default for LocateConfig {
             duplicate_iou: 0.7,
             max_box_excess_px: 4.0,
             max_box_excess_fraction: 0.1,
+            band_excess_factor: 2.0,
+            band_min_votes: 5,
+            band_max_table_share: 0.25,
             max_box_shortfall_px: 12.0,
             max_box_shortfall_fraction: 0.0,
             min_keypoints: 6,
@@ -679,6 +695,9 @@ pub struct LocatedObject {
     /// its points having failed; `inliers` then counts the outline's corners and `rms_m` is
     /// their RMS distance to the fitted outline, at the grasp point's depth.
     pub from_outline: bool,
+    /// Edges of its boxes that the fitted solid passes by more than their tolerance, kept
+    /// because the image past them shows the solid (`LocateConfig::band_excess_factor`).
+    pub edges_shown_past_box: usize,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -1624,6 +1643,7 @@ impl LocatedObject {
             top_sweep_matches: 0,
             ambiguous_matches: 0,
             from_outline: false,
+            edges_shown_past_box: 0,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),
@@ -1928,12 +1948,12 @@ fn locate_one(
         }),
     };
     let result = result.and_then(|s| {
-        check_extent(rig, pair, plane, &s, config)?;
-        Ok(s)
+        let edges = check_extent(images, rig, pair, plane, &s, config)?;
+        Ok((s, edges))
     });
     match result {
         Err(reason) => fail(base, reason),
-        Ok(s) => {
+        Ok((s, band_edges)) => {
             let left_from_support = plane.left_from_support;
             let g = left_from_support * s.grasp_in_support;
             let rl = left_from_support.rotation.to_rotation_matrix();
@@ -1967,6 +1987,7 @@ fn locate_one(
                 height_m: Some(s.height_m),
                 inliers: s.inliers,
                 rms_m: Some(s.rms_m),
+                edges_shown_past_box: band_edges,
                 outline_in_left: s
                     .outline_in_support
                     .iter()
@@ -2005,17 +2026,22 @@ fn solid_in_support(s: &ShapeResult) -> Vec<Point3<f64>> {
 /// The fitted solid, projected into both images, must lie within its boxes, grown by
 /// `max_box_excess_px` plus `max_box_excess_fraction` of the box's size: a detector's box on
 /// something else (a ball boxed as a cone gets a fitted base far wider than the ball) is
-/// refused here instead of sending the arm to it. And it must reach each edge of its boxes
-/// within `max_box_shortfall_px` plus `max_box_shortfall_fraction` of the box's size: a
-/// solid that falls short of its box has found only part of the object.
+/// refused here instead of sending the arm to it. Beyond that, up to `band_excess_factor`
+/// times it, an edge is kept where the image past it shows the solid ([`band_votes`]): a
+/// detector's box short of a low-contrast edge. And the solid must reach each edge of its
+/// boxes within `max_box_shortfall_px` plus `max_box_shortfall_fraction` of the box's size: a
+/// solid that falls short of its box has found only part of the object. Returns how many
+/// edges the band kept.
 fn check_extent(
+    images: &StereoImages,
     rig: &StereoRig,
     pair: &StereoPair,
     plane: &SupportPlane,
     s: &ShapeResult,
     config: &LocateConfig,
-) -> Result<(), FailureReason> {
+) -> Result<usize, FailureReason> {
     let solid = solid_in_support(s);
+    let mut shown_edges = 0;
     for (side, b, camera, from_left) in box_sides(rig, pair) {
         let Some(extent) = projected_extent(camera, &from_left, plane, &solid) else {
             return Err(FailureReason::FitRejected {
@@ -2044,22 +2070,214 @@ fn check_extent(
             ),
         ];
         for (sign, px, fraction, word, meaning) in checks {
-            let failed = beyond
+            let failed: Vec<(&str, f64, f64)> = beyond
                 .iter()
                 .map(|&(edge, d, size)| (edge, sign * d, px + fraction * size))
-                .find(|(_, e, t)| !(e <= t));
-            if let Some((edge, e, t)) = failed {
-                return Err(FailureReason::FitRejected {
-                    model: s.shape,
-                    detail: format!(
-                        "the fitted {} projects {e:.1} px {word} the {edge} edge of its {side} box (tolerance {t:.1} px): {meaning}",
-                        s.shape
-                    ),
-                });
+                .filter(|(_, e, t)| !(e <= t))
+                .collect();
+            let Some(&(edge, e, t)) = failed.first() else {
+                continue;
+            };
+            let refused = |edge: &str, e: f64, t: f64, shown: String| {
+                FailureReason::FitRejected {
+                model: s.shape,
+                detail: format!(
+                    "the fitted {} projects {e:.1} px {word} the {edge} edge of its {side} box (tolerance {t:.1} px{shown}): {meaning}",
+                    s.shape
+                ),
+            }
+            };
+            // Beyond the box on every failing edge by no more than the band's reach: the image
+            // past each edge decides.
+            let band = sign > 0.0
+                && failed
+                    .iter()
+                    .all(|&(_, e, t)| e <= config.band_excess_factor * t);
+            if !band {
+                return Err(refused(edge, e, t, String::new()));
+            }
+            for &(edge, e, t) in &failed {
+                let v = band_votes(
+                    images,
+                    rig,
+                    plane,
+                    s,
+                    side == "right",
+                    &b,
+                    edge,
+                    &extent,
+                    config,
+                );
+                if v.solid < config.band_min_votes
+                    || v.table as f64 > config.band_max_table_share * v.solid as f64
+                {
+                    let shown = format!(
+                        "; pixels past the edge: {} for the solid, {} for the table, {} neither ({} needed for the solid)",
+                        v.solid, v.table, v.undecided, config.band_min_votes
+                    );
+                    return Err(refused(edge, e, t, shown));
+                }
+                shown_edges += 1;
             }
         }
     }
-    Ok(())
+    Ok(shown_edges)
+}
+
+/// The signed distance in metres from `p` (support frame) to the fitted solid, negative
+/// inside: the larger of the distances to its side and to its bottom and top planes (exact
+/// inside and on the faces, a lower bound off an edge).
+fn solid_signed_distance(s: &ShapeResult, p: &Point3<f64>) -> f64 {
+    let vertical = (-p.z).max(p.z - s.height_m);
+    let across = match (s.shape, s.radius_m) {
+        ("cube", _) | (_, None) => {
+            let ring = &s.outline_in_support;
+            let n = ring.len().saturating_sub(1);
+            let c = ring[..n]
+                .iter()
+                .fold(Vector2::zeros(), |a, q| a + Vector2::new(q.x, q.y))
+                / n.max(1) as f64;
+            ring.windows(2)
+                .filter_map(|w| {
+                    let (a, b) = (Vector2::new(w[0].x, w[0].y), Vector2::new(w[1].x, w[1].y));
+                    let mut normal = Vector2::new(b.y - a.y, a.x - b.x).try_normalize(1e-12)?;
+                    if normal.dot(&(c - a)) > 0.0 {
+                        normal = -normal;
+                    }
+                    Some(normal.dot(&(Vector2::new(p.x, p.y) - a)))
+                })
+                .fold(f64::NEG_INFINITY, f64::max)
+        }
+        (shape, Some(r)) => {
+            let c = s.grasp_in_support;
+            let d = (p.x - c.x).hypot(p.y - c.y);
+            if shape == "cone" {
+                let h = s.height_m;
+                (d - r * (1.0 - p.z / h)) * h / h.hypot(r)
+            } else {
+                d - r
+            }
+        }
+    };
+    across.max(vertical)
+}
+
+/// How the pixels of one view past its box's `edge`, where the fitted solid's projection
+/// (`extent`) reaches beyond the box, vote between the solid and the table: each pixel's ray
+/// meets the solid's surface and, behind it, the table; its patch is compared with the other
+/// image's patches at both points' projections (ZNCC, `config.rim`'s patch size and levels).
+/// A pixel votes for the one whose patch agrees (`high_zncc`) where the other's does not
+/// (`low_zncc`); pixels whose two projections lie within a pixel of each other, or whose
+/// patches are flat, do not vote. Returns the votes `(solid, table, undecided)`.
+#[allow(clippy::too_many_arguments)]
+fn band_votes(
+    images: &StereoImages,
+    rig: &StereoRig,
+    plane: &SupportPlane,
+    s: &ShapeResult,
+    right_view: bool,
+    b: &[f64; 4],
+    edge: &str,
+    extent: &[f64; 4],
+    config: &LocateConfig,
+) -> BandVotes {
+    let [(camera, image, view_from_left), (other, other_image, other_from_left)] = {
+        let left = (&rig.left, images.left, Isometry3::identity());
+        let right = (&rig.right, images.right, rig.right_from_left);
+        if right_view {
+            [right, left]
+        } else {
+            [left, right]
+        }
+    };
+    let support_from_view = plane.left_from_support.inverse() * view_from_left.inverse();
+    let other_from_support = other_from_left * plane.left_from_support;
+    // The band: between the box's edge and the solid's extent, across the extent's span.
+    let [mut x0, mut y0, mut x1, mut y1] = *extent;
+    match edge {
+        "left" => x1 = b[0],
+        "top" => y1 = b[1],
+        "right" => x0 = b[2],
+        _ => y0 = b[3],
+    }
+    let (x0, y0) = (x0.max(0.0), y0.max(0.0));
+    let (x1, y1) = (
+        x1.min(image.width as f64 - 1.0),
+        y1.min(image.height as f64 - 1.0),
+    );
+    let h = config.rim.half_patch_px;
+    let (hi, lo) = (config.rim.high_zncc, config.rim.low_zncc);
+    let (mut pa, mut ps, mut pt) = (Vec::new(), Vec::new(), Vec::new());
+    let mut votes = BandVotes::default();
+    let o = support_from_view * Point3::origin();
+    let mut y = y0.ceil();
+    while y <= y1 {
+        let mut x = x0.ceil();
+        while x <= x1 {
+            let uv = Point2::new(x, y);
+            x += BAND_STEP_PX;
+            let Some(xn) = camera.normalized_from_pixel(&uv) else {
+                continue;
+            };
+            let d = (support_from_view.rotation * Vector3::new(xn.x, xn.y, 1.0)).normalize();
+            if !(d.z < 0.0) {
+                continue;
+            }
+            let t_table = -o.z / d.z;
+            let Some(t_solid) = first_hit(s, &o, &d, t_table) else {
+                continue;
+            };
+            let project = |t: f64| other.project(&(other_from_support * (o + d * t)));
+            let (Some(us), Some(ut)) = (project(t_solid), project(t_table)) else {
+                continue;
+            };
+            if (us - ut).norm() < 1.0 {
+                votes.undecided += 1;
+                continue;
+            }
+            let sampled = patch(image, &uv, h, &mut pa).is_some()
+                && patch(other_image, &us, h, &mut ps).is_some()
+                && patch(other_image, &ut, h, &mut pt).is_some();
+            if !sampled {
+                continue;
+            }
+            match (zncc(&pa, &ps), zncc(&pa, &pt)) {
+                (Some(zs), Some(zt)) if zs >= hi && zt < lo => votes.solid += 1,
+                (Some(zs), Some(zt)) if zt >= hi && zs < lo => votes.table += 1,
+                _ => votes.undecided += 1,
+            }
+        }
+        y += BAND_STEP_PX;
+    }
+    votes
+}
+
+/// The band's pixels are sampled on a grid of this step, pixels.
+const BAND_STEP_PX: f64 = 2.0;
+
+/// The votes of [`band_votes`].
+#[derive(Debug, Clone, Copy, Default)]
+struct BandVotes {
+    solid: usize,
+    table: usize,
+    undecided: usize,
+}
+
+/// Where the ray `o + t d` (support frame, `d` a unit vector) first meets the fitted solid
+/// before `t_max`, by sphere tracing ([`solid_signed_distance`] is exact or a lower bound).
+fn first_hit(s: &ShapeResult, o: &Point3<f64>, d: &Vector3<f64>, t_max: f64) -> Option<f64> {
+    let mut t = 0.0;
+    for _ in 0..200 {
+        let sd = solid_signed_distance(s, &(o + d * t));
+        if sd < 1e-5 {
+            return Some(t);
+        }
+        t += sd;
+        if t >= t_max {
+            return None;
+        }
+    }
+    None
 }
 
 /// The two views of a pair: name, box, camera and the camera's pose from the left one.
@@ -4885,5 +5103,115 @@ mod tests {
                 "{dof}: {q} against {table}"
             );
         }
+    }
+
+    /// A fitted solid of `shape` centred at (0.1, 0.2) on the table: radius (a cube's half
+    /// side) 30 mm, height 80 mm; the cube's faces turned by 0.3 rad.
+    fn solid(shape: &'static str) -> ShapeResult {
+        let (c, r, h) = (Point2::new(0.1, 0.2), 0.03, 0.08);
+        let outline = if shape == "cube" {
+            (0..=4)
+                .map(|k| {
+                    let a = 0.3 + std::f64::consts::FRAC_PI_2 * f64::from(k);
+                    let q = c + Vector2::new(a.cos() - a.sin(), a.sin() + a.cos()) * r;
+                    Point3::new(q.x, q.y, h)
+                })
+                .collect()
+        } else {
+            circle_points(&c, r, h)
+        };
+        ShapeResult {
+            shape,
+            grasp_in_support: Point3::new(c.x, c.y, 0.5 * h),
+            cov_in_support: Matrix3::identity() * 1e-6,
+            yaw_rad: (shape == "cube").then_some(0.3),
+            radius_m: (shape != "cube").then_some(r),
+            size_m: [2.0 * r, 2.0 * r, h],
+            height_m: h,
+            inliers: 0,
+            rms_m: 0.0,
+            outline_in_support: outline,
+        }
+    }
+
+    /// Inside the solid and on its faces the signed distance is the distance to the nearest
+    /// face, negative inside; off the faces it is positive.
+    #[test]
+    fn the_solid_distance_is_exact_inside_and_on_the_faces() {
+        let axis = |z: f64| Point3::new(0.1, 0.2, z);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        for shape in ["cylinder", "cube"] {
+            let s = solid(shape);
+            // On the axis at mid-height the side (30 mm) is nearer than the top or the table.
+            assert!(
+                close(solid_signed_distance(&s, &axis(0.04)), -0.03),
+                "{shape}"
+            );
+            // Near the top: the top face, 5 mm up.
+            assert!(
+                close(solid_signed_distance(&s, &axis(0.075)), -0.005),
+                "{shape}"
+            );
+            // Above the top and below the table.
+            assert!(
+                close(solid_signed_distance(&s, &axis(0.1)), 0.02),
+                "{shape}"
+            );
+            assert!(
+                close(solid_signed_distance(&s, &axis(-0.01)), 0.01),
+                "{shape}"
+            );
+        }
+        // Beside the cylinder, 20 mm from its side; beside the cube, 20 mm out from the
+        // middle of a face (its normal at 0.3 rad).
+        let out = |a: f64, d: f64| Point3::new(0.1 + d * a.cos(), 0.2 + d * a.sin(), 0.04);
+        assert!(close(
+            solid_signed_distance(&solid("cylinder"), &out(1.0, 0.05)),
+            0.02
+        ));
+        assert!(close(
+            solid_signed_distance(&solid("cube"), &out(0.3, 0.05)),
+            0.02
+        ));
+        assert!(close(
+            solid_signed_distance(&solid("cube"), &out(0.3, 0.01)),
+            -0.02
+        ));
+        // A cone's side: at height z its radius is r (1 - z / h), and the distance across the
+        // slanted side is the radial one times cos of the half-angle, h / hypot(h, r).
+        let cone = solid("cone");
+        let cos = 0.08 / 0.08f64.hypot(0.03);
+        for (z, d) in [(0.02, 0.0), (0.04, 0.01), (0.06, 0.02)] {
+            let p = Point3::new(0.1 + d, 0.2, z);
+            let want = (d - 0.03 * (1.0 - z / 0.08)) * cos;
+            let got = solid_signed_distance(&cone, &p);
+            let vertical = (-z).max(z - 0.08);
+            assert!(
+                close(got, want.max(vertical)),
+                "z {z}, d {d}: {got} against {want}"
+            );
+        }
+    }
+
+    /// Sphere tracing meets the first surface along the ray: a ray straight down onto the top
+    /// face meets it at the top's height, one down the side meets the side, one that passes
+    /// beside the solid meets nothing before the table.
+    #[test]
+    fn a_ray_meets_the_solid_where_its_surface_is() {
+        let down = Vector3::new(0.0, 0.0, -1.0);
+        for shape in ["cylinder", "cube", "cone"] {
+            let s = solid(shape);
+            let t = first_hit(&s, &Point3::new(0.1, 0.2, 0.5), &down, 0.5).unwrap();
+            assert!((t - 0.42).abs() < 2e-5, "{shape}: {t}");
+            assert_eq!(first_hit(&s, &Point3::new(0.2, 0.2, 0.5), &down, 0.5), None);
+        }
+        // Horizontally at 40 mm height towards the axis, from 0.1 m away: the cylinder's side
+        // at 30 mm from the axis, the cone's at 15 mm (its radius halves at half its height).
+        let across = Vector3::new(-1.0, 0.0, 0.0);
+        let from = Point3::new(0.2, 0.2, 0.04);
+        let t = first_hit(&solid("cylinder"), &from, &across, 1.0).unwrap();
+        assert!((t - 0.07).abs() < 2e-5, "{t}");
+        let t = first_hit(&solid("cone"), &from, &across, 1.0).unwrap();
+        assert!((t - 0.085).abs() < 2e-5, "{t}");
     }
 }

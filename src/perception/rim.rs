@@ -49,12 +49,13 @@ impl Default for RimConfig {
     }
 }
 
-fn patch(image: &GrayImage, uv: &Point2<f64>, h: i32, out: &mut Vec<f32>) -> Option<()> {
+/// The `(2 h + 1)^2` patch of `image` centred at `uv`, sampled bilinearly into `out`.
+pub(crate) fn patch(image: &GrayImage, uv: &Point2<f64>, h: i32, out: &mut Vec<f32>) -> Option<()> {
     image.sample_patch_bilinear(uv.x, uv.y, usize::try_from(h).ok()?, out)
 }
 
 /// Two grey levels of standard deviation at least: a flat patch says nothing.
-fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
+pub(crate) fn zncc(a: &[f32], b: &[f32]) -> Option<f32> {
     zncc_above(a, b, 2.0)
 }
 
