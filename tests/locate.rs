@@ -554,6 +554,14 @@ fn bad_locate_input_is_a_clear_error() {
         // could never refuse.
         ("[locate.top_sweep]\nstep_px = 0.0\n", "top_sweep"),
         ("[locate.top_sweep]\nmax_rival_share = 1.5\n", "top_sweep"),
+        // A band that would narrow the box check, one that would keep an edge nothing shows,
+        // and one that the table could never refute.
+        ("[locate]\nband_excess_factor = 0.5\n", "band_excess_factor"),
+        ("[locate]\nband_min_votes = 0\n", "band_min_votes"),
+        (
+            "[locate]\nband_max_table_share = 2.0\n",
+            "band_max_table_share",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);

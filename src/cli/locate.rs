@@ -241,6 +241,23 @@ impl LocateFileConfig {
                 l.max_box_shortfall_fraction
             );
         }
+        if !(l.band_excess_factor >= 1.0 && l.band_excess_factor.is_finite()) {
+            anyhow::bail!(
+                "band_excess_factor must be a finite factor >= 1 of the box excess tolerance (1: off), found {}",
+                l.band_excess_factor
+            );
+        }
+        if l.band_min_votes == 0 {
+            anyhow::bail!(
+                "band_min_votes must be >= 1 (at 0 an edge that no pixel shows would be kept), found 0"
+            );
+        }
+        if !(0.0..=1.0).contains(&l.band_max_table_share) {
+            anyhow::bail!(
+                "band_max_table_share must be in [0, 1] (the table's votes as a share of the solid's), found {}",
+                l.band_max_table_share
+            );
+        }
         let m = &l.model_sigma_px;
         for (shape, sigma) in [
             ("cylinder", m.cylinder),
