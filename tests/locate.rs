@@ -1412,6 +1412,16 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
     assert!(tried >= 10, "only {tried} objects tried");
 }
 
+/// The shipped settings, and the same with the band past a box's edge off
+/// (`band_excess_factor` 1).
+fn band_on_and_off() -> (LocateConfig, LocateConfig) {
+    let off = LocateConfig {
+        band_excess_factor: 1.0,
+        ..LocateConfig::default()
+    };
+    (LocateConfig::default(), off)
+}
+
 /// A box short of its object on one side, as the detector's boxes are where an edge has
 /// little contrast (README: a pale cone of the held-out scenes, its boxes 12-14 px short of its
 /// right side in both images). Each object's boxes (truth boxes) are cut short on the right in
@@ -1427,11 +1437,7 @@ fn a_fit_that_falls_short_of_its_box_is_refused() {
 #[test]
 fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
     let renderer = renderer("tabletop_visible.toml");
-    let on = LocateConfig::default();
-    let off = LocateConfig {
-        band_excess_factor: 1.0,
-        ..LocateConfig::default()
-    };
+    let (on, off) = band_on_and_off();
     let mut refused = 0;
     let mut errors_mm = Vec::new();
     for seed in 8_860_000..8_860_020u64 {
@@ -1489,11 +1495,7 @@ fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
 fn the_band_keeps_no_distractor_beyond_its_box() {
     use stereograsp::io::truth::Shape;
     let renderer = renderer("tabletop_visible.toml");
-    let on = LocateConfig::default();
-    let off = LocateConfig {
-        band_excess_factor: 1.0,
-        ..LocateConfig::default()
-    };
+    let (on, off) = band_on_and_off();
     let (mut tried, mut decided) = (0, 0);
     for seed in 8_830_000..8_830_020u64 {
         let scene = renderer.render(seed).unwrap();

@@ -2168,7 +2168,7 @@ fn solid_signed_distance(s: &ShapeResult, p: &Point3<f64>) -> f64 {
 /// image's patches at both points' projections (ZNCC, `config.rim`'s patch size and levels).
 /// A pixel votes for the one whose patch agrees (`high_zncc`) where the other's does not
 /// (`low_zncc`); pixels whose two projections lie within a pixel of each other, or whose
-/// patches are flat, do not vote. Returns the votes `(solid, table, undecided)`.
+/// patches are flat, do not vote.
 #[allow(clippy::too_many_arguments)]
 fn band_votes(
     images: &StereoImages,
