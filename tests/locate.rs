@@ -1593,14 +1593,15 @@ fn rescued_by(
 /// with it off. Over 30 fresh
 /// scenes it rescues at least one object (2 when this test was written; 13 of 1311 on the 300
 /// held-out scenes, README), each within 20 mm of its truth (not a wrong object). The later
-/// attempts (the guided matches, the wider search, the cube's outline) are off for both, so
-/// that the patch's own effect shows (the next tests check theirs).
+/// attempts (the guided matches, the wider search, the cube's outline and column refit) are
+/// off for both, so that the patch's own effect shows (the next tests check theirs).
 #[test]
 fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
     let on = LocateConfig {
         wide_search_px: 0,
         guided_max_height_m: 0.0,
         cube_outline_attempt: false,
+        column_refit: false,
         ..LocateConfig::default()
     };
     let off = LocateConfig {
@@ -1622,11 +1623,12 @@ fn the_wide_patch_only_tries_boxes_the_small_one_cannot_locate() {
 #[test]
 fn guided_matches_only_try_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_100_102, 9_100_118, 9_200_060];
-    // The top sweep and the outline attempt after it are off for both (their own tests
-    // below), so that the guided matches' effect shows.
+    // The top sweep, the outline attempt and the column refit after it are off for both
+    // (their own tests below), so that the guided matches' effect shows.
     let on = LocateConfig {
         top_sweep_attempt: false,
         cube_outline_attempt: false,
+        column_refit: false,
         ..LocateConfig::default()
     };
     assert!(
@@ -1656,13 +1658,15 @@ fn guided_matches_only_try_boxes_the_earlier_attempts_cannot_locate() {
 /// the tuning scenes in which it rescued one (SEEDS_RESCUED) are added to 20 fresh ones; when
 /// this test was written it rescued those 4 and 2 in the fresh scenes (0.34-7.40 mm off). The
 /// guided attempt before it is off for both (it rescues two of those objects itself), and so
-/// is the cube's outline attempt after it, so that the search's own effect shows.
+/// are the cube's outline attempt and column refit after it, so that the search's own effect
+/// shows.
 #[test]
 fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_007, 9_200_034, 9_200_094, 9_200_097];
     let off = LocateConfig {
         guided_max_height_m: 0.0,
         cube_outline_attempt: false,
+        column_refit: false,
         ..LocateConfig::default()
     };
     assert_eq!(off.wide_search_px, 0, "the wider search is off by default");
@@ -1693,11 +1697,13 @@ fn the_wider_search_only_tries_boxes_the_earlier_attempts_cannot_locate() {
 fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() {
     const SEEDS_RESCUED: [u64; 5] = [9_200_097, 9_300_063, 9_300_151, 9_400_051, 9_400_154];
     // The top sweep is off for both (it may rescue some of these before this attempt, and
-    // follows it for others), and so is the cube's outline attempt after it (it locates a cube
-    // of 9 300 151 that this attempt locates), so that the attempt's own effect shows.
+    // follows it for others), and so are the cube's outline attempt after it (it locates a cube
+    // of 9 300 151 that this attempt locates) and the column refit, so that the attempt's own
+    // effect shows.
     let on = LocateConfig {
         top_sweep_attempt: false,
         cube_outline_attempt: false,
+        column_refit: false,
         ..LocateConfig::default()
     };
     assert!(
@@ -1731,10 +1737,11 @@ fn the_ambiguity_attempt_only_tries_boxes_whose_points_contradict_their_shape() 
 #[test]
 fn the_top_sweep_only_tries_boxes_the_guided_matches_leave_short_of_points() {
     const SEEDS_RESCUED: [u64; 4] = [9_100_073, 9_100_101, 9_200_092, 9_500_040];
-    // The cube's outline attempt after it is off for both, so that the sweep's own effect
-    // shows.
+    // The cube's outline attempt and column refit after it are off for both, so that the
+    // sweep's own effect shows.
     let on = LocateConfig {
         cube_outline_attempt: false,
+        column_refit: false,
         ..LocateConfig::default()
     };
     assert!(on.top_sweep_attempt, "the top sweep is on by default");
@@ -1755,23 +1762,92 @@ fn the_top_sweep_only_tries_boxes_the_guided_matches_leave_short_of_points() {
     );
 }
 
+/// The column refit (`column_refit`): a cube whose points lie on a ball resting on the table
+/// better than on its face-pair fit's square column (a checker or striped face matched in
+/// pieces gives that fit a few side points' faces) is fitted again, to its points in 3-D and
+/// its silhouette's corners. On the tuning scenes with truth boxes it located the cubes of
+/// SEEDS_RESCUED (9 100 105 checkered, 0.8 mm off; 9 200 045 striped, 0.4 mm off, when this
+/// test was written), and here each must be, within its covariance (the normalised error
+/// below the 99.9 % point of chi-square, [`CHI2_3_999`]), with 10 fresh scenes added. It only
+/// adds (it runs the attempts again only for a cube that all of them, the outline's included,
+/// refused as a ball): with it off no object uses it, and an object located with it off is
+/// located with it on at the same grasp point, without it. Balls boxed as cubes stay refused
+/// (`balls_boxed_as_cubes_are_not_located` runs with it on).
+#[test]
+fn a_cube_whose_points_lie_on_a_ball_is_fitted_again_to_its_points_and_corners() {
+    const SEEDS_RESCUED: [u64; 2] = [9_100_105, 9_200_045];
+    let on = LocateConfig::default();
+    assert!(on.column_refit, "the column refit is on by default");
+    let off = LocateConfig {
+        column_refit: false,
+        ..on.clone()
+    };
+    let renderer = renderer("tabletop_visible.toml");
+    let mut rescued = Vec::new();
+    for seed in (8_896_000..8_896_010u64).chain(SEEDS_RESCUED) {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let with = locate(&scene, &pairs, &on);
+        let without = locate(&scene, &pairs, &off);
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            assert!(!b.column_refit, "seed {seed}: {b:?}");
+            if b.status == Status::Located {
+                assert!(
+                    a.status == Status::Located && !a.column_refit,
+                    "seed {seed}: {a:?}"
+                );
+                assert_eq!(
+                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                    "seed {seed}"
+                );
+            } else if a.status == Status::Located {
+                assert!(a.column_refit, "seed {seed}: {a:?}");
+                assert_eq!(a.shape, Some("cube"), "seed {seed}");
+                let e = Point3::from(a.grasp_point_in_left_m.unwrap())
+                    - Point3::from(truth[k].grasp_point_in_left_m);
+                let c = Matrix3::from(a.covariance_m2.unwrap()).transpose();
+                let q = (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+                assert!(
+                    q < CHI2_3_999,
+                    "seed {seed}: {:.2} mm off, normalised error {q:.1}",
+                    e.norm() * 1e3
+                );
+                rescued.push(seed);
+            }
+        }
+    }
+    eprintln!("rescued: {rescued:?}");
+    for seed in SEEDS_RESCUED {
+        assert!(
+            rescued.contains(&seed),
+            "seed {seed} not rescued: {rescued:?}"
+        );
+    }
+}
+
 /// The outline attempt (`cube_outline_attempt`) only ever adds ([`rescued_by`]): a cube whose
 /// points, after every other attempt, give no square or contradict it is fitted to its outline
 /// in both images. On the tuning scenes 9 500 000 (300, truth boxes) it located 6 more cubes,
 /// in SEEDS_RESCUED (five striped, one speckled; 0.07-0.68 mm off when this test was written),
 /// and changed nothing else; here each of them must be rescued, and within its covariance (the
 /// normalised error below the 99.9 % point of chi-square, [`CHI2_3_999`]), with 10 fresh
-/// scenes added.
+/// scenes added. The column refit (`column_refit`), the attempt after it, is off.
 #[test]
 fn the_outline_only_tries_cubes_the_points_cannot_locate() {
     const SEEDS_RESCUED: [u64; 6] = [
         9_500_024, 9_500_063, 9_500_091, 9_500_136, 9_500_246, 9_500_289,
     ];
-    let on = LocateConfig::default();
     assert!(
-        on.cube_outline_attempt,
+        LocateConfig::default().cube_outline_attempt,
         "the outline attempt is on by default"
     );
+    // The column refit, which runs after the outline, off in both: with the outline off it
+    // takes some of the cubes the outline would have located.
+    let on = LocateConfig {
+        column_refit: false,
+        ..LocateConfig::default()
+    };
     let off = LocateConfig {
         cube_outline_attempt: false,
         ..on.clone()

@@ -219,6 +219,9 @@ pub struct ObjectOutcome {
     /// Box edges kept because the image past them shows the solid
     /// (`LocatedObject::edges_shown_past_box`).
     pub edges_shown_past_box: Option<usize>,
+    /// Whether a cube was located by a square column fitted to its points and corners
+    /// (`LocatedObject::column_refit`).
+    pub column_refit: Option<bool>,
     /// The kind of failure (`not_detected`, or the localisation's reason kind) and its text.
     pub reason: Option<String>,
     pub detail: Option<String>,
@@ -252,6 +255,7 @@ impl ObjectOutcome {
             ambiguous_matches: None,
             from_outline: None,
             edges_shown_past_box: None,
+            column_refit: None,
             reason: Some(reason),
             detail,
         }
@@ -625,6 +629,7 @@ pub fn evaluate(
                             ambiguous_matches: Some(o.ambiguous_matches),
                             from_outline: Some(o.from_outline),
                             edges_shown_past_box: Some(o.edges_shown_past_box),
+                            column_refit: Some(o.column_refit),
                             reason: None,
                             detail: None,
                         });

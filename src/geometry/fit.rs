@@ -10,6 +10,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Point2, Point3, Unit, Vector2, Vector3, SVD};
 
+use super::outline::SquareColumn;
 use super::ransac::Estimator;
 
 /// Smallest standard deviation a residual is given, metres: keeps the weights finite when a
@@ -806,6 +807,145 @@ impl Estimator for LinePairFit {
     }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Square column
+
+/// A square column of known height fitted to 3-D points on its sides and top and to corners of
+/// its footprint (support frame; the silhouette's corners, each on a vertical edge): the
+/// geometric residual of a point is its signed distance from the surface
+/// ([`SquareColumn::signed_distance`]), of a corner its two distances from the faces that meet
+/// at the nearest edge ([`SquareColumn::face_distances`]), each whitened by the datum's
+/// covariance along its gradient. Points on the top and on two adjacent faces leave the side
+/// free but for the top's points, which bound it from one side only; the corners measure it.
+/// Robust by trimming: from each start, rounds of a weighted fit to the data within a band of
+/// the last column (8, 4, 2, then 1 times `inlier_m`; a corner by its distance from the edge)
+/// until the set holds still. Starts: `yaw_rad` and five more 15 degrees apart (a square
+/// repeats every 90 degrees), each with the centre and side of the corners' extent along its
+/// normals (the points' would take in the outliers). Returns the column that holds the most points within `inlier_m` (then the most
+/// corners, then the smaller chi-square), its solution (`x = [cx, cy, yaw, side]`) and the
+/// points and corners it holds; `None` when no start keeps six points and two corners.
+pub fn fit_square_column(
+    points: &[SupportPoint],
+    corners: &[PlanePoint],
+    height_m: f64,
+    yaw_rad: f64,
+    inlier_m: f64,
+) -> Option<(SquareColumn, WlsSolution, [usize; 2])> {
+    const MIN_POINTS: usize = 6;
+    const MIN_CORNERS: usize = 2;
+    let column = |x: &DVector<f64>| SquareColumn {
+        centre_m: Point2::new(x[0], x[1]),
+        yaw_rad: x[2],
+        side_m: x[3],
+        height_m,
+    };
+    let corner_distance = |c: &SquareColumn, p: &PlanePoint| {
+        let [(a, _, _), (b, _, _)] = c.face_distances(&p.p);
+        a.hypot(b)
+    };
+    // The data within `band` of a column: point indices, corner indices.
+    let within = |c: &SquareColumn, band: f64| -> (Vec<usize>, Vec<usize>) {
+        (
+            (0..points.len())
+                .filter(|&i| c.signed_distance(&points[i].p).0.abs() <= band)
+                .collect(),
+            (0..corners.len())
+                .filter(|&i| corner_distance(c, &corners[i]) <= band)
+                .collect(),
+        )
+    };
+    let fit = |x0: DVector<f64>, (set_p, set_c): &(Vec<usize>, Vec<usize>)| {
+        let rows = set_p.len() + 2 * set_c.len();
+        weighted_least_squares(
+            x0,
+            |x| {
+                let c = column(x);
+                if !(c.side_m > 0.0) {
+                    return None;
+                }
+                let mut r = DVector::zeros(rows);
+                let mut j = DMatrix::zeros(rows, 4);
+                let mut row = 0;
+                for &i in set_p {
+                    let (d, gq, gp) = c.signed_distance(&points[i].p);
+                    let sigma = sigma_along(&gp, &points[i].cov_m2);
+                    r[row] = d / sigma;
+                    for (col, g) in gq.iter().enumerate() {
+                        j[(row, col)] = g / sigma;
+                    }
+                    row += 1;
+                }
+                for &i in set_c {
+                    for (d, gq, gp) in c.face_distances(&corners[i].p) {
+                        let sigma = sigma_along(&gp, &corners[i].cov_m2);
+                        r[row] = d / sigma;
+                        for (col, g) in gq.iter().enumerate() {
+                            j[(row, col)] = g / sigma;
+                        }
+                        row += 1;
+                    }
+                }
+                Some((r, j))
+            },
+            30,
+        )
+    };
+    let mut best: Option<(SquareColumn, WlsSolution, [usize; 2])> = None;
+    for k in 0..6 {
+        let a = yaw_rad + k as f64 * std::f64::consts::PI / 12.0;
+        let (s, c) = a.sin_cos();
+        let [n0, n1] = [Vector2::new(c, s), Vector2::new(-s, c)];
+        let extent = |n: &Vector2<f64>| {
+            corners
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
+                    let t = n.dot(&c.p.coords);
+                    (lo.min(t), hi.max(t))
+                })
+        };
+        let ((lo0, hi0), (lo1, hi1)) = (extent(&n0), extent(&n1));
+        if !(hi0 > lo0 && hi1 > lo1) {
+            continue;
+        }
+        let centre = n0 * (0.5 * (lo0 + hi0)) + n1 * (0.5 * (lo1 + hi1));
+        let side = 0.5 * ((hi0 - lo0) + (hi1 - lo1));
+        let mut x = DVector::from_vec(vec![centre.x, centre.y, a, side]);
+        let mut set = (Vec::new(), Vec::new());
+        let mut solved = None;
+        for band in [8.0, 4.0, 2.0, 1.0, 1.0, 1.0] {
+            let next = within(&column(&x), band * inlier_m);
+            if next.0.len() < MIN_POINTS || next.1.len() < MIN_CORNERS {
+                solved = None;
+                break;
+            }
+            if band == 1.0 && next == set && solved.is_some() {
+                break;
+            }
+            let Some(sol) = fit(x.clone(), &next) else {
+                solved = None;
+                break;
+            };
+            x = sol.x.clone();
+            set = next;
+            solved = Some(sol);
+        }
+        let Some(sol) = solved else {
+            continue;
+        };
+        let c = column(&sol.x);
+        let (on_p, on_c) = within(&c, inlier_m);
+        let held = [on_p.len(), on_c.len()];
+        let better = match &best {
+            None => true,
+            Some((_, b, h)) => held > *h || (held == *h && sol.chi2 < b.chi2),
+        };
+        if held[0] >= MIN_POINTS && held[1] >= MIN_CORNERS && better {
+            best = Some((c, sol, held));
+        }
+    }
+    best
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -949,6 +1089,102 @@ mod tests {
             (apex - 0.1).abs() < 5.0 * sigma_apex,
             "apex {apex}, sigma {sigma_apex}"
         );
+    }
+
+    /// A 45 mm cube seen from above and one side, as the wrist camera sees one: 70 points on
+    /// its top and two adjacent faces, 30 outliers in the box around it (so the points' extent
+    /// says nothing of the side) and its silhouette's corners, one of them 6 mm off. The
+    /// column is recovered within its covariance (centre: Mahalanobis distance below the
+    /// chi-square(2) 0.999 quantile, 13.8; yaw and side within 5 sigma), and it holds the
+    /// model's points and corners and none of the outliers that are farther than twice the
+    /// threshold. With fewer than two corners there is no fit: the top's points bound the side
+    /// from one side only.
+    #[test]
+    fn square_column_recovered_with_30_percent_outliers() {
+        use std::f64::consts::{FRAC_PI_2, PI};
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let truth = SquareColumn {
+            centre_m: Point2::new(0.05, -0.12),
+            yaw_rad: 0.3,
+            side_m: 0.045,
+            height_m: 0.045,
+        };
+        let [n0, n1] = truth.normals();
+        let half = 0.5 * truth.side_m;
+        let at = |a: f64, b: f64, z: f64| {
+            let q = truth.centre_m + n0 * a + n1 * b;
+            Point3::new(q.x, q.y, z)
+        };
+        let cov3 = Matrix3::identity() * SIGMA_M * SIGMA_M;
+        let mut data = Vec::new();
+        for k in 0..70 {
+            let (a, b) = (rng.gen_range(-half..half), rng.gen_range(-half..half));
+            let z = rng.gen_range(0.002..truth.height_m);
+            // The top, the +n0 face and the -n1 face.
+            let p = match k % 3 {
+                0 => at(a, b, truth.height_m),
+                1 => at(half, b, z),
+                _ => at(a, -half, z),
+            };
+            data.push(SupportPoint {
+                p: p + Vector3::new(noisy(&mut rng), noisy(&mut rng), noisy(&mut rng)),
+                cov_m2: cov3,
+            });
+        }
+        for _ in 0..30 {
+            let p = at(
+                rng.gen_range(-0.05..0.05),
+                rng.gen_range(-0.05..0.05),
+                rng.gen_range(0.0..0.06),
+            );
+            data.push(SupportPoint { p, cov_m2: cov3 });
+        }
+        let mut corner = |a: f64, b: f64| {
+            let q = at(a, b, 0.0);
+            PlanePoint {
+                p: Point2::new(q.x + noisy(&mut rng), q.y + noisy(&mut rng)),
+                cov_m2: cov2(),
+            }
+        };
+        let mut corners = vec![
+            corner(half, half),
+            corner(-half, half),
+            corner(-half, -half),
+            corner(half, -half),
+        ];
+        corners.push(PlanePoint {
+            p: corners[1].p + Vector2::new(0.006, 0.0),
+            cov_m2: cov2(),
+        });
+        let t = 4.0 * SIGMA_M;
+        // Started 20 degrees off, as a face-pair fit on few side points may be.
+        let start = truth.yaw_rad + 20f64.to_radians();
+        let (c, sol, held) = fit_square_column(&data, &corners, truth.height_m, start, t).unwrap();
+        let e = c.centre_m - truth.centre_m;
+        let cc = sol.covariance.fixed_view::<2, 2>(0, 0).into_owned();
+        let d2 = (e.transpose() * cc.try_inverse().unwrap() * e)[(0, 0)];
+        assert!(d2 < 13.8, "centre error {e:?}, Mahalanobis^2 {d2}");
+        // A square's yaw repeats every quarter turn.
+        let dyaw = (c.yaw_rad - truth.yaw_rad + PI / 4.0).rem_euclid(FRAC_PI_2) - PI / 4.0;
+        assert!(
+            dyaw.abs() < 5.0 * sol.covariance[(2, 2)].sqrt(),
+            "yaw off by {dyaw}"
+        );
+        assert!(
+            (c.side_m - truth.side_m).abs() < 5.0 * sol.covariance[(3, 3)].sqrt(),
+            "side {} for {}",
+            c.side_m,
+            truth.side_m
+        );
+        let far_outliers = data[70..]
+            .iter()
+            .filter(|p| truth.signed_distance(&p.p).0.abs() > 2.0 * t)
+            .filter(|p| c.signed_distance(&p.p).0.abs() <= t)
+            .count();
+        assert_eq!(far_outliers, 0);
+        assert!(held[0] >= 70 && held[1] == 4, "held {held:?}");
+        // Without two corners it refuses rather than guess the side.
+        assert!(fit_square_column(&data, &corners[..1], truth.height_m, start, t).is_none());
     }
 
     #[test]

@@ -25,7 +25,7 @@
 //! about a factor of two (a unit test), as a corner's distance to the outline is taken to the
 //! nearer of two edges.
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix5, Point2, Point3, Vector5};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix5, Point2, Point3, Vector2, Vector3, Vector5};
 
 use super::fit::weighted_least_squares;
 use super::StereoRig;
@@ -57,6 +57,78 @@ impl SquareColumn {
             side_m: q[3],
             height_m: q[4],
         }
+    }
+
+    /// The normals of its two pairs of faces, `(cos yaw, sin yaw)` and `(-sin yaw, cos yaw)`.
+    pub fn normals(&self) -> [Vector2<f64>; 2] {
+        let (s, c) = self.yaw_rad.sin_cos();
+        [Vector2::new(c, s), Vector2::new(-s, c)]
+    }
+
+    /// The footprint's two in-plane distances of `p` (support frame) from the faces, `|u| - side
+    /// / 2` and `|v| - side / 2` for its coordinates `u, v` along the normals (negative inside),
+    /// with their gradients with respect to `[centre x, centre y, yaw, side]` and to `p`'s
+    /// (x, y) (`d n0 / d yaw = n1`, `d n1 / d yaw = -n0`). A corner of the footprint lies at
+    /// zero from both.
+    pub fn face_distances(&self, p: &Point2<f64>) -> [(f64, [f64; 4], Vector2<f64>); 2] {
+        let [n0, n1] = self.normals();
+        let d = p - self.centre_m;
+        let (u, v) = (n0.dot(&d), n1.dot(&d));
+        let (su, sv) = (u.signum(), v.signum());
+        let half = 0.5 * self.side_m;
+        [
+            (
+                u.abs() - half,
+                [-su * n0.x, -su * n0.y, su * v, -0.5],
+                n0 * su,
+            ),
+            (
+                v.abs() - half,
+                [-sv * n1.x, -sv * n1.y, -sv * u, -0.5],
+                n1 * sv,
+            ),
+        ]
+    }
+
+    /// Signed distance of `p` (support frame) from the column's surface, its four sides and its
+    /// top (negative inside; the base stands on the table), with its gradients with respect to
+    /// `[centre x, centre y, yaw, side]` (the height held) and to `p`.
+    pub fn signed_distance(&self, p: &Point3<f64>) -> (f64, [f64; 4], Vector3<f64>) {
+        let [(du, qu, pu), (dv, qv, pv)] = self.face_distances(&Point2::new(p.x, p.y));
+        let a = [du, dv, p.z - self.height_m];
+        let dq = [qu, qv, [0.0; 4]];
+        let dp = [
+            Vector3::new(pu.x, pu.y, 0.0),
+            Vector3::new(pv.x, pv.y, 0.0),
+            Vector3::z(),
+        ];
+        // Inside, the nearest face's distance; outside, the distance to the nearest point of
+        // the surface (a face, an edge or a corner).
+        let (dist, w) = if a.iter().all(|x| *x <= 0.0) {
+            let k = if a[0] >= a[1] && a[0] >= a[2] {
+                0
+            } else if a[1] >= a[2] {
+                1
+            } else {
+                2
+            };
+            let mut w = [0.0; 3];
+            w[k] = 1.0;
+            (a[k], w)
+        } else {
+            let outside = a.map(|x| x.max(0.0));
+            let n = outside.iter().map(|x| x * x).sum::<f64>().sqrt();
+            (n, outside.map(|x| x / n))
+        };
+        let mut gq = [0.0; 4];
+        let mut gp = Vector3::zeros();
+        for k in 0..3 {
+            gp += dp[k] * w[k];
+            for (g, q) in gq.iter_mut().zip(&dq[k]) {
+                *g += q * w[k];
+            }
+        }
+        (dist, gq, gp)
     }
 
     /// The eight vertices in the support frame: the base's four (z = 0), then the top's.
@@ -293,6 +365,69 @@ fn outside_distance(p: &Point2<f64>, polygon: &[Point2<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The signed distance's gradients agree with central differences, inside (nearest a side
+    /// or the top) and outside (off a face, an edge, a corner), and a point on a face is at 0.
+    #[test]
+    fn the_column_distance_and_its_gradients_are_exact() {
+        let c = SquareColumn {
+            centre_m: Point2::new(0.1, -0.2),
+            yaw_rad: 0.4,
+            side_m: 0.05,
+            height_m: 0.06,
+        };
+        let [n0, n1] = c.normals();
+        let at = |a: f64, b: f64, z: f64| {
+            let q = c.centre_m + n0 * a + n1 * b;
+            Point3::new(q.x, q.y, z)
+        };
+        assert!(c.signed_distance(&at(0.025, 0.01, 0.03)).0.abs() < 1e-12);
+        assert!((c.signed_distance(&at(0.0, 0.0, 0.03)).0 + 0.025).abs() < 1e-12);
+        let cases = [
+            at(0.02, 0.003, 0.03),
+            at(0.004, 0.001, 0.055),
+            at(0.031, 0.01, 0.02),
+            at(0.031, -0.029, 0.02),
+            at(0.031, -0.029, 0.07),
+            at(-0.01, 0.012, 0.065),
+        ];
+        let e = 1e-7;
+        for p in cases {
+            let (_, gq, gp) = c.signed_distance(&p);
+            let params = [c.centre_m.x, c.centre_m.y, c.yaw_rad, c.side_m];
+            for k in 0..4 {
+                let moved = |d: f64| {
+                    let mut q = params;
+                    q[k] += d;
+                    SquareColumn {
+                        centre_m: Point2::new(q[0], q[1]),
+                        yaw_rad: q[2],
+                        side_m: q[3],
+                        height_m: c.height_m,
+                    }
+                    .signed_distance(&p)
+                    .0
+                };
+                let numeric = (moved(e) - moved(-e)) / (2.0 * e);
+                assert!(
+                    (numeric - gq[k]).abs() < 1e-6,
+                    "{p}: parameter {k}: {numeric} vs {}",
+                    gq[k]
+                );
+            }
+            for k in 0..3 {
+                let mut d = Vector3::zeros();
+                d[k] = e;
+                let numeric =
+                    (c.signed_distance(&(p + d)).0 - c.signed_distance(&(p - d)).0) / (2.0 * e);
+                assert!(
+                    (numeric - gp[k]).abs() < 1e-6,
+                    "{p}: axis {k}: {numeric} vs {}",
+                    gp[k]
+                );
+            }
+        }
+    }
     use crate::geometry::fit::chi2_999;
     use crate::geometry::test_rigs;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};

@@ -116,8 +116,8 @@ use super::rim::{patch, sweep_rim, sweep_top, zncc, RimConfig, TopSweepConfig};
 use super::segment::{segment_in_box, HsvSegmentConfig, Silhouette};
 use crate::geometry::epipolar::sampson_distance_px;
 use crate::geometry::fit::{
-    chi2_999, Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit, OrthogonalLines, Plane3,
-    PlaneFit, PlanePoint, SupportPoint, UprightCone, WlsSolution,
+    chi2_999, fit_square_column, Circle, CircleFit, ConeFit, Height, LevelFit, LinePairFit,
+    OrthogonalLines, Plane3, PlaneFit, PlanePoint, SupportPoint, UprightCone, WlsSolution,
 };
 use crate::geometry::outline::{convex_hull_by, fit_square_column_to_outlines, SquareColumn};
 use crate::geometry::ransac::{
@@ -288,6 +288,13 @@ pub struct LocateConfig {
     /// A cube still not located after every attempt, its points contradicting it or giving no
     /// square, is fitted to its outline in both images ([`fit_cube_to_outlines`]).
     pub cube_outline_attempt: bool,
+    /// A cube that every attempt, the outline's included, refuses as a ball (its points lie on
+    /// a ball resting on the table better than on the square column of its face-pair fit) is
+    /// tried once more: the attempts again, where the ball wins a square column fitted to the
+    /// points in 3-D and to the silhouette's corners ([`fit_square_column`], its top at the
+    /// top face's level) answering it, kept when it holds two points more than the ball
+    /// (false: refused as a ball, as before).
+    pub column_refit: bool,
     /// The top face's plane sweep ([`sweep_top`]).
     pub top_sweep: TopSweepConfig,
     /// Fewer triangulated object points than this: too few matches. A cube's silhouette
@@ -454,6 +461,7 @@ impl Default for LocateConfig {
             rim: RimConfig::default(),
             top_sweep_attempt: true,
             cube_outline_attempt: true,
+            column_refit: true,
             top_sweep: TopSweepConfig::default(),
             min_rim_points: 12,
             rim_sigma_px: 0.5,
@@ -698,6 +706,10 @@ pub struct LocatedObject {
     /// Edges of its boxes that the fitted solid passes by more than their tolerance, kept
     /// because the image past them shows the solid (`LocateConfig::band_excess_factor`).
     pub edges_shown_past_box: usize,
+    /// A cube whose points lay on a resting ball better than on its face-pair fit's column,
+    /// located by a square column fitted to its points and silhouette corners
+    /// (`LocateConfig::column_refit`).
+    pub column_refit: bool,
     /// RMS geometric residual of the inliers, metres.
     pub rms_m: Option<f64>,
     /// For the overlay: the object's matches (left, right pixels) and the fitted outline in
@@ -1275,13 +1287,14 @@ pub fn locate_objects(
                     .filter(|p| inside(&pair.box_left_px, config.box_margin_px, p))
                     .count()
             };
-            let locate_from_points = |pair: &StereoPair| {
+            // `refit`: the column refit on (`LocateConfig::column_refit`, [`fit_cube`]).
+            let locate_from_points = |pair: &StereoPair, refit: bool| {
                 let in_box = |p: &&ScenePoint| in_boxes(pair, p);
                 let mine: Vec<&ScenePoint> = points.iter().filter(in_box).collect();
                 let keypoints = box_keypoints(pair);
                 let run = |points: &[&ScenePoint], attempt| {
                     locate_one(
-                        images, rig, pair, points, keypoints, &plane, config, attempt,
+                        images, rig, pair, points, keypoints, &plane, config, attempt, refit,
                     )
                 };
                 let first = run(&mine, Attempt::First);
@@ -1476,51 +1489,79 @@ pub fn locate_objects(
                     ..run(&all, Attempt::Later)
                 }
             };
+            // A cube's outline in both images (`LocateConfig::cube_outline_attempt`), for a
+            // box whose points failed every attempt; where it fails too, both reasons are given.
+            let outline_of =
+                |pair: &StereoPair, from_points: LocatedObject, mine: &[&ScenePoint]| {
+                    let outline = locate_one(
+                        images,
+                        rig,
+                        pair,
+                        mine,
+                        box_keypoints(pair),
+                        &plane,
+                        config,
+                        Attempt::Outline,
+                        false,
+                    );
+                    match (&from_points.failure, &outline.failure) {
+                        (_, None) => LocatedObject {
+                            from_outline: true,
+                            wide_patch_matches: from_points.wide_patch_matches,
+                            guided_matches: from_points.guided_matches,
+                            top_sweep_matches: from_points.top_sweep_matches,
+                            wide_search_matches: from_points.wide_search_matches,
+                            ambiguous_matches: from_points.ambiguous_matches,
+                            ..outline
+                        },
+                        // The same reason twice (no colour images, a box whose segmentation
+                        // fails) is given once.
+                        (Some(first), Some(second)) if first != second => {
+                            let reason = first.clone().with_outline_reason(second);
+                            LocatedObject {
+                                reason: Some(reason.to_string()),
+                                failure: Some(reason),
+                                ..from_points
+                            }
+                        }
+                        _ => from_points,
+                    }
+                };
             // A cube whose points, after every attempt, contradict it or give no square (a
             // striped or checkered face matched a period off, a face seen in part) is fitted
             // to its outline in both images (`LocateConfig::cube_outline_attempt`); where that
             // fails too, both reasons are given.
             let locate_box = |pair: &StereoPair| {
-                let from_points = locate_from_points(pair);
+                let from_points = locate_from_points(pair, false);
                 let contradicts = matches!(
                     from_points.failure,
                     Some(FailureReason::FitRejected { .. } | FailureReason::Degenerate { .. })
                 );
-                if pair.class_name != "cube" || !contradicts || !config.cube_outline_attempt {
+                if pair.class_name != "cube" || !contradicts {
                     return from_points;
                 }
                 let mine: Vec<&ScenePoint> = points.iter().filter(|p| in_boxes(pair, p)).collect();
-                let outline = locate_one(
-                    images,
-                    rig,
-                    pair,
-                    &mine,
-                    box_keypoints(pair),
-                    &plane,
-                    config,
-                    Attempt::Outline,
+                let failed = if config.cube_outline_attempt {
+                    outline_of(pair, from_points, &mine)
+                } else {
+                    from_points
+                };
+                // Still refused as a ball: the attempts again, the column refit on
+                // (`LocateConfig::column_refit`). Last, so that it takes no box from the
+                // attempts before it, the outline's included.
+                let as_ball = matches!(
+                    &failed.failure,
+                    Some(FailureReason::FitRejected { model: "cube", detail })
+                        if detail.starts_with(ON_A_BALL)
                 );
-                match (&from_points.failure, &outline.failure) {
-                    (_, None) => LocatedObject {
-                        from_outline: true,
-                        wide_patch_matches: from_points.wide_patch_matches,
-                        guided_matches: from_points.guided_matches,
-                        top_sweep_matches: from_points.top_sweep_matches,
-                        wide_search_matches: from_points.wide_search_matches,
-                        ambiguous_matches: from_points.ambiguous_matches,
-                        ..outline
-                    },
-                    // The same reason twice (no colour images, a box whose segmentation
-                    // fails) is given once.
-                    (Some(first), Some(second)) if first != second => {
-                        let reason = first.clone().with_outline_reason(second);
-                        LocatedObject {
-                            reason: Some(reason.to_string()),
-                            failure: Some(reason),
-                            ..from_points
-                        }
-                    }
-                    _ => from_points,
+                if !(config.column_refit && as_ball) {
+                    return failed;
+                }
+                let again = locate_from_points(pair, true);
+                if again.status == Status::Located {
+                    again
+                } else {
+                    failed
                 }
             };
             // The objects are independent (each fit seeds its own generator): in parallel.
@@ -1644,6 +1685,7 @@ impl LocatedObject {
             ambiguous_matches: 0,
             from_outline: false,
             edges_shown_past_box: 0,
+            column_refit: false,
             rms_m: None,
             matches_px: Vec::new(),
             outline_in_left: Vec::new(),
@@ -1874,6 +1916,8 @@ struct ShapeResult {
     inliers: usize,
     rms_m: f64,
     outline_in_support: Vec<Point3<f64>>,
+    /// A cube from a square column fitted to its points and corners ([`column_result`]).
+    column_refit: bool,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1886,6 +1930,7 @@ fn locate_one(
     plane: &SupportPlane,
     config: &LocateConfig,
     attempt: Attempt,
+    refit: bool,
 ) -> LocatedObject {
     let support_from_left = plane.left_from_support.inverse();
     let r = support_from_left.rotation.to_rotation_matrix();
@@ -1942,7 +1987,7 @@ fn locate_one(
         "cube" if attempt == Attempt::Outline => {
             fit_cube_to_outlines(images, rig, pair, plane, config)
         }
-        "cube" => fit_cube(images, rig, pair, &data, plane, config),
+        "cube" => fit_cube(images, rig, pair, &data, plane, config, refit),
         other => Err(FailureReason::UnsupportedClass {
             class: other.to_string(),
         }),
@@ -1988,6 +2033,7 @@ fn locate_one(
                 inliers: s.inliers,
                 rms_m: Some(s.rms_m),
                 edges_shown_past_box: band_edges,
+                column_refit: s.column_refit,
                 outline_in_left: s
                     .outline_in_support
                     .iter()
@@ -2251,6 +2297,9 @@ fn band_votes(
     }
     votes
 }
+
+/// How a cube's refusal as a ball begins ([`fit_cube`]): the column refit tries those alone.
+const ON_A_BALL: &str = "the points lie on a ball";
 
 /// The band's pixels are sampled on a grid of this step, pixels.
 const BAND_STEP_PX: f64 = 2.0;
@@ -2602,6 +2651,7 @@ fn fit_round(
                             inliers: inliers.len(),
                             rms_m,
                             outline_in_support: outline,
+                            column_refit: false,
                         });
                     }
                 }
@@ -2957,6 +3007,7 @@ fn fit_cylinder(
         inliers: inliers.len(),
         rms_m,
         outline_in_support: circle_points(&circle.centre, circle.radius_m, top_m),
+        column_refit: false,
     })
 }
 
@@ -3095,6 +3146,10 @@ fn segment_pair(
     Ok((sl?, sr?))
 }
 
+/// With `refit` (the attempts run again for a cube that every attempt refused as a ball,
+/// `LocateConfig::column_refit`), a cube whose points lie on a resting ball better than on the
+/// face-pair fit's column is fitted again ([`column_result`]).
+#[allow(clippy::too_many_arguments)]
 fn fit_cube(
     images: &StereoImages,
     rig: &StereoRig,
@@ -3102,6 +3157,7 @@ fn fit_cube(
     data: &[SupportPoint],
     plane: &SupportPlane,
     config: &LocateConfig,
+    refit: bool,
 ) -> Result<ShapeResult, FailureReason> {
     let degenerate = |detail: String| FailureReason::Degenerate {
         model: "cube",
@@ -3374,15 +3430,49 @@ fn fit_cube(
     let (ball, on_ball) = ball_inliers(&points, &centre.centre, 0.5 * top_m, t);
     let ball_radius_m = ball.z;
     if on_ball >= on_column + 2 {
-        return Err(FailureReason::FitRejected {
+        // That column is the face-pair fit's, from the side points and corners in the plane.
+        // Where a print matches a face's points in pieces (a checker, stripes), its faces can
+        // be a few side points' and its square far from the object's, and the ball then wins
+        // against a column that is not the object's. On the last attempt (`refit`: every
+        // other, the outline's included, refused the box) a square column fitted to the
+        // points themselves in 3-D and to the silhouette's corners ([`fit_square_column`], its
+        // top at the top face's level) answers the ball instead: it is kept when it holds two
+        // points more than the ball (the ball needed two more than the first column; this one
+        // has one parameter more than the ball and was fitted to win).
+        // The hull corners with their own noise (`corner_sigma_px`; the face-pair fit gives
+        // them the refined matches').
+        let scale = (config.corner_sigma_px / config.pixel_sigma_px).powi(2);
+        let corners: Vec<PlanePoint> = line_data[..corner_count]
+            .iter()
+            .map(|c| PlanePoint {
+                cov_m2: c.cov_m2 * scale,
+                ..*c
+            })
+            .collect();
+        let corners = &corners[..];
+        let refit = refit
+            .then(|| fit_square_column(data, corners, top_m, lines.angle_rad, t))
+            .flatten();
+        let on_a_ball = format!(
+            "{ON_A_BALL}: {on_ball} of {} within {:.1} mm of a ball of radius {:.1} mm on the table, {on_column} of the square column",
+            points.len(),
+            t * 1e3,
+            ball_radius_m * 1e3
+        );
+        let refused = |also: String| FailureReason::FitRejected {
             model: "cube",
-            detail: format!(
-                "the points lie on a ball: {on_ball} of {} within {:.1} mm of a ball of radius {:.1} mm on the table, {on_column} of the square column",
-                points.len(),
-                t * 1e3,
-                ball_radius_m * 1e3
-            ),
-        });
+            detail: format!("{on_a_ball}{also}"),
+        };
+        return match refit {
+            Some((c, sol, held)) if held[0] >= on_ball + 2 => {
+                column_result(data, corners, c, &sol, held, t, top_var, config)
+            }
+            Some((_, _, [on, _])) => Err(refused(format!(
+                ", {on} of a square column fitted to them and to the silhouette's corners ({} needed)",
+                on_ball + 2
+            ))),
+            None => Err(refused(String::new())),
+        };
     }
     if top_m < config.min_cube_height_to_side * side_m {
         return Err(FailureReason::FitRejected {
@@ -3436,6 +3526,71 @@ fn fit_cube(
         inliers: inliers.len(),
         rms_m,
         outline_in_support: outline,
+        column_refit: false,
+    })
+}
+
+/// The cube of a square column fitted to its points and corners ([`fit_square_column`]), which
+/// held `held` of them within `t`: its grasp point on the axis at `grasp_height_fraction` of
+/// its height, the centre's covariance from the fit (scaled by the residuals where they exceed
+/// their noise) and the top level's variance, and the RMS distance of the points and corners it
+/// holds. A column lower than its side is refused, as the face-pair fit's is
+/// (`min_cube_height_to_side`).
+#[allow(clippy::too_many_arguments)]
+fn column_result(
+    data: &[SupportPoint],
+    corners: &[PlanePoint],
+    c: SquareColumn,
+    sol: &WlsSolution,
+    held: [usize; 2],
+    t: f64,
+    top_var: f64,
+    config: &LocateConfig,
+) -> Result<ShapeResult, FailureReason> {
+    let (side_m, top_m) = (c.side_m, c.height_m);
+    if top_m < config.min_cube_height_to_side * side_m {
+        return Err(FailureReason::FitRejected {
+            model: "cube",
+            detail: format!(
+                "its points lie on a ball better than on the face-pair fit's column, and the square column fitted to them and to the silhouette's corners is {:.1} mm tall on a side of {:.1} mm: a cube or square column is at least {} times as tall as its side (min_cube_height_to_side)",
+                top_m * 1e3,
+                side_m * 1e3,
+                config.min_cube_height_to_side
+            ),
+        });
+    }
+    let fh = config.grasp_height_fraction;
+    let cov = &sol.covariance * variance_factor(sol.chi2, sol.dof);
+    let mut c3 = Matrix3::zeros();
+    c3.fixed_view_mut::<2, 2>(0, 0)
+        .copy_from(&cov.fixed_view::<2, 2>(0, 0));
+    c3[(2, 2)] = fh * fh * top_var;
+    let residuals: Vec<f64> = data
+        .iter()
+        .map(|p| c.signed_distance(&p.p).0)
+        .chain(corners.iter().map(|p| {
+            let [(a, _, _), (b, _, _)] = c.face_distances(&p.p);
+            a.hypot(b)
+        }))
+        .filter(|d| d.abs() <= t)
+        .collect();
+    let rms_m =
+        (residuals.iter().map(|d| d * d).sum::<f64>() / residuals.len().max(1) as f64).sqrt();
+    let yaw = (c.yaw_rad + std::f64::consts::FRAC_PI_4).rem_euclid(std::f64::consts::FRAC_PI_2)
+        - std::f64::consts::FRAC_PI_4;
+    let top = c.vertices_in_support();
+    Ok(ShapeResult {
+        shape: "cube",
+        grasp_in_support: Point3::new(c.centre_m.x, c.centre_m.y, fh * top_m),
+        cov_in_support: c3,
+        yaw_rad: Some(yaw),
+        radius_m: None,
+        size_m: [side_m, side_m, top_m],
+        height_m: top_m,
+        inliers: held[0] + held[1],
+        rms_m,
+        outline_in_support: [4, 5, 7, 6, 4].iter().map(|&k| top[k]).collect(),
+        column_refit: true,
     })
 }
 
@@ -3559,6 +3714,7 @@ fn fit_cube_to_outlines(
         inliers: left.len() + right.len(),
         rms_m: fit.corner_rms_px * depth_m / rig.left.fx_px,
         outline_in_support,
+        column_refit: false,
     })
 }
 
@@ -5131,6 +5287,7 @@ mod tests {
             inliers: 0,
             rms_m: 0.0,
             outline_in_support: outline,
+            column_refit: false,
         }
     }
 
