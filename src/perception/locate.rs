@@ -3433,12 +3433,13 @@ fn fit_cube(
         // That column is the face-pair fit's, from the side points and corners in the plane.
         // Where a print matches a face's points in pieces (a checker, stripes), its faces can
         // be a few side points' and its square far from the object's, and the ball then wins
-        // against a column that is not the object's. On the last attempt (`refit`: every
-        // other, the outline's included, refused the box) a square column fitted to the
-        // points themselves in 3-D and to the silhouette's corners ([`fit_square_column`], its
-        // top at the top face's level) answers the ball instead: it is kept when it holds two
-        // points more than the ball (the ball needed two more than the first column; this one
-        // has one parameter more than the ball and was fitted to win).
+        // against a column that is not the object's. In the attempts run again for a box that
+        // all of them, the outline's included, refused as a ball (`refit`), a square column
+        // fitted to the points themselves in 3-D and to the silhouette's corners
+        // ([`fit_square_column`], its top at the top face's level) answers the ball instead:
+        // it is kept when it holds two points more than the ball (the ball needed two more
+        // than the first column; this one has one parameter more than the ball and was fitted
+        // to win).
         // The hull corners with their own noise (`corner_sigma_px`; the face-pair fit gives
         // them the refined matches').
         let scale = (config.corner_sigma_px / config.pixel_sigma_px).powi(2);
