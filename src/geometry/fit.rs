@@ -2,7 +2,9 @@
 //! (one height), a circle and a pair of orthogonal lines in the support plane, and an upright
 //! cone. Each minimal fit is algebraic; each refinement minimises the geometric residuals,
 //! whitened by each datum's covariance, with Levenberg-Marquardt ([`weighted_least_squares`]),
-//! which also gives the first-order covariance of the parameters.
+//! which also gives the first-order covariance of the parameters. A square column of known
+//! height ([`fit_square_column`]) is fitted by the same refinement, made robust by trimmed
+//! rounds instead of sample consensus.
 //!
 //! Frames: 2-D data are points in the support plane (metres, any in-plane axes); 3-D data of the
 //! cone are points in a support frame whose z axis is the plane's normal (up), `z` the height
@@ -821,9 +823,10 @@ impl Estimator for LinePairFit {
 /// the last column (8, 4, 2, then 1 times `inlier_m`; a corner by its distance from the edge)
 /// until the set holds still. Starts: `yaw_rad` and five more 15 degrees apart (a square
 /// repeats every 90 degrees), each with the centre and side of the corners' extent along its
-/// normals (the points' would take in the outliers). Returns the column that holds the most points within `inlier_m` (then the most
-/// corners, then the smaller chi-square), its solution (`x = [cx, cy, yaw, side]`) and the
-/// points and corners it holds; `None` when no start keeps six points and two corners.
+/// normals (the points' would take in the outliers). Returns the column that holds the most
+/// points within `inlier_m` (then the most corners, then the smaller chi-square), its solution
+/// (`x = [cx, cy, yaw, side]`) and the points and corners it holds; `None` when no start keeps
+/// six points and two corners.
 pub fn fit_square_column(
     points: &[SupportPoint],
     corners: &[PlanePoint],
