@@ -67,8 +67,8 @@
 //!      ([`face_ends`]). The square is checked against the top face's points. A cube or square
 //!      column is at least as tall as its side: a lower one (a flat box boxed as a cube) is refused
 //!      (`min_cube_height_to_side`), and so is one whose points lie on a ball resting on the
-//!      table by two points more than on the square column ([`column_distance`]; a ball's cap
-//!      boxed as a cube). A cube that every attempt leaves refused or degenerate is fitted to
+//!      table by two points more than on the square column ([`SquareColumn::signed_distance`];
+//!      a ball's cap boxed as a cube). A cube that every attempt leaves refused or degenerate is fitted to
 //!      its outline in both images instead ([`fit_cube_to_outlines`]: a square column whose
 //!      projected hull fits both silhouettes' hull corners within their noise).
 //!
@@ -3023,28 +3023,6 @@ fn cylinder_distance(p: &Point3<f64>, circle: &Circle, h: f64) -> f64 {
     }
 }
 
-/// Distance of `p` (support frame) from the top and the sides of the upright square column
-/// centred on `centre`, its faces' normals `axes`, half its side `half_m` and `h` tall.
-fn column_distance(
-    p: &Point3<f64>,
-    centre: &Point2<f64>,
-    axes: &[Vector2<f64>; 2],
-    half_m: f64,
-    h: f64,
-) -> f64 {
-    let d = Point2::new(p.x, p.y) - centre;
-    let out = Vector3::new(
-        axes[0].dot(&d).abs() - half_m,
-        axes[1].dot(&d).abs() - half_m,
-        p.z - h,
-    );
-    if out.max() <= 0.0 {
-        -out.max()
-    } else {
-        out.map(|x| x.max(0.0)).norm()
-    }
-}
-
 /// A ball resting on the plane (support frame: centre `(cx, cy, R)`) fitted to `points` by
 /// Gauss-Newton from `centre` and `radius` ([`resting_ball`]), and the number of points within
 /// `t` of its surface.
@@ -3422,10 +3400,15 @@ fn fit_cube(
     // that box (with that condition a ball on the held-out scenes was located as a cube).
     let t = planar_t.max(level_t);
     let points: Vec<Point3<f64>> = data.iter().map(|p| p.p).collect();
-    let axes = lines.normals();
+    let face_pair_column = SquareColumn {
+        centre_m: centre.centre,
+        yaw_rad: lines.angle_rad,
+        side_m,
+        height_m: top_m,
+    };
     let on_column = points
         .iter()
-        .filter(|p| column_distance(p, &centre.centre, &axes, 0.5 * side_m, top_m) <= t)
+        .filter(|p| face_pair_column.signed_distance(p).0.abs() <= t)
         .count();
     let (ball, on_ball) = ball_inliers(&points, &centre.centre, 0.5 * top_m, t);
     let ball_radius_m = ball.z;
@@ -3440,19 +3423,20 @@ fn fit_cube(
         // it is kept when it holds two points more than the ball (the ball needed two more
         // than the first column; this one has one parameter more than the ball and was fitted
         // to win).
-        // The hull corners with their own noise (`corner_sigma_px`; the face-pair fit gives
-        // them the refined matches').
-        let scale = (config.corner_sigma_px / config.pixel_sigma_px).powi(2);
-        let corners: Vec<PlanePoint> = line_data[..corner_count]
-            .iter()
-            .map(|c| PlanePoint {
-                cov_m2: c.cov_m2 * scale,
-                ..*c
-            })
-            .collect();
-        let corners = &corners[..];
         let refit = refit
-            .then(|| fit_square_column(data, corners, top_m, lines.angle_rad, t))
+            .then(|| {
+                // The hull corners with their own noise (`corner_sigma_px`; the face-pair fit
+                // gives them the refined matches').
+                let scale = (config.corner_sigma_px / config.pixel_sigma_px).powi(2);
+                let corners: Vec<PlanePoint> = line_data[..corner_count]
+                    .iter()
+                    .map(|c| PlanePoint {
+                        cov_m2: c.cov_m2 * scale,
+                        ..*c
+                    })
+                    .collect();
+                fit_square_column(data, &corners, top_m, lines.angle_rad, t).map(|f| (f, corners))
+            })
             .flatten();
         let on_a_ball = format!(
             "{ON_A_BALL}: {on_ball} of {} within {:.1} mm of a ball of radius {:.1} mm on the table, {on_column} of the square column",
@@ -3465,10 +3449,10 @@ fn fit_cube(
             detail: format!("{on_a_ball}{also}"),
         };
         return match refit {
-            Some((c, sol, held)) if held[0] >= on_ball + 2 => {
-                column_result(data, corners, c, &sol, held, t, top_var, config)
+            Some(((c, sol, held), corners)) if held[0] >= on_ball + 2 => {
+                column_result(data, &corners, c, &sol, held, t, top_var, config)
             }
-            Some((_, _, [on, _])) => Err(refused(format!(
+            Some(((_, _, [on, _]), _)) => Err(refused(format!(
                 ", {on} of a square column fitted to them and to the silhouette's corners ({} needed)",
                 on_ball + 2
             ))),
