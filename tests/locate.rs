@@ -562,6 +562,11 @@ fn bad_locate_input_is_a_clear_error() {
             "[locate]\nband_max_table_share = 2.0\n",
             "band_max_table_share",
         ),
+        // Colour votes where a colour nearer the table's could vote for the solid, and a gap
+        // that no colour could pass.
+        ("[locate]\nband_colour_ratio = 0.5\n", "band_colour_ratio"),
+        ("[locate]\nband_colour_gap = -0.1\n", "band_colour_gap"),
+        ("[locate]\nband_colour_gap = inf\n", "band_colour_gap"),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -1433,7 +1438,8 @@ fn band_on_and_off() -> (LocateConfig, LocateConfig) {
 /// it off is located with it on, at the same grasp point (within the covariance where the band
 /// let an earlier attempt decide: [`assert_same_grasp`]). Each object it keeps lies within
 /// 20 mm of its truth (not a wrong object), and over these scenes it keeps at least half of
-/// those refused as beyond that edge (74 of 81 when this test was written).
+/// those refused as beyond that edge (74 of 81 when this test was written, 78 since the band's
+/// colour votes).
 #[test]
 fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
     let renderer = renderer("tabletop_visible.toml");
@@ -1468,6 +1474,70 @@ fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
             }
             let reason = b.reason.as_deref().unwrap_or_default();
             refused += usize::from(reason.contains("beyond the right edge"));
+            if a.status == Status::Located {
+                assert!(a.edges_shown_past_box > 0, "seed {seed}: {a:?}");
+                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
+                let t = Point3::from(truth[k].grasp_point_in_left_m);
+                let off_mm = (g - t).norm() * 1e3;
+                assert!(off_mm < 20.0, "seed {seed}: kept {off_mm:.1} mm off");
+                errors_mm.push(off_mm);
+            }
+        }
+    }
+    errors_mm.sort_by(f64::total_cmp);
+    let kept = errors_mm.len();
+    let median = errors_mm.get(kept / 2).copied().unwrap_or(f64::NAN);
+    eprintln!("{kept} of {refused} kept, median {median:.2} mm off, {errors_mm:.2?}");
+    assert!(refused >= 10, "only {refused} fits beyond their cut boxes");
+    assert!(2 * kept >= refused, "{kept} of {refused} kept");
+}
+
+/// A box short of its object at the bottom, as the detector's boxes are on a pale base against
+/// a grey table (README: labelled cones of the tuning scenes, their boxes 10-12 px short of the
+/// white paper at the bottom). There the solid meets the table, its projection and the table's
+/// lie within a pixel of each other and stereo cannot tell them apart: the band's pixels vote
+/// by colour (`band_colour_ratio`). Each object's truth boxes are cut short at the bottom in both
+/// images by 1.4 times the excess tolerance. With colour votes off such fits are refused; with
+/// them on, the colour votes only add: an object located with them off is located with them on
+/// at the same grasp point (within the covariance where they let an earlier attempt decide:
+/// [`assert_same_grasp`]). Each object they keep lies within 20 mm of its truth, and over these
+/// scenes they keep at least half of those refused as beyond that edge with them off.
+#[test]
+fn a_box_short_of_its_base_is_kept_where_the_colour_past_it_is_the_solid_s() {
+    let renderer = renderer("tabletop_visible.toml");
+    let on = LocateConfig::default();
+    let off = LocateConfig {
+        band_colour_ratio: 0.0,
+        ..LocateConfig::default()
+    };
+    let mut refused = 0;
+    let mut errors_mm = Vec::new();
+    for seed in 8_897_000..8_897_020u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let mut pairs = truth_pairs(&truth);
+        for pair in &mut pairs {
+            for b in [&mut pair.box_left_px, &mut pair.box_right_px] {
+                b[3] -= 1.4 * (on.max_box_excess_px + on.max_box_excess_fraction * (b[3] - b[1]));
+            }
+        }
+        let with = locate(&scene, &pairs, &on);
+        let without = locate(&scene, &pairs, &off);
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            if b.status == Status::Located {
+                assert_eq!(a.status, Status::Located, "seed {seed}: {a:?}");
+                if a.edges_shown_past_box == b.edges_shown_past_box {
+                    assert_eq!(
+                        a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                        "seed {seed}"
+                    );
+                } else {
+                    assert_same_grasp(a, b, &format!("seed {seed}"));
+                }
+                continue;
+            }
+            let reason = b.reason.as_deref().unwrap_or_default();
+            refused += usize::from(reason.contains("beyond the bottom edge"));
             if a.status == Status::Located {
                 assert!(a.edges_shown_past_box > 0, "seed {seed}: {a:?}");
                 let g = Point3::from(a.grasp_point_in_left_m.unwrap());

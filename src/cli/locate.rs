@@ -258,6 +258,20 @@ impl LocateFileConfig {
                 l.band_max_table_share
             );
         }
+        if !(l.band_colour_ratio == 0.0
+            || (l.band_colour_ratio >= 1.0 && l.band_colour_ratio.is_finite()))
+        {
+            anyhow::bail!(
+                "band_colour_ratio must be 0 (off) or a finite ratio >= 1 of the nearest colours' distances, found {}",
+                l.band_colour_ratio
+            );
+        }
+        if !(l.band_colour_gap >= 0.0 && l.band_colour_gap.is_finite()) {
+            anyhow::bail!(
+                "band_colour_gap must be a finite distance >= 0 between colours (RGB in [0, 1]), found {}",
+                l.band_colour_gap
+            );
+        }
         let m = &l.model_sigma_px;
         for (shape, sigma) in [
             ("cylinder", m.cylinder),

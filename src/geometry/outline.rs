@@ -176,14 +176,19 @@ const MAX_ITERATIONS: usize = 60;
 /// Fits a [`SquareColumn`] to the measured outlines `[left, right]` (convex polygons in
 /// order, image pixels; at least three corners each), starting from `start` with its yaw
 /// replaced by each of nine values over 90 degrees (`YAW_STARTS`); the best fit by total cost.
-/// `None` when no start converges to a column with positive side and height that projects
-/// into both images.
+/// A measured corner's residual is its distance to the projected outline or, where nearer, to
+/// the meeting point of the two sides around a projected side shorter than `chamfer_px`: the
+/// corner extraction drops such a side (a face seen almost edge-on) and intersects its
+/// neighbours ([`crate::perception::segment`]), which puts the corner outside the outline by
+/// the short side's depth. `None` when no start converges to a column with positive side and
+/// height that projects into both images.
 pub fn fit_square_column_to_outlines(
     rig: &StereoRig,
     left_from_support: &Isometry3<f64>,
     outlines: [&[Point2<f64>]; 2],
     start: &SquareColumn,
     sigma_px: f64,
+    chamfer_px: f64,
 ) -> Option<OutlineFit> {
     if outlines.iter().any(|o| o.len() < 3) || !(sigma_px > 0.0) {
         return None;
@@ -209,11 +214,15 @@ pub fn fit_square_column_to_outlines(
             if hull.len() < 3 {
                 return None;
             }
-            r.extend(
-                outline
+            let chamfers = chamfer_corners(&hull, chamfer_px);
+            r.extend(outline.iter().map(|c| {
+                let on_hull = boundary_distance(c, &hull);
+                chamfers
                     .iter()
-                    .map(|c| boundary_distance(c, &hull) / sigma_px),
-            );
+                    .map(|v| (c - v).norm())
+                    .fold(on_hull, f64::min)
+                    / sigma_px
+            }));
             excess.extend(
                 projected
                     .iter()
@@ -323,6 +332,29 @@ pub fn convex_hull_by<T: Copy>(points: &[T], xy: impl Fn(&T) -> Point2<f64>) -> 
 
 fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
     convex_hull_by(points, |p| *p)
+}
+
+/// For each side of the convex polygon `hull` shorter than `min_side_px`, the point where the
+/// lines of its two neighbouring sides meet (none for a triangle, or where they are parallel).
+fn chamfer_corners(hull: &[Point2<f64>], min_side_px: f64) -> Vec<Point2<f64>> {
+    let n = hull.len();
+    if n < 4 {
+        return Vec::new();
+    }
+    (0..n)
+        .filter(|&i| (hull[(i + 1) % n] - hull[i]).norm() < min_side_px)
+        .filter_map(|i| {
+            let (a, b) = (hull[(i + n - 1) % n], hull[i]);
+            let (c, d) = (hull[(i + 1) % n], hull[(i + 2) % n]);
+            let (u, v) = (b - a, d - c);
+            let det = u.perp(&v);
+            if det.abs() < 1e-9 * u.norm() * v.norm() {
+                return None;
+            }
+            let t = (c - a).perp(&v) / det;
+            Some(a + u * t)
+        })
+        .collect()
 }
 
 /// Distance from `p` to the segment `a`-`b`.
@@ -493,6 +525,7 @@ mod tests {
                 [&noisy[0], &noisy[1]],
                 &start,
                 sigma,
+                SHIPPED_CHAMFER_PX,
             )
             .unwrap();
             let e = fit.column.params() - truth.params();
@@ -512,6 +545,10 @@ mod tests {
         // the localisation's covariance is held to.
         assert!((1.0..3.0).contains(&mean), "mean planar NEES {mean:.2}");
     }
+
+    /// The chamfer length the localisation passes: the segmentation's shortest side (6 px)
+    /// plus its polygon tolerance (2 px).
+    const SHIPPED_CHAMFER_PX: f64 = 8.0;
 
     /// The hull of `points_in_left` projected into the left (`side` 0) or right image.
     fn projected_hull(
@@ -545,6 +582,7 @@ mod tests {
             [&outlines[0], &outlines[1]],
             &start,
             0.3,
+            SHIPPED_CHAMFER_PX,
         )
         .unwrap();
         fit.corner_chi2 / chi2_999(fit.corner_dof)
@@ -597,6 +635,130 @@ mod tests {
         let outlines = std::array::from_fn(|side| projected_hull(&rig, side, &circles));
         let ratio = chi2_over_limit(&rig, &left_from_support, &outlines);
         assert!(ratio > 10.0, "chi-square {ratio:.1} times its 99.9 % point");
+    }
+
+    /// A column turned so that one face is seen almost edge-on: its projected outline has a
+    /// side a few pixels long, which the segmentation's corner extraction drops, meeting the
+    /// two sides around it instead (`segment::refined_corners`, sides under 6 px). Those
+    /// corners, with 0.3 px of noise, fit the column within the 99.9 % point when the fit
+    /// knows of such corners (the shipped 8 px), and not when it does not.
+    #[test]
+    fn a_corner_where_a_short_side_was_dropped_fits_the_column() {
+        let rig = test_rigs::imperfect_converging_rig(0.001);
+        // Seen nearly from above (as a wrist camera over the table sees a cube), the column's
+        // vertical edges project a few pixels long: the table `tilt` degrees from straight
+        // down, 0.6 m away, the column under the camera and turned by `yaw`.
+        let table_at = |tilt_deg: f64| {
+            let rotation = UnitQuaternion::from_axis_angle(
+                &Vector3::x_axis(),
+                (180.0 - tilt_deg).to_radians(),
+            );
+            Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.6), rotation)
+        };
+        let column = |yaw_deg: f64| SquareColumn {
+            centre_m: Point2::new(0.01, -0.01),
+            yaw_rad: yaw_deg.to_radians(),
+            side_m: 0.04,
+            height_m: 0.04,
+        };
+        let shortest = |pose: &Isometry3<f64>, c: &SquareColumn| {
+            outlines(&rig, pose, c)
+                .iter()
+                .flat_map(|o| (0..o.len()).map(move |i| (o[(i + 1) % o.len()] - o[i]).norm()))
+                .fold(f64::INFINITY, f64::min)
+        };
+        // The tilt and yaw (whole degrees) whose shortest projected side, in either view, is
+        // nearest 3 px.
+        let (tilt, yaw) = (0..30)
+            .flat_map(|t| (0..90).map(move |y| (t as f64, y as f64)))
+            .min_by(|a, b| {
+                let e = |(t, y): (f64, f64)| (shortest(&table_at(t), &column(y)) - 3.0).abs();
+                e(*a).total_cmp(&e(*b))
+            })
+            .unwrap();
+        let left_from_support = table_at(tilt);
+        let truth = column(yaw);
+        let short = shortest(&left_from_support, &truth);
+        assert!((short - 3.0).abs() < 1.0, "{short}");
+        // The extracted corners: each side under 6 px dropped, its neighbours met.
+        let measured: [Vec<Point2<f64>>; 2] =
+            outlines(&rig, &left_from_support, &truth).map(|hull| {
+                let n = hull.len();
+                let mut corners = Vec::new();
+                for i in 0..n {
+                    let (into, out) = (
+                        (hull[i] - hull[(i + n - 1) % n]).norm(),
+                        (hull[(i + 1) % n] - hull[i]).norm(),
+                    );
+                    if out < 6.0 {
+                        // The lines through the sides before and after the short one meet
+                        // where a + t (b - a) = c + u (d - c).
+                        let (a, b) = (hull[(i + n - 1) % n], hull[i]);
+                        let (c, d) = (hull[(i + 1) % n], hull[(i + 2) % n]);
+                        let m = nalgebra::Matrix2::from_columns(&[b - a, c - d]);
+                        let tu = m.try_inverse().unwrap() * (c - a);
+                        corners.push(a + (b - a) * tu[0]);
+                    } else if into >= 6.0 {
+                        corners.push(hull[i]);
+                    }
+                }
+                corners
+            });
+        let dropped: usize = outlines(&rig, &left_from_support, &truth)
+            .iter()
+            .zip(&measured)
+            .map(|(h, m)| h.len() - m.len())
+            .sum();
+        assert!(dropped >= 1, "no side dropped");
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let start = SquareColumn {
+            centre_m: truth.centre_m + nalgebra::Vector2::new(0.004, -0.003),
+            yaw_rad: 0.0,
+            side_m: 0.035,
+            height_m: 0.035,
+        };
+        let (mut passed, mut passed_without, draws) = (0, 0, 50);
+        for _ in 0..draws {
+            let noisy: [Vec<Point2<f64>>; 2] = std::array::from_fn(|side| {
+                measured[side]
+                    .iter()
+                    .map(|p| {
+                        let n: [f64; 2] = [
+                            rng.sample(rand_distr::StandardNormal),
+                            rng.sample(rand_distr::StandardNormal),
+                        ];
+                        Point2::new(p.x + 0.3 * n[0], p.y + 0.3 * n[1])
+                    })
+                    .collect()
+            });
+            let fit = |chamfer_px: f64| {
+                fit_square_column_to_outlines(
+                    &rig,
+                    &left_from_support,
+                    [&noisy[0], &noisy[1]],
+                    &start,
+                    0.3,
+                    chamfer_px,
+                )
+                .unwrap()
+            };
+            let with = fit(SHIPPED_CHAMFER_PX);
+            passed += usize::from(with.corner_chi2 <= chi2_999(with.corner_dof));
+            let e = (with.column.centre_m - truth.centre_m).norm();
+            assert!(e < 2e-3, "centre {:.2} mm off", e * 1e3);
+            let without = fit(0.0);
+            passed_without += usize::from(without.corner_chi2 <= chi2_999(without.corner_dof));
+        }
+        eprintln!(
+            "tilt {tilt} deg, yaw {yaw} deg: shortest side {short:.1} px, {dropped} dropped; {passed} and {passed_without} of {draws} passed with and without"
+        );
+        // At the 99.9 % point nearly every draw passes; without the dropped sides' corners
+        // nearly none does.
+        assert!(passed >= draws - 2, "{passed} of {draws} passed");
+        assert!(
+            passed_without <= draws / 5,
+            "{passed_without} of {draws} passed without"
+        );
     }
 
     #[test]

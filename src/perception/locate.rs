@@ -77,7 +77,9 @@
 //!    ball boxed as a cone say, gets a fitted solid far larger than the ball and is refused.
 //!    A detector's box can also fall short of its object (an edge of little contrast): up to
 //!    `band_excess_factor` times that slack, the image past the edge decides ([`band_votes`]:
-//!    do its pixels agree with the other image at the solid's surface or at the table?). It
+//!    do its pixels agree with the other image at the solid's surface or at the table? where
+//!    stereo cannot tell, as where the solid meets the table, is their colour the solid's or
+//!    the table's? [`colour_vote`]). It
 //!    must also reach each box edge (within `max_box_shortfall_px`): a solid that falls short
 //!    has found only part of the object. A cone whose top box edge would move its apex by more
 //!    than `max_apex_change` keeps its fitted apex, and is refused here when that edge is more
@@ -173,10 +175,19 @@ pub struct LocateConfig {
     /// other image at the solid's surface and not at the table behind it, and at most
     /// `band_max_table_share` of that many the other way round. Where the solid reaches past
     /// the box near the table (a cone's base, a ball's fitted cone) the two hypotheses look
-    /// alike and the edge is refused as before. 1 turns this off.
+    /// alike to stereo, and colour decides (`band_colour_ratio`). 1 turns this off.
     pub band_excess_factor: f64,
     pub band_min_votes: usize,
     pub band_max_table_share: f64,
+    /// A band pixel whose stereo decides nothing (the solid's and the table's projections
+    /// within a pixel of each other, as where a cone's base meets the table, or smooth shading)
+    /// votes by its colour ([`colour_vote`]): for the solid where the nearest of the colours
+    /// sampled on the solid inside the box is this many times nearer than the nearest sampled on
+    /// the table around it (or any shadow of them), and nearer by `band_colour_gap` at least
+    /// (RGB in [0, 1], 3 x 3 means); for the table the other way round. 0 turns colour votes
+    /// off.
+    pub band_colour_ratio: f64,
+    pub band_colour_gap: f64,
     /// ... and must reach each edge of its box within this, pixels plus this fraction of the
     /// box's width or height: a fit that falls short of its box has found only part of the
     /// object (a cube face seen in part taken whole, a wrong corner). 12 px: when it was set,
@@ -412,6 +423,8 @@ impl Default for LocateConfig {
             band_excess_factor: 2.0,
             band_min_votes: 5,
             band_max_table_share: 0.25,
+            band_colour_ratio: 2.0,
+            band_colour_gap: 0.04,
             max_box_shortfall_px: 12.0,
             max_box_shortfall_fraction: 0.0,
             min_keypoints: 6,
@@ -2158,8 +2171,8 @@ fn check_extent(
                     || v.table as f64 > config.band_max_table_share * v.solid as f64
                 {
                     let shown = format!(
-                        "; pixels past the edge: {} for the solid, {} for the table, {} neither ({} needed for the solid)",
-                        v.solid, v.table, v.undecided, config.band_min_votes
+                        "; pixels past the edge: {} for the solid ({} by colour), {} for the table ({} by colour), {} neither ({} needed for the solid)",
+                        v.solid, v.solid_by_colour, v.table, v.table_by_colour, v.undecided, config.band_min_votes
                     );
                     return Err(refused(edge, e, t, shown));
                 }
@@ -2213,8 +2226,9 @@ fn solid_signed_distance(s: &ShapeResult, p: &Point3<f64>) -> f64 {
 /// meets the solid's surface and, behind it, the table; its patch is compared with the other
 /// image's patches at both points' projections (ZNCC, `config.rim`'s patch size and levels).
 /// A pixel votes for the one whose patch agrees (`high_zncc`) where the other's does not
-/// (`low_zncc`); pixels whose two projections lie within a pixel of each other, or whose
-/// patches are flat, do not vote.
+/// (`low_zncc`). A pixel that this leaves undecided (its two projections within a pixel of each
+/// other, its patches flat or alike at both) votes by its colour where that tells the solid
+/// from the table ([`colour_vote`], `band_colour_ratio`); else it does not vote.
 #[allow(clippy::too_many_arguments)]
 fn band_votes(
     images: &StereoImages,
@@ -2227,16 +2241,26 @@ fn band_votes(
     extent: &[f64; 4],
     config: &LocateConfig,
 ) -> BandVotes {
-    let [(camera, image, view_from_left), (other, other_image, other_from_left)] = {
-        let left = (&rig.left, images.left, Isometry3::identity());
-        let right = (&rig.right, images.right, rig.right_from_left);
+    let [(camera, image, rgb, view_from_left), (other, other_image, _, other_from_left)] = {
+        let left = (
+            &rig.left,
+            images.left,
+            images.left_rgb,
+            Isometry3::identity(),
+        );
+        let right = (
+            &rig.right,
+            images.right,
+            images.right_rgb,
+            rig.right_from_left,
+        );
         if right_view {
             [right, left]
         } else {
             [left, right]
         }
     };
-    let support_from_view = plane.left_from_support.inverse() * view_from_left.inverse();
+    let ray = ViewRays::new(camera, plane, &view_from_left);
     let other_from_support = other_from_left * plane.left_from_support;
     // The band: between the box's edge and the solid's extent, across the extent's span.
     let [mut x0, mut y0, mut x1, mut y1] = *extent;
@@ -2246,56 +2270,247 @@ fn band_votes(
         "right" => x0 = b[2],
         _ => y0 = b[3],
     }
-    let (x0, y0) = (x0.max(0.0), y0.max(0.0));
-    let (x1, y1) = (
-        x1.min(image.width as f64 - 1.0),
-        y1.min(image.height as f64 - 1.0),
-    );
     let h = config.rim.half_patch_px;
     let (hi, lo) = (config.rim.high_zncc, config.rim.low_zncc);
     let (mut pa, mut ps, mut pt) = (Vec::new(), Vec::new(), Vec::new());
     let mut votes = BandVotes::default();
-    let o = support_from_view * Point3::origin();
-    let mut y = y0.ceil();
-    while y <= y1 {
-        let mut x = x0.ceil();
-        while x <= x1 {
-            let uv = Point2::new(x, y);
-            x += BAND_STEP_PX;
-            let Some(xn) = camera.normalized_from_pixel(&uv) else {
-                continue;
-            };
-            let d = (support_from_view.rotation * Vector3::new(xn.x, xn.y, 1.0)).normalize();
-            if !(d.z < 0.0) {
-                continue;
-            }
-            let t_table = -o.z / d.z;
-            let Some(t_solid) = first_hit(s, &o, &d, t_table) else {
-                continue;
-            };
-            let project = |t: f64| other.project(&(other_from_support * (o + d * t)));
-            let (Some(us), Some(ut)) = (project(t_solid), project(t_table)) else {
-                continue;
-            };
-            if (us - ut).norm() < 1.0 {
-                votes.undecided += 1;
-                continue;
-            }
-            let sampled = patch(image, &uv, h, &mut pa).is_some()
-                && patch(other_image, &us, h, &mut ps).is_some()
-                && patch(other_image, &ut, h, &mut pt).is_some();
-            if !sampled {
-                continue;
-            }
-            match (zncc(&pa, &ps), zncc(&pa, &pt)) {
-                (Some(zs), Some(zt)) if zs >= hi && zt < lo => votes.solid += 1,
-                (Some(zs), Some(zt)) if zt >= hi && zs < lo => votes.table += 1,
-                _ => votes.undecided += 1,
+    let mut open = Vec::new();
+    for uv in pixel_grid(image, [x0, y0, x1, y1], BAND_STEP_PX) {
+        let Some((d, t_table)) = ray.table(&uv) else {
+            continue;
+        };
+        let Some(t_solid) = first_hit(s, &ray.origin, &d, t_table) else {
+            continue;
+        };
+        let project = |t: f64| other.project(&(other_from_support * (ray.origin + d * t)));
+        let (Some(us), Some(ut)) = (project(t_solid), project(t_table)) else {
+            continue;
+        };
+        if (us - ut).norm() < 1.0 {
+            open.push(uv);
+            continue;
+        }
+        let sampled = patch(image, &uv, h, &mut pa).is_some()
+            && patch(other_image, &us, h, &mut ps).is_some()
+            && patch(other_image, &ut, h, &mut pt).is_some();
+        if !sampled {
+            continue;
+        }
+        match (zncc(&pa, &ps), zncc(&pa, &pt)) {
+            (Some(zs), Some(zt)) if zs >= hi && zt < lo => votes.solid += 1,
+            (Some(zs), Some(zt)) if zt >= hi && zs < lo => votes.table += 1,
+            _ => open.push(uv),
+        }
+    }
+    if config.band_colour_ratio > 0.0 && !open.is_empty() {
+        let colours = ColourSamples::of(image, rgb, &ray, s, b, extent, config);
+        for uv in &open {
+            match mean_colour(image, rgb, uv).and_then(|c| colours.vote(&c, config)) {
+                Some(true) => votes.solid_by_colour += 1,
+                Some(false) => votes.table_by_colour += 1,
+                None => {}
             }
         }
-        y += BAND_STEP_PX;
     }
+    votes.undecided = open.len() - votes.solid_by_colour - votes.table_by_colour;
+    votes.solid += votes.solid_by_colour;
+    votes.table += votes.table_by_colour;
     votes
+}
+
+/// The rays of one view's pixels in the support frame.
+struct ViewRays<'a> {
+    camera: &'a PinholeCamera,
+    support_from_view: Isometry3<f64>,
+    /// The view's centre, support frame.
+    origin: Point3<f64>,
+}
+
+impl<'a> ViewRays<'a> {
+    fn new(
+        camera: &'a PinholeCamera,
+        plane: &SupportPlane,
+        view_from_left: &Isometry3<f64>,
+    ) -> Self {
+        let support_from_view = plane.left_from_support.inverse() * view_from_left.inverse();
+        Self {
+            camera,
+            support_from_view,
+            origin: support_from_view * Point3::origin(),
+        }
+    }
+
+    /// The unit direction of the pixel `uv`'s ray and how far along it the table lies; `None`
+    /// for a ray that does not go down to the table.
+    fn table(&self, uv: &Point2<f64>) -> Option<(Vector3<f64>, f64)> {
+        let xn = self.camera.normalized_from_pixel(uv)?;
+        let d = (self.support_from_view.rotation * Vector3::new(xn.x, xn.y, 1.0)).normalize();
+        (d.z < 0.0).then(|| (d, -self.origin.z / d.z))
+    }
+
+    /// Whether the pixel `uv`'s ray meets the solid before the table: `None` for a ray that
+    /// does not go down to the table.
+    fn hits(&self, s: &ShapeResult, uv: &Point2<f64>) -> Option<bool> {
+        let (d, t_table) = self.table(uv)?;
+        Some(first_hit(s, &self.origin, &d, t_table).is_some())
+    }
+}
+
+/// The pixel centres of `rect` (`[x0, y0, x1, y1]`, clipped to the image) on a grid of `step`
+/// pixels from its top-left whole pixel.
+fn pixel_grid(image: &GrayImage, rect: [f64; 4], step: f64) -> Vec<Point2<f64>> {
+    let (x0, y0) = (rect[0].max(0.0).ceil(), rect[1].max(0.0).ceil());
+    let x1 = rect[2].min(image.width as f64 - 1.0);
+    let y1 = rect[3].min(image.height as f64 - 1.0);
+    let mut grid = Vec::new();
+    let mut y = y0;
+    while y <= y1 {
+        let mut x = x0;
+        while x <= x1 {
+            grid.push(Point2::new(x, y));
+            x += step;
+        }
+        y += step;
+    }
+    grid
+}
+
+/// The mean colour of the 3 x 3 pixels around the whole pixel `uv` (RGB in [0, 1]; the grey
+/// level in each channel without colour images); `None` where they are not all in the image.
+fn mean_colour(image: &GrayImage, rgb: Option<&RgbImage>, uv: &Point2<f64>) -> Option<[f32; 3]> {
+    let (x, y) = (uv.x.round() as i64, uv.y.round() as i64);
+    if x < 1 || y < 1 || x + 1 >= image.width as i64 || y + 1 >= image.height as i64 {
+        return None;
+    }
+    let rgb =
+        rgb.filter(|c| (c.width() as usize, c.height() as usize) == (image.width, image.height));
+    let mut sum = [0.0f32; 3];
+    for (dx, dy) in (-1..=1).flat_map(|dx| (-1..=1).map(move |dy| (dx, dy))) {
+        let (px, py) = ((x + dx) as usize, (y + dy) as usize);
+        let c = match rgb {
+            Some(rgb) => rgb
+                .get_pixel(px as u32, py as u32)
+                .0
+                .map(|v| v as f32 / 255.0),
+            None => [image.get(px, py)?; 3],
+        };
+        for (s, v) in sum.iter_mut().zip(c) {
+            *s += v;
+        }
+    }
+    Some(sum.map(|s| s / 9.0))
+}
+
+/// The colours of one view's pixels on the fitted solid inside its box, and on the table
+/// around the solid's projection, for [`colour_vote`].
+struct ColourSamples {
+    solid: Vec<[f32; 3]>,
+    table: Vec<[f32; 3]>,
+}
+
+/// Colours are sampled on a grid of at most about this many points in each region.
+const COLOUR_SAMPLES: f64 = 400.0;
+
+impl ColourSamples {
+    /// Samples the pixels of the box `b` whose rays, and those 2 px either side of them in x
+    /// and y, meet the solid (the solid's colours, off its rim), and the pixels around the
+    /// solid's projection `extent` (grown by `table_ring_px`) whose rays and their neighbours
+    /// all miss it (the table's, and anything else that is not the solid).
+    fn of(
+        image: &GrayImage,
+        rgb: Option<&RgbImage>,
+        ray: &ViewRays,
+        s: &ShapeResult,
+        b: &[f64; 4],
+        extent: &[f64; 4],
+        config: &LocateConfig,
+    ) -> Self {
+        let grid = |rect: [f64; 4]| {
+            let area = ((rect[2] - rect[0]) * (rect[3] - rect[1])).max(1.0);
+            pixel_grid(image, rect, (area / COLOUR_SAMPLES).sqrt().max(1.0).round())
+        };
+        let all_hit = |uv: &Point2<f64>, hit: bool| {
+            [(0.0, 0.0), (-2.0, 0.0), (2.0, 0.0), (0.0, -2.0), (0.0, 2.0)]
+                .iter()
+                .all(|&(dx, dy)| ray.hits(s, &Point2::new(uv.x + dx, uv.y + dy)) == Some(hit))
+        };
+        let solid = grid(*b)
+            .into_iter()
+            .filter(|uv| all_hit(uv, true))
+            .filter_map(|uv| mean_colour(image, rgb, &uv))
+            .collect();
+        let r = config.table_ring_px;
+        let ring = [extent[0] - r, extent[1] - r, extent[2] + r, extent[3] + r];
+        let table = grid(ring)
+            .into_iter()
+            .filter(|uv| all_hit(uv, false))
+            .filter_map(|uv| mean_colour(image, rgb, &uv))
+            .collect();
+        Self { solid, table }
+    }
+
+    /// See [`colour_vote`].
+    fn vote(&self, c: &[f32; 3], config: &LocateConfig) -> Option<bool> {
+        colour_vote(
+            c,
+            &self.solid,
+            &self.table,
+            config.band_colour_ratio,
+            config.band_colour_gap,
+        )
+    }
+}
+
+/// Whether the colour `c` is the solid's (`Some(true)`) or the table's (`Some(false)`): the
+/// nearest of one set's colours is `ratio` times nearer than the nearest of the other's, and
+/// nearer by `gap` at least. The table's colours stand for their shadows as well: each is any
+/// darker shade of itself (scaled by a factor in [0, 1]; a shadow dims a colour and keeps its
+/// hue, in linear light and through a power-law gamma alike), since the solid's own shadow
+/// lies past the box where a wrong solid is fitted too wide, and a dark side of the solid must
+/// not claim it. So a pixel dark enough to be a shadow of the table never votes for the solid.
+/// `None` where neither set is nearer (or a set is empty).
+fn colour_vote(
+    c: &[f32; 3],
+    solid: &[[f32; 3]],
+    table: &[[f32; 3]],
+    ratio: f64,
+    gap: f64,
+) -> Option<bool> {
+    let distance = |q: &[f32; 3], k: f32| {
+        let d: f32 = q
+            .iter()
+            .zip(c)
+            .map(|(a, b)| (k * a - b) * (k * a - b))
+            .sum();
+        d.sqrt() as f64
+    };
+    let ds = solid
+        .iter()
+        .map(|q| distance(q, 1.0))
+        .fold(f64::INFINITY, f64::min);
+    let dt = table
+        .iter()
+        .map(|q| {
+            let qq: f32 = q.iter().map(|a| a * a).sum();
+            let qc: f32 = q.iter().zip(c).map(|(a, b)| a * b).sum();
+            let k = if qq > 0.0 {
+                (qc / qq).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            distance(q, k)
+        })
+        .fold(f64::INFINITY, f64::min);
+    if !(ds.is_finite() && dt.is_finite()) {
+        return None;
+    }
+    if dt >= ratio * ds && dt - ds >= gap {
+        Some(true)
+    } else if ds >= ratio * dt && ds - dt >= gap {
+        Some(false)
+    } else {
+        None
+    }
 }
 
 /// How a cube's refusal as a ball begins ([`fit_cube`]): the column refit tries those alone.
@@ -2307,8 +2522,12 @@ const BAND_STEP_PX: f64 = 2.0;
 /// The votes of [`band_votes`].
 #[derive(Debug, Clone, Copy, Default)]
 struct BandVotes {
+    /// By stereo or colour.
     solid: usize,
     table: usize,
+    /// Of `solid` and `table`, those by colour.
+    solid_by_colour: usize,
+    table_by_colour: usize,
     undecided: usize,
 }
 
@@ -3639,6 +3858,7 @@ fn fit_cube_to_outlines(
         [&left, &right],
         &start,
         sigma_px,
+        config.segment.min_side_px + config.segment.polygon_epsilon_px,
     )
     .ok_or_else(|| rejected("its outline: no square column fits it".into()))?;
     let column = fit.column;
@@ -5355,5 +5575,48 @@ mod tests {
         assert!((t - 0.07).abs() < 2e-5, "{t}");
         let t = first_hit(&solid("cone"), &from, &across, 1.0).unwrap();
         assert!((t - 0.085).abs() < 2e-5, "{t}");
+    }
+
+    /// A colour votes for the set whose nearest colour is both `ratio` times and `gap` nearer:
+    /// pale paper against a grey, dark-speckled table votes for the solid, a table grey for the
+    /// table; a colour both sets hold (the solid's samples take in some table) or one between
+    /// them, and any colour against an empty set, do not vote. A shadow of the table (its
+    /// colour dimmed) is the table's even where the solid has a dark side nearer in colour.
+    #[test]
+    fn a_colour_votes_where_one_set_is_clearly_nearer() {
+        let paper = [0.85, 0.84, 0.81];
+        let teal = [0.1, 0.6, 0.65];
+        let grey = [0.45, 0.45, 0.45];
+        let speckle = [0.2, 0.2, 0.2];
+        let solid = [paper, teal];
+        let table = [grey, speckle];
+        let vote = |c: [f32; 3], solid: &[[f32; 3]], table: &[[f32; 3]]| {
+            colour_vote(&c, solid, table, 2.0, 0.04)
+        };
+        assert_eq!(vote([0.83, 0.83, 0.8], &solid, &table), Some(true));
+        assert_eq!(vote([0.47, 0.46, 0.45], &solid, &table), Some(false));
+        // Halfway between paper and the table's grey: neither.
+        assert_eq!(vote([0.65, 0.645, 0.63], &solid, &table), None);
+        // The solid's samples hold the table's grey as well.
+        assert_eq!(vote([0.46, 0.45, 0.45], &[paper, grey], &table), None);
+        // Twice as near, but by less than the gap: sensor noise, not colour.
+        let near = [0.46, 0.46, 0.46];
+        let a = [0.46 + 0.01, 0.46, 0.46];
+        let b = [0.46 + 0.03, 0.46, 0.46];
+        assert_eq!(vote(near, &[a], &[b]), None);
+        assert_eq!(vote(paper, &solid, &[]), None);
+        assert_eq!(vote(paper, &[], &table), None);
+        // A brown table, its shadow at 0.3 of it, and a dark olive side of the solid that is
+        // nearer the shadow than the lit table is.
+        let brown = [0.55, 0.45, 0.33];
+        let shadow = brown.map(|v| 0.3 * v);
+        let olive = [0.2, 0.2, 0.06];
+        assert_eq!(vote(shadow, &[olive, teal], &[brown]), Some(false));
+        // Without the shadows, the olive side would have claimed it.
+        let d =
+            |a: [f32; 3], b: [f32; 3]| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>();
+        assert!(4.0 * d(shadow, olive) < d(shadow, brown));
+        // Dimming never brightens: paper is not a shade of the grey table.
+        assert_eq!(vote(paper, &[paper], &[grey]), Some(true));
     }
 }
