@@ -1442,54 +1442,14 @@ fn band_on_and_off() -> (LocateConfig, LocateConfig) {
 /// colour votes).
 #[test]
 fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
-    let renderer = renderer("tabletop_visible.toml");
     let (on, off) = band_on_and_off();
-    let mut refused = 0;
-    let mut errors_mm = Vec::new();
-    for seed in 8_860_000..8_860_020u64 {
-        let scene = renderer.render(seed).unwrap();
-        let truth = graspable_objects(&scene.truth);
-        let mut pairs = truth_pairs(&truth);
-        for pair in &mut pairs {
-            for b in [&mut pair.box_left_px, &mut pair.box_right_px] {
-                b[2] -= 1.4 * (on.max_box_excess_px + on.max_box_excess_fraction * (b[2] - b[0]));
-            }
-        }
-        let with = locate(&scene, &pairs, &on);
-        let without = locate(&scene, &pairs, &off);
-        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
-            assert_eq!(b.edges_shown_past_box, 0, "seed {seed}: {b:?}");
-            if b.status == Status::Located {
-                assert_eq!(a.status, Status::Located, "seed {seed}: {a:?}");
-                if a.edges_shown_past_box == 0 {
-                    assert_eq!(
-                        a.grasp_point_in_left_m, b.grasp_point_in_left_m,
-                        "seed {seed}"
-                    );
-                } else {
-                    // The band kept an earlier attempt's fit, which the later one refines.
-                    assert_same_grasp(a, b, &format!("seed {seed}"));
-                }
-                continue;
-            }
-            let reason = b.reason.as_deref().unwrap_or_default();
-            refused += usize::from(reason.contains("beyond the right edge"));
-            if a.status == Status::Located {
-                assert!(a.edges_shown_past_box > 0, "seed {seed}: {a:?}");
-                let g = Point3::from(a.grasp_point_in_left_m.unwrap());
-                let t = Point3::from(truth[k].grasp_point_in_left_m);
-                let off_mm = (g - t).norm() * 1e3;
-                assert!(off_mm < 20.0, "seed {seed}: kept {off_mm:.1} mm off");
-                errors_mm.push(off_mm);
-            }
-        }
-    }
-    errors_mm.sort_by(f64::total_cmp);
-    let kept = errors_mm.len();
-    let median = errors_mm.get(kept / 2).copied().unwrap_or(f64::NAN);
-    eprintln!("{kept} of {refused} kept, median {median:.2} mm off, {errors_mm:.2?}");
+    let (refused, kept_mm) = kept_past_cut_boxes(8_860_000..8_860_020, "right", &on, &off);
     assert!(refused >= 10, "only {refused} fits beyond their cut boxes");
-    assert!(2 * kept >= refused, "{kept} of {refused} kept");
+    assert!(
+        2 * kept_mm.len() >= refused,
+        "{} of {refused} kept",
+        kept_mm.len()
+    );
 }
 
 /// A box short of its object at the bottom, as the detector's boxes are on a pale base against
@@ -1504,26 +1464,55 @@ fn a_box_short_of_its_object_is_kept_where_the_image_shows_the_solid() {
 /// scenes they keep at least half of those refused as beyond that edge with them off.
 #[test]
 fn a_box_short_of_its_base_is_kept_where_the_colour_past_it_is_the_solid_s() {
-    let renderer = renderer("tabletop_visible.toml");
     let on = LocateConfig::default();
     let off = LocateConfig {
         band_colour_ratio: 0.0,
         ..LocateConfig::default()
     };
+    let (refused, kept_mm) = kept_past_cut_boxes(8_897_000..8_897_020, "bottom", &on, &off);
+    assert!(refused >= 10, "only {refused} fits beyond their cut boxes");
+    assert!(
+        2 * kept_mm.len() >= refused,
+        "{} of {refused} kept",
+        kept_mm.len()
+    );
+}
+
+/// Locates the graspable objects of each scene of `seeds` with their truth boxes cut short at
+/// `edge` (`"right"` or `"bottom"`) in both images by 1.4 times the excess tolerance, with `on`
+/// and with `off`, which differ in what the band past a box's edge may keep, `on` keeping
+/// more. Checks that `on` only adds: `off` keeps no edge where its band is off; an object
+/// `off` locates, `on` locates at the same grasp point where both kept as many edges (within
+/// the covariance where `on` kept more, which let an earlier attempt decide:
+/// [`assert_same_grasp`]); an object only `on` locates had an edge kept and lies within 20 mm
+/// of its truth (not a wrong object). Returns how many fits `off` refused as beyond that edge
+/// and the errors of those `on` kept, in mm, sorted.
+fn kept_past_cut_boxes(
+    seeds: std::ops::Range<u64>,
+    edge: &str,
+    on: &LocateConfig,
+    off: &LocateConfig,
+) -> (usize, Vec<f64>) {
+    let renderer = renderer("tabletop_visible.toml");
     let mut refused = 0;
     let mut errors_mm = Vec::new();
-    for seed in 8_897_000..8_897_020u64 {
+    for seed in seeds {
         let scene = renderer.render(seed).unwrap();
         let truth = graspable_objects(&scene.truth);
         let mut pairs = truth_pairs(&truth);
         for pair in &mut pairs {
             for b in [&mut pair.box_left_px, &mut pair.box_right_px] {
-                b[3] -= 1.4 * (on.max_box_excess_px + on.max_box_excess_fraction * (b[3] - b[1]));
+                let (side, from) = if edge == "right" { (2, 0) } else { (3, 1) };
+                b[side] -=
+                    1.4 * (on.max_box_excess_px + on.max_box_excess_fraction * (b[side] - b[from]));
             }
         }
-        let with = locate(&scene, &pairs, &on);
-        let without = locate(&scene, &pairs, &off);
+        let with = locate(&scene, &pairs, on);
+        let without = locate(&scene, &pairs, off);
         for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            if off.band_excess_factor == 1.0 {
+                assert_eq!(b.edges_shown_past_box, 0, "seed {seed}: {b:?}");
+            }
             if b.status == Status::Located {
                 assert_eq!(a.status, Status::Located, "seed {seed}: {a:?}");
                 if a.edges_shown_past_box == b.edges_shown_past_box {
@@ -1537,7 +1526,7 @@ fn a_box_short_of_its_base_is_kept_where_the_colour_past_it_is_the_solid_s() {
                 continue;
             }
             let reason = b.reason.as_deref().unwrap_or_default();
-            refused += usize::from(reason.contains("beyond the bottom edge"));
+            refused += usize::from(reason.contains(&format!("beyond the {edge} edge")));
             if a.status == Status::Located {
                 assert!(a.edges_shown_past_box > 0, "seed {seed}: {a:?}");
                 let g = Point3::from(a.grasp_point_in_left_m.unwrap());
@@ -1551,9 +1540,10 @@ fn a_box_short_of_its_base_is_kept_where_the_colour_past_it_is_the_solid_s() {
     errors_mm.sort_by(f64::total_cmp);
     let kept = errors_mm.len();
     let median = errors_mm.get(kept / 2).copied().unwrap_or(f64::NAN);
-    eprintln!("{kept} of {refused} kept, median {median:.2} mm off, {errors_mm:.2?}");
-    assert!(refused >= 10, "only {refused} fits beyond their cut boxes");
-    assert!(2 * kept >= refused, "{kept} of {refused} kept");
+    eprintln!(
+        "{kept} of {refused} kept past the {edge} edge, median {median:.2} mm off, {errors_mm:.2?}"
+    );
+    (refused, errors_mm)
 }
 
 /// The band must not let a distractor through: balls, capsules and flat boxes boxed as each
