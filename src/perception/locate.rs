@@ -2630,6 +2630,22 @@ fn ball_fits_boxes(
 }
 
 /// `max(1, chi2 / dof)`: the a-posteriori variance factor, never below the noise model.
+/// The grasp point's covariance in the support frame: the centre's in-plane covariance
+/// `planar`, and the top level's variance `top_var` scaled to the grasp at `fh` of the height,
+/// the two independent.
+fn grasp_covariance(planar: &Matrix2<f64>, fh: f64, top_var: f64) -> Matrix3<f64> {
+    let mut c3 = Matrix3::zeros();
+    c3.fixed_view_mut::<2, 2>(0, 0).copy_from(planar);
+    c3[(2, 2)] = fh * fh * top_var;
+    c3
+}
+
+/// A square's yaw, defined modulo 90 degrees, folded into [-45, 45) degrees.
+fn fold_square_yaw(yaw_rad: f64) -> f64 {
+    (yaw_rad + std::f64::consts::FRAC_PI_4).rem_euclid(std::f64::consts::FRAC_PI_2)
+        - std::f64::consts::FRAC_PI_4
+}
+
 fn variance_factor(chi2: f64, dof: usize) -> f64 {
     if dof == 0 {
         1.0
@@ -3205,10 +3221,7 @@ fn fit_cylinder(
     }
     let f = config.grasp_height_fraction;
     let cov = &sol.covariance * variance_factor(sol.chi2, sol.dof);
-    let mut c3 = Matrix3::zeros();
-    c3.fixed_view_mut::<2, 2>(0, 0)
-        .copy_from(&cov.fixed_view::<2, 2>(0, 0));
-    c3[(2, 2)] = f * f * top_var;
+    let c3 = grasp_covariance(&cov.fixed_view::<2, 2>(0, 0).into_owned(), f, top_var);
     let rms_m = (inliers
         .iter()
         .map(|p| fit.residual(&circle, p).powi(2))
@@ -3690,13 +3703,8 @@ fn fit_cube(
         });
     }
     let fh = config.grasp_height_fraction;
-    let mut c3 = Matrix3::zeros();
-    c3.fixed_view_mut::<2, 2>(0, 0)
-        .copy_from(&(centre.cov_m2 * factor));
-    c3[(2, 2)] = fh * fh * top_var;
-    let yaw = (lines.angle_rad + std::f64::consts::FRAC_PI_4)
-        .rem_euclid(std::f64::consts::FRAC_PI_2)
-        - std::f64::consts::FRAC_PI_4;
+    let c3 = grasp_covariance(&(centre.cov_m2 * factor), fh, top_var);
+    let yaw = fold_square_yaw(lines.angle_rad);
     let rms_m = (inliers
         .iter()
         .map(|p| fit.lines.residual(&lines, p).powi(2))
@@ -3765,10 +3773,7 @@ fn column_result(
     }
     let fh = config.grasp_height_fraction;
     let cov = &sol.covariance * variance_factor(sol.chi2, sol.dof);
-    let mut c3 = Matrix3::zeros();
-    c3.fixed_view_mut::<2, 2>(0, 0)
-        .copy_from(&cov.fixed_view::<2, 2>(0, 0));
-    c3[(2, 2)] = fh * fh * top_var;
+    let c3 = grasp_covariance(&cov.fixed_view::<2, 2>(0, 0).into_owned(), fh, top_var);
     let residuals: Vec<f64> = data
         .iter()
         .map(|p| c.signed_distance(&p.p).0)
@@ -3780,8 +3785,7 @@ fn column_result(
         .collect();
     let rms_m =
         (residuals.iter().map(|d| d * d).sum::<f64>() / residuals.len().max(1) as f64).sqrt();
-    let yaw = (c.yaw_rad + std::f64::consts::FRAC_PI_4).rem_euclid(std::f64::consts::FRAC_PI_2)
-        - std::f64::consts::FRAC_PI_4;
+    let yaw = fold_square_yaw(c.yaw_rad);
     let top = c.vertices_in_support();
     Ok(ShapeResult {
         shape: "cube",
@@ -3901,9 +3905,7 @@ fn fit_cube_to_outlines(
         c3[(2, i)] = fh * c[(4, i)];
     }
     c3[(2, 2)] = fh * fh * c[(4, 4)];
-    let yaw = (column.yaw_rad + std::f64::consts::FRAC_PI_4)
-        .rem_euclid(std::f64::consts::FRAC_PI_2)
-        - std::f64::consts::FRAC_PI_4;
+    let yaw = fold_square_yaw(column.yaw_rad);
     let grasp_in_support = Point3::new(column.centre_m.x, column.centre_m.y, fh * top_m);
     let depth_m = (plane.left_from_support * grasp_in_support).z;
     let top = column.vertices_in_support();
