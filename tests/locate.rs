@@ -567,6 +567,21 @@ fn bad_locate_input_is_a_clear_error() {
         ("[locate]\nband_colour_ratio = 0.5\n", "band_colour_ratio"),
         ("[locate]\nband_colour_gap = -0.1\n", "band_colour_gap"),
         ("[locate]\nband_colour_gap = inf\n", "band_colour_gap"),
+        // A surface fit whose flank band is empty, one that a handful of pixels could pass,
+        // and a covariance scaled to nothing.
+        (
+            "[locate.cone_surface]\nradial_band = [0.8, 0.2]\n",
+            "cone_surface",
+        ),
+        ("[locate.cone_surface]\nmin_samples = 2\n", "cone_surface"),
+        (
+            "[locate.cone_surface]\ncorrelation_factor = 0.0\n",
+            "cone_surface",
+        ),
+        (
+            "[locate.model_sigma_px]\ncone_surface = [-1.0, 0.0]\n",
+            "model_sigma_px.cone_surface",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let out = run(&[], &config);
@@ -1942,4 +1957,142 @@ fn the_outline_only_tries_cubes_the_points_cannot_locate() {
             );
         }
     }
+}
+
+/// The shipped settings and the same without the cone's surface fit.
+fn surface_on_and_off() -> (LocateConfig, LocateConfig) {
+    let off = LocateConfig {
+        cone_surface_attempt: false,
+        ..LocateConfig::default()
+    };
+    (LocateConfig::default(), off)
+}
+
+/// Tall cones seen from nearly straight above at 0.3-0.5 m (`config/scenes/steep_cones.toml`,
+/// fresh seeds 8 898 000-039, truth boxes): their flanks recede too steeply for keypoint
+/// matching, and the boxes left short of points are located by their flank's pixels
+/// (`LocateConfig::cone_surface_attempt`). Nothing located without the surface fit moves; each
+/// cone only it locates is within the 99.9 % point of its covariance (3 degrees of freedom:
+/// [`CHI2_3_999`]) and 2 mm of its truth; and it locates at least half of the cones that are
+/// short of points without it (too few matches, or a degenerate fit). On 40 scenes of seed 7 700 000, 7 of 57 cones were
+/// located only so, 0.01-0.37 mm off (README.md).
+#[test]
+fn a_tall_cone_seen_from_above_is_located_by_its_flank() {
+    let renderer = renderer("steep_cones.toml");
+    let (on, off) = surface_on_and_off();
+    let (mut cones, mut short, mut rescued) = (0, 0, 0);
+    for seed in 8_898_000..8_898_040u64 {
+        let scene = renderer.render(seed).unwrap();
+        let truth = graspable_objects(&scene.truth);
+        let pairs = truth_pairs(&truth);
+        let with = locate(&scene, &pairs, &on);
+        let without = locate(&scene, &pairs, &off);
+        for (k, (a, b)) in with.iter().zip(&without).enumerate() {
+            cones += usize::from(truth[k].class.name() == "cone");
+            assert!(!b.from_surface, "seed {seed}: {b:?}");
+            short += usize::from(
+                truth[k].class.name() == "cone"
+                    && matches!(
+                        b.failure,
+                        Some(
+                            FailureReason::TooFewMatches { .. } | FailureReason::Degenerate { .. }
+                        )
+                    ),
+            );
+            if b.status == Status::Located {
+                assert!(!a.from_surface, "seed {seed}: {a:?}");
+                assert_eq!(
+                    a.grasp_point_in_left_m, b.grasp_point_in_left_m,
+                    "seed {seed}"
+                );
+            } else if a.status == Status::Located {
+                assert!(a.from_surface, "seed {seed}: {a:?}");
+                assert_eq!(truth[k].class.name(), "cone", "seed {seed}");
+                let e = Point3::from(a.grasp_point_in_left_m.unwrap())
+                    - Point3::from(truth[k].grasp_point_in_left_m);
+                let c = Matrix3::from_fn(|i, j| a.covariance_m2.unwrap()[i][j]);
+                let nees = (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+                assert!(
+                    nees < CHI2_3_999 && e.norm() < 0.002,
+                    "seed {seed}: {:.2} mm off, normalised error {nees:.1}",
+                    e.norm() * 1e3
+                );
+                rescued += 1;
+            }
+        }
+    }
+    eprintln!("{rescued} of {cones} cones located by their flank alone, {short} short of points without it");
+    assert!(
+        short >= 3,
+        "only {short} cones short of points: the test tests nothing"
+    );
+    assert!(
+        2 * rescued >= short,
+        "{rescued} of {short} cones short of points located by their flank"
+    );
+}
+
+/// Distractors (balls, capsules, flat boxes of 8 830 090-159, truth boxes) boxed as cones: the
+/// surface fit locates none of them. Before its `min_samples` of 600 and its
+/// `min_flank_gradient`, it located 4 of these (and 7 of 8 830 000-299): small, far boxes of
+/// 200-310 samples, fitted by cones 0.9-3 times as tall as their radius (README.md).
+#[test]
+fn the_surface_fit_locates_no_distractor_boxed_as_a_cone() {
+    use stereograsp::io::truth::Shape;
+    let renderer = renderer("tabletop_visible.toml");
+    let (on, off) = surface_on_and_off();
+    let (mut tried, mut fitted) = (0, 0);
+    for seed in 8_830_090..8_830_160u64 {
+        let scene = renderer.render(seed).unwrap();
+        let distractors: Vec<_> = [Shape::Sphere, Shape::Capsule, Shape::Box]
+            .into_iter()
+            .flat_map(|shape| distractors_seen_by_both(&scene, shape))
+            .collect();
+        if distractors.is_empty() {
+            continue;
+        }
+        let (first, pairs) = with_distractors_as(&scene, &distractors, "cone");
+        let with = locate(&scene, &pairs, &on);
+        let without = locate(&scene, &pairs, &off);
+        for (a, b) in with[first..].iter().zip(&without[first..]) {
+            tried += 1;
+            assert_eq!(
+                a.status == Status::Located,
+                b.status == Status::Located,
+                "seed {seed}, a distractor boxed as a cone: {a:?}"
+            );
+            assert!(!a.from_surface, "seed {seed}: {a:?}");
+            fitted += usize::from(
+                a.reason
+                    .as_deref()
+                    .unwrap_or_default()
+                    .contains("its surface"),
+            );
+        }
+    }
+    eprintln!("{fitted} of {tried} distractor boxes refused by the surface fit");
+    assert!(tried >= 60, "only {tried} distractor boxes");
+    assert!(
+        fitted > 0,
+        "the surface fit tried no distractor: the test tests nothing"
+    );
+}
+
+/// A striped cylinder boxed as a cone (tuning seed 9 500 035: the detector's box on it was the
+/// more confident of two, the cone's), short of points: the build without the cylinder rival
+/// located it as a cone 135 mm tall, 30 mm off, its top's stripes agreeing with the cone a
+/// period off. Its pixels fit a cylinder better, and it is refused so (truth boxes here).
+#[test]
+fn a_striped_cylinder_boxed_as_a_cone_is_refused_by_the_cylinder_rival() {
+    let scene = renderer("tabletop_visible.toml").render(9_500_035).unwrap();
+    let mut pairs = truth_pairs(&graspable_objects(&scene.truth));
+    let k = pairs
+        .iter()
+        .position(|p| p.class_name == "cylinder" && (p.box_left_px[0] - 545.5).abs() < 1.0)
+        .expect("the striped cylinder of 9 500 035");
+    pairs[k].class_name = "cone".to_string();
+    let out = locate(&scene, &pairs, &LocateConfig::default());
+    let reason = out[k].reason.as_deref().unwrap_or_default();
+    assert_eq!(out[k].status, Status::Failed, "{:?}", out[k]);
+    assert!(reason.contains("fit a cylinder"), "{reason}");
 }

@@ -12,7 +12,8 @@ fitted plane's tilt from the true one, which the runs' `up_in_left` is: under a 
 report gives the whole normalised error e^T C^-1 e with the calibrated model error too.
 Objects that only a later attempt located (their output counts wide-patch, guided or
 wide-search matches) form a group of their own, `later_attempt`, whose model error replaces
-their shape's (`ModelSigma::later_attempt`).
+their shape's (`ModelSigma::later_attempt`); so do cones that their flank's pixels located
+(`from_surface`: `ModelSigma::cone_surface`).
 
 Usage:
   1. Run the chain with no model error on the development scenes, truth boxes:
@@ -35,7 +36,7 @@ import json
 import statistics
 import sys
 
-SHAPES = ("cylinder", "cone", "cube", "later_attempt")
+SHAPES = ("cylinder", "cone", "cube", "later_attempt", "cone_surface")
 
 # The output's counts of matches that only a later attempt adds (or leaves out, as ambiguous):
 # an object with any of them gets `later_attempt`'s model error in place of its shape's
@@ -56,7 +57,12 @@ def located(path):
             sys.exit(f"{path}: object of scene {o['scene_seed']} has no error_in_left_m or up_in_left "
                      "(made by an older stereograsp?)")
         # depth_m is the truth's depth: the located one differs from it by millimetres.
-        group = "later_attempt" if any((o.get(k) or 0) > 0 for k in LATER_MATCHES) else o["shape"]
+        if o.get("from_surface"):
+            group = "cone_surface"
+        elif any((o.get(k) or 0) > 0 for k in LATER_MATCHES):
+            group = "later_attempt"
+        else:
+            group = o["shape"]
         out.append((group, o["depth_m"], o["error_in_left_m"], o["covariance_m2"], o["up_in_left"]))
     if not out:
         sys.exit(f"{path}: no located objects")

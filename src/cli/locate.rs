@@ -278,6 +278,7 @@ impl LocateFileConfig {
             ("cone", m.cone),
             ("cube", m.cube),
             ("later_attempt", m.later_attempt),
+            ("cone_surface", m.cone_surface),
         ] {
             if !sigma.iter().all(|s| s.is_finite() && *s >= 0.0) {
                 anyhow::bail!(
@@ -326,6 +327,39 @@ impl LocateFileConfig {
                 r.step_m,
                 r.rays,
                 r.half_patch_px
+            );
+        }
+        let c = &l.cone_surface;
+        if !((1..=16).contains(&c.stride_px)
+            && (1..=8).contains(&c.sweep_subsample)
+            && c.sweep_step_px > 0.0
+            && c.sweep_step_px <= 5.0
+            && c.max_height_m > 0.0
+            && c.max_height_m.is_finite()
+            && c.radial_band[0] >= 0.0
+            && c.radial_band[0] < c.radial_band[1]
+            && c.radial_band[1] <= 1.0
+            && c.min_zncc > -1.0
+            && c.min_zncc <= 1.0
+            && c.min_samples >= 10
+            && c.max_iterations >= 1
+            && c.correlation_factor > 0.0
+            && c.correlation_factor.is_finite()
+            && c.min_flank_gradient >= 0.0
+            && c.min_flank_gradient.is_finite())
+        {
+            anyhow::bail!(
+                "cone_surface: stride_px must be in 1..=16, sweep_subsample in 1..=8, sweep_step_px in (0, 5] px, max_height_m > 0, radial_band [a, b] with 0 <= a < b <= 1, min_zncc in (-1, 1], min_samples >= 10, max_iterations >= 1, correlation_factor > 0 and min_flank_gradient >= 0; found {}, {}, {}, {}, {:?}, {}, {}, {}, {} and {}",
+                c.stride_px,
+                c.sweep_subsample,
+                c.sweep_step_px,
+                c.max_height_m,
+                c.radial_band,
+                c.min_zncc,
+                c.min_samples,
+                c.max_iterations,
+                c.correlation_factor,
+                c.min_flank_gradient
             );
         }
         let t = &l.top_sweep;

@@ -216,6 +216,8 @@ pub struct ObjectOutcome {
     pub ambiguous_matches: Option<usize>,
     /// Whether a cube was located by its outline (`LocatedObject::from_outline`).
     pub from_outline: Option<bool>,
+    /// Whether a cone was located by its flank's pixels (`LocatedObject::from_surface`).
+    pub from_surface: Option<bool>,
     /// Box edges kept because the image past them shows the solid
     /// (`LocatedObject::edges_shown_past_box`).
     pub edges_shown_past_box: Option<usize>,
@@ -254,6 +256,7 @@ impl ObjectOutcome {
             top_sweep_matches: None,
             ambiguous_matches: None,
             from_outline: None,
+            from_surface: None,
             edges_shown_past_box: None,
             column_refit: None,
             reason: Some(reason),
@@ -628,6 +631,7 @@ pub fn evaluate(
                             top_sweep_matches: Some(o.top_sweep_matches),
                             ambiguous_matches: Some(o.ambiguous_matches),
                             from_outline: Some(o.from_outline),
+                            from_surface: Some(o.from_surface),
                             edges_shown_past_box: Some(o.edges_shown_past_box),
                             column_refit: Some(o.column_refit),
                             reason: None,

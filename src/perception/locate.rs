@@ -105,6 +105,7 @@ use nalgebra::{
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::cone_surface::{fit_cone_surface, ConeSurfaceConfig, ConeSurfaceFit};
 use super::detect::iou;
 use super::detect::pairing::{StereoPair, Unpaired, UnpairedReason};
 use super::features::pipeline::{
@@ -299,6 +300,12 @@ pub struct LocateConfig {
     /// A cube still not located after every attempt, its points contradicting it or giving no
     /// square, is fitted to its outline in both images ([`fit_cube_to_outlines`]).
     pub cube_outline_attempt: bool,
+    /// A cone box that every attempt leaves short of points (too few matches, or a degenerate
+    /// fit) is fitted to its flank's pixels in both images ([`fit_cone_surface`]): a tall cone
+    /// seen from above, whose flank the keypoints' matching cannot use (false: off).
+    pub cone_surface_attempt: bool,
+    /// The cone's surface fit ([`fit_cone_surface`]).
+    pub cone_surface: ConeSurfaceConfig,
     /// A cube that every attempt, the outline's included, refuses as a ball (its points lie on
     /// a ball resting on the table better than on the square column of its face-pair fit) is
     /// tried once more: the attempts again, where the ball wins a square column fitted to the
@@ -474,6 +481,8 @@ impl Default for LocateConfig {
             rim: RimConfig::default(),
             top_sweep_attempt: true,
             cube_outline_attempt: true,
+            cone_surface_attempt: true,
+            cone_surface: ConeSurfaceConfig::default(),
             column_refit: true,
             top_sweep: TopSweepConfig::default(),
             min_rim_points: 12,
@@ -507,6 +516,12 @@ pub struct ModelSigma {
     /// with the shapes' (`tools/calibrate_model_sigma.py`), on fewer objects: 18 on the two
     /// seed sets.
     pub later_attempt: [f64; 2],
+    /// For a cone located by its flank's pixels ([`fit_cone_surface`]), in place of the
+    /// cone's: its fit's covariance holds the images' noise, not how far the rendered or real
+    /// cone and its texture depart from an ideal cone. Calibrated with the others' tool on
+    /// the cones that the surface fit located in `config/scenes/steep_cones.toml`'s seeds
+    /// 7 700 000 (40 scenes) and 7 710 000 (150), truth boxes (README.md).
+    pub cone_surface: [f64; 2],
 }
 
 impl Default for ModelSigma {
@@ -516,6 +531,7 @@ impl Default for ModelSigma {
             cone: [0.88, 1.28],
             cube: [0.67, 0.42],
             later_attempt: [1.82, 1.49],
+            cone_surface: [0.3, 0.34],
         }
     }
 }
@@ -526,6 +542,7 @@ impl ModelSigma {
             (Attempt::Later, "cylinder" | "cone" | "cube") => self.later_attempt,
             (Attempt::First, "cylinder") => self.cylinder,
             (Attempt::First, "cone") => self.cone,
+            (Attempt::Surface, "cone") => self.cone_surface,
             (Attempt::First, "cube") => self.cube,
             _ => [0.0; 2],
         }
@@ -542,6 +559,9 @@ enum Attempt {
     /// A cube fitted to its outline in both images ([`fit_cube_to_outlines`]), its points
     /// having failed every other attempt.
     Outline,
+    /// A cone fitted to its flank's pixels in both images ([`fit_cone_surface`]), its points
+    /// too few in every other attempt.
+    Surface,
 }
 
 /// The two images of a pair. Colour images are needed for cubes (HSV segmentation).
@@ -581,6 +601,34 @@ pub struct SupportPlane {
 }
 
 impl FailureReason {
+    /// A cone's reason with its surface fit's ([`fit_cone_to_surface`]) added; other reasons
+    /// as they are.
+    fn with_surface_reason(self, surface: &FailureReason) -> FailureReason {
+        let text = match surface {
+            FailureReason::FitRejected { detail: d, .. }
+            | FailureReason::Degenerate { detail: d, .. } => d.clone(),
+            other => format!("its surface: {other}"),
+        };
+        match self {
+            FailureReason::TooFewMatches {
+                points,
+                corners,
+                needed,
+                ..
+            } => FailureReason::TooFewMatches {
+                points,
+                corners,
+                needed,
+                surface: Some(text),
+            },
+            FailureReason::Degenerate { model, detail } => FailureReason::Degenerate {
+                model,
+                detail: format!("{detail}; {text}"),
+            },
+            other => other,
+        }
+    }
+
     /// A cube's reason with its outline fit's ([`fit_cube_to_outlines`]) added to the detail;
     /// other reasons as they are.
     fn with_outline_reason(self, outline: &FailureReason) -> FailureReason {
@@ -621,12 +669,15 @@ pub enum FailureReason {
     OutOfRange { depth_m: f64, range_m: [f64; 2] },
     #[error("textureless: {keypoints} keypoints in the box, at least {needed} needed")]
     Textureless { keypoints: usize, needed: usize },
-    #[error("too few matches: {points} points above the support plane{}, at least {needed} needed", corners.map_or(String::new(), |c| format!(" and {c} matched silhouette corners")))]
+    #[error("too few matches: {points} points above the support plane{}, at least {needed} needed{}", corners.map_or(String::new(), |c| format!(" and {c} matched silhouette corners")), surface.as_ref().map_or(String::new(), |s| format!("; {s}")))]
     TooFewMatches {
         points: usize,
         /// A cube's matched silhouette corners, which count with its points.
         corners: Option<usize>,
         needed: usize,
+        /// Why a cone's surface fit ([`fit_cone_surface`]) failed too, where it was tried.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        surface: Option<String>,
     },
     #[error("no support plane: {detail}")]
     NoSupportPlane { detail: String },
@@ -716,6 +767,11 @@ pub struct LocatedObject {
     /// its points having failed; `inliers` then counts the outline's corners and `rms_m` is
     /// their RMS distance to the fitted outline, at the grasp point's depth.
     pub from_outline: bool,
+    /// A cone located by its flank's pixels in both images (`LocateConfig::cone_surface_attempt`),
+    /// its matches too few; `inliers` then counts the flank's samples and `rms_m` is their
+    /// grey-level residual as a shift of the right image ([`ConeSurfaceFit::rms_px`]), at the
+    /// grasp point's depth.
+    pub from_surface: bool,
     /// Edges of its boxes that the fitted solid passes by more than their tolerance, kept
     /// because the image past them shows the solid (`LocateConfig::band_excess_factor`).
     pub edges_shown_past_box: usize,
@@ -1546,6 +1602,52 @@ pub fn locate_objects(
             // fails too, both reasons are given.
             let locate_box = |pair: &StereoPair| {
                 let from_points = locate_from_points(pair, false);
+                // A cone whose points are too few after every attempt: its flank's pixels
+                // (`LocateConfig::cone_surface_attempt`); where that fails too, both reasons.
+                let short = matches!(
+                    from_points.failure,
+                    Some(FailureReason::TooFewMatches { .. } | FailureReason::Degenerate { .. })
+                );
+                if pair.class_name == "cone" && short && config.cone_surface_attempt {
+                    let mine: Vec<&ScenePoint> =
+                        points.iter().filter(|p| in_boxes(pair, p)).collect();
+                    let surface = locate_one(
+                        images,
+                        rig,
+                        pair,
+                        &mine,
+                        box_keypoints(pair),
+                        &plane,
+                        config,
+                        Attempt::Surface,
+                        false,
+                    );
+                    return match &surface.failure {
+                        None => LocatedObject {
+                            from_surface: true,
+                            points: from_points.points,
+                            matches_px: from_points.matches_px,
+                            wide_patch_matches: from_points.wide_patch_matches,
+                            guided_matches: from_points.guided_matches,
+                            top_sweep_matches: from_points.top_sweep_matches,
+                            wide_search_matches: from_points.wide_search_matches,
+                            ambiguous_matches: from_points.ambiguous_matches,
+                            ..surface
+                        },
+                        Some(second) if from_points.failure.as_ref() != Some(second) => {
+                            let reason = match from_points.failure.clone() {
+                                Some(first) => first.with_surface_reason(second),
+                                None => second.clone(),
+                            };
+                            LocatedObject {
+                                reason: Some(reason.to_string()),
+                                failure: Some(reason),
+                                ..from_points
+                            }
+                        }
+                        Some(_) => from_points,
+                    };
+                }
                 let contradicts = matches!(
                     from_points.failure,
                     Some(FailureReason::FitRejected { .. } | FailureReason::Degenerate { .. })
@@ -1697,6 +1799,7 @@ impl LocatedObject {
             top_sweep_matches: 0,
             ambiguous_matches: 0,
             from_outline: false,
+            from_surface: false,
             edges_shown_past_box: 0,
             column_refit: false,
             rms_m: None,
@@ -1986,16 +2089,20 @@ fn locate_one(
     } else {
         config.min_points
     };
-    if above.len() < needed {
+    if above.len() < needed && attempt != Attempt::Surface {
         let reason = FailureReason::TooFewMatches {
             points: above.len(),
             corners: None,
             needed,
+            surface: None,
         };
         return fail(base, reason);
     }
     let data: Vec<SupportPoint> = above.iter().map(|(s, _)| *s).collect();
     let result = match pair.class_name.as_str() {
+        "cone" if attempt == Attempt::Surface => {
+            fit_cone_to_surface(images, rig, pair, plane, config)
+        }
         "cylinder" | "cone" => fit_round(images, rig, pair, plane, &data, config),
         "cube" if attempt == Attempt::Outline => {
             fit_cube_to_outlines(images, rig, pair, plane, config)
@@ -3495,6 +3602,7 @@ fn fit_cube(
             points: data.len(),
             corners: Some(corner_count),
             needed: config.min_points,
+            surface: None,
         });
     }
     let planar_t = threshold(
@@ -3921,6 +4029,66 @@ fn fit_cube_to_outlines(
         inliers: left.len() + right.len(),
         rms_m: fit.corner_rms_px * depth_m / rig.left.fx_px,
         outline_in_support,
+        column_refit: false,
+    })
+}
+
+/// A cone fitted to its flank's pixels in both images ([`fit_cone_surface`]): its axis, base
+/// radius and height, checked as a points' cone is (at least `min_cone_height_to_radius` times
+/// as tall as its radius; the boxes' extent after this), the grasp point `(cx, cy, f h)` and its
+/// covariance from the fit's.
+fn fit_cone_to_surface(
+    images: &StereoImages,
+    rig: &StereoRig,
+    pair: &StereoPair,
+    plane: &SupportPlane,
+    config: &LocateConfig,
+) -> Result<ShapeResult, FailureReason> {
+    let rejected = |detail: String| FailureReason::FitRejected {
+        model: "cone",
+        detail,
+    };
+    let fit: ConeSurfaceFit = fit_cone_surface(
+        images.left,
+        images.right,
+        rig,
+        &plane.left_from_support,
+        &pair.box_left_px,
+        &pair.box_right_px,
+        config.min_cone_height_to_radius,
+        &config.cone_surface,
+    )
+    .map_err(rejected)?;
+    let cone = fit.cone;
+    let (r, h) = (cone.radius_m, cone.height_m);
+    if h < config.min_cone_height_to_radius * r {
+        return Err(rejected(format!(
+            "its surface: {:.1} mm tall with a base radius of {:.1} mm, and a cone is at least {} times as tall as its base radius (min_cone_height_to_radius)",
+            h * 1e3,
+            r * 1e3,
+            config.min_cone_height_to_radius
+        )));
+    }
+    let f = config.grasp_height_fraction;
+    // grasp = (cx, cy, f h) from (cx, cy, r, h).
+    let j = nalgebra::Matrix3x4::new(
+        1.0, 0.0, 0.0, 0.0, //
+        0.0, 1.0, 0.0, 0.0, //
+        0.0, 0.0, 0.0, f,
+    );
+    let grasp_in_support = Point3::new(cone.centre.x, cone.centre.y, f * h);
+    let depth_m = (plane.left_from_support * grasp_in_support).z;
+    Ok(ShapeResult {
+        shape: "cone",
+        grasp_in_support,
+        cov_in_support: j * fit.covariance * j.transpose(),
+        yaw_rad: None,
+        radius_m: Some(r),
+        size_m: [2.0 * r, 2.0 * r, h],
+        height_m: h,
+        inliers: fit.samples,
+        rms_m: fit.rms_px * depth_m / rig.left.fx_px,
+        outline_in_support: circle_points(&cone.centre, r * (1.0 - f), f * h),
         column_refit: false,
     })
 }

@@ -5,6 +5,7 @@
 #[cfg(feature = "opencv")]
 pub mod chessboard;
 pub mod color;
+pub mod cone_surface;
 pub mod detect;
 pub mod features;
 pub mod image;
