@@ -940,6 +940,15 @@ fn distractors_seen_by_both(
 }
 
 /// The truth pairs of the scene's graspable objects, then those of `distractors` labelled
+/// The balls, capsules and flat boxes of `scene` that both cameras see.
+fn distractors_of_every_kind(scene: &RenderedScene) -> Vec<&stereograsp::io::truth::TruthObject> {
+    use stereograsp::io::truth::Shape;
+    [Shape::Sphere, Shape::Capsule, Shape::Box]
+        .into_iter()
+        .flat_map(|shape| distractors_seen_by_both(scene, shape))
+        .collect()
+}
+
 /// `class` (as the detector mislabels them), and where the distractors' pairs begin.
 fn with_distractors_as(
     scene: &RenderedScene,
@@ -1568,16 +1577,12 @@ fn kept_past_cut_boxes(
 /// the table). The test fails as well if the band never had to decide.
 #[test]
 fn the_band_keeps_no_distractor_beyond_its_box() {
-    use stereograsp::io::truth::Shape;
     let renderer = renderer("tabletop_visible.toml");
     let (on, off) = band_on_and_off();
     let (mut tried, mut decided) = (0, 0);
     for seed in 8_830_000..8_830_020u64 {
         let scene = renderer.render(seed).unwrap();
-        let distractors: Vec<_> = [Shape::Sphere, Shape::Capsule, Shape::Box]
-            .into_iter()
-            .flat_map(|shape| distractors_seen_by_both(&scene, shape))
-            .collect();
+        let distractors = distractors_of_every_kind(&scene);
         if distractors.is_empty() {
             continue;
         }
@@ -2035,19 +2040,15 @@ fn a_tall_cone_seen_from_above_is_located_by_its_flank() {
 /// Distractors (balls, capsules, flat boxes of 8 830 090-159, truth boxes) boxed as cones: the
 /// surface fit locates none of them. Before its `min_samples` of 600 and its
 /// `min_flank_gradient`, it located 4 of these (and 7 of 8 830 000-299): small, far boxes of
-/// 200-310 samples, fitted by cones 0.9-3 times as tall as their radius (README.md).
+/// 200-310 samples, fitted by cones 0.9-3.1 times as tall as their radius (README.md).
 #[test]
 fn the_surface_fit_locates_no_distractor_boxed_as_a_cone() {
-    use stereograsp::io::truth::Shape;
     let renderer = renderer("tabletop_visible.toml");
     let (on, off) = surface_on_and_off();
     let (mut tried, mut fitted) = (0, 0);
     for seed in 8_830_090..8_830_160u64 {
         let scene = renderer.render(seed).unwrap();
-        let distractors: Vec<_> = [Shape::Sphere, Shape::Capsule, Shape::Box]
-            .into_iter()
-            .flat_map(|shape| distractors_seen_by_both(&scene, shape))
-            .collect();
+        let distractors = distractors_of_every_kind(&scene);
         if distractors.is_empty() {
             continue;
         }

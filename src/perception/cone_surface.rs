@@ -26,6 +26,13 @@
 //! residual variance, times `correlation_factor`: neighbouring samples' residuals are not
 //! independent (the image's blur and the bilinear interpolation spread one error over a few
 //! pixels).
+//!
+//! The fitted cone is refused where the images agree on it too little (`min_zncc`) or over too
+//! few samples (`min_samples`: a small, far box cannot tell a cone's flank from another
+//! surface), where its flank is shallow enough for the matches' refinement
+//! (`min_flank_gradient`: there, points that failed failed for another reason), and where the
+//! same pixels fit an upright cylinder, its flat top and wall fitted the same way, at least as
+//! well ([`fit_cone_surface`]).
 
 #[cfg(test)]
 use nalgebra::Vector4;
@@ -826,6 +833,11 @@ mod tests {
         ([l, r], [boxes[0], boxes[1]])
     }
 
+    /// `(cx, cy, r, h)` of `fit` minus those of `truth`.
+    fn error(fit: &UprightSolid, truth: &UprightSolid) -> Vector4<f64> {
+        Vector4::from(fit.params()) - Vector4::from(truth.params())
+    }
+
     /// The support frame 0.4 m below the left camera, its z axis up (the camera's -z).
     fn table_below() -> Isometry3<f64> {
         Isometry3::from_parts(
@@ -856,12 +868,7 @@ mod tests {
             &ConeSurfaceConfig::default(),
         )
         .unwrap();
-        let e = Vector4::new(
-            fit.cone.centre.x - truth.centre.x,
-            fit.cone.centre.y - truth.centre.y,
-            fit.cone.radius_m - truth.radius_m,
-            fit.cone.height_m - truth.height_m,
-        );
+        let e = error(&fit.cone, &truth);
         // Within 0.3 mm each, and within the 99.9 % point of its covariance (4 degrees of
         // freedom: 18.47).
         assert!(e.amax() < 3e-4, "{e:?} {fit:?}");
@@ -905,12 +912,7 @@ mod tests {
         let problem = Problem::new(&left, &rig, &left_from_support, &bl, &br, &config).unwrap();
         let rival = optimise(SolidKind::Cylinder, &problem, &right, &rig, 0.5, &config).unwrap();
         let (solid, zncc) = (rival.solid, rival.at.zncc);
-        let e = Vector4::new(
-            solid.centre.x - truth.centre.x,
-            solid.centre.y - truth.centre.y,
-            solid.radius_m - truth.radius_m,
-            solid.height_m - truth.height_m,
-        );
+        let e = error(&solid, &truth);
         eprintln!("{err}; the rival {:?} mm off, ZNCC {zncc:.3}", e * 1e3);
         // Seen from above, the top's pixels hold its height and not its radius (which only the
         // rim and the steep wall do): the rival is there to explain the pixels, not to measure.

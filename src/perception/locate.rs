@@ -520,7 +520,8 @@ pub struct ModelSigma {
     /// cone's: its fit's covariance holds the images' noise, not how far the rendered or real
     /// cone and its texture depart from an ideal cone. Calibrated with the others' tool on
     /// the cones that the surface fit located in `config/scenes/steep_cones.toml`'s seeds
-    /// 7 700 000 (40 scenes) and 7 710 000 (150), truth boxes (README.md).
+    /// 7 700 000 (40 scenes), 7 710 000 and 7 720 000 (150 each), truth boxes, and checked on
+    /// 7 730 000 (README.md).
     pub cone_surface: [f64; 2],
 }
 
@@ -604,9 +605,16 @@ impl FailureReason {
     /// A cone's reason with its surface fit's ([`fit_cone_to_surface`]) added; other reasons
     /// as they are.
     fn with_surface_reason(self, surface: &FailureReason) -> FailureReason {
+        // The fit's own refusals say "its surface: ..."; the box checks after it do not.
         let text = match surface {
             FailureReason::FitRejected { detail: d, .. }
-            | FailureReason::Degenerate { detail: d, .. } => d.clone(),
+            | FailureReason::Degenerate { detail: d, .. } => {
+                if d.starts_with("its surface") {
+                    d.clone()
+                } else {
+                    format!("its surface: {d}")
+                }
+            }
             other => format!("its surface: {other}"),
         };
         match self {
