@@ -653,12 +653,22 @@ fn optimise(
             h_hi * 1e3
         ));
     }
+    // At most this many heights: a step of nothing (a config made in code, unchecked) would
+    // never end the sweep.
+    const MAX_HEIGHTS: usize = 10_000;
     let mut heights = Vec::new();
     let mut h = h_lo;
-    while h <= h_hi {
+    while h <= h_hi && heights.len() < MAX_HEIGHTS {
         heights.push(h);
         let z = (range_m - h).max(0.05);
-        h += config.sweep_step_px * z * z / f_b;
+        let step = config.sweep_step_px * z * z / f_b;
+        if !(step > 0.0 && step.is_finite()) {
+            return Err(format!(
+                "its surface: the height sweep's step is {step} m (sweep_step_px {} must be > 0)",
+                config.sweep_step_px
+            ));
+        }
+        h += step;
     }
     let sub = config.sweep_subsample.max(1);
     let scored: Vec<(f64, f64)> = heights
