@@ -1333,10 +1333,15 @@ fn a_box_of_class_cone_on_a_flat_box_is_no_squat_cone() {
     config.objects.distractor.kinds = vec![stereograsp::sim::config::DistractorKind::FlatBox];
     config.objects.distractor.count = stereograsp::sim::config::CountRange::new(3, 3);
     let renderer = Renderer::new(&config).unwrap();
-    let checked = LocateConfig::default();
+    // The points' check alone: the cone's surface fit, which also uses the ratio (its sweep's
+    // lowest cone), off in both.
+    let checked = LocateConfig {
+        cone_surface_attempt: false,
+        ..LocateConfig::default()
+    };
     let unchecked = LocateConfig {
         min_cone_height_to_radius: 0.0,
-        ..LocateConfig::default()
+        ..checked.clone()
     };
     let ratio = checked.min_cone_height_to_radius;
     let squat = |o: &stereograsp::perception::locate::LocatedObject| {
@@ -1622,6 +1627,13 @@ fn rescued_by(
     off: &LocateConfig,
     added: fn(&stereograsp::perception::locate::LocatedObject) -> usize,
 ) -> usize {
+    // Without the cone's surface fit, which comes after every attempt these compare and would
+    // locate from its flank, in `off`, a cone that the attempt locates in `on`.
+    let without_surface = |c: &LocateConfig| LocateConfig {
+        cone_surface_attempt: false,
+        ..c.clone()
+    };
+    let (on, off) = (&without_surface(on), &without_surface(off));
     let renderer = renderer("tabletop_visible.toml");
     let mut rescued = 0;
     for seed in seeds {
