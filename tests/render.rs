@@ -640,6 +640,7 @@ fn every_shipped_scene_config_parses_and_matches_its_preset() {
         [
             "converging_rig",
             "parallel_rig",
+            "steep_cones",
             "synth",
             "tabletop",
             "tabletop_visible"
