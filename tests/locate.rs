@@ -568,7 +568,7 @@ fn bad_locate_input_is_a_clear_error() {
         ("[locate]\nband_colour_gap = -0.1\n", "band_colour_gap"),
         ("[locate]\nband_colour_gap = inf\n", "band_colour_gap"),
         // A surface fit whose flank band is empty, one that a handful of pixels could pass,
-        // and a covariance scaled to nothing.
+        // a covariance scaled to nothing, and an incidence gate no ray passes.
         (
             "[locate.cone_surface]\nradial_band = [0.8, 0.2]\n",
             "cone_surface",
@@ -576,6 +576,10 @@ fn bad_locate_input_is_a_clear_error() {
         ("[locate.cone_surface]\nmin_samples = 2\n", "cone_surface"),
         (
             "[locate.cone_surface]\ncorrelation_factor = 0.0\n",
+            "cone_surface",
+        ),
+        (
+            "[locate.cone_surface]\nmin_incidence_cosine = 1.0\n",
             "cone_surface",
         ),
         (

@@ -346,10 +346,11 @@ impl LocateFileConfig {
             && c.correlation_factor > 0.0
             && c.correlation_factor.is_finite()
             && c.min_flank_gradient >= 0.0
-            && c.min_flank_gradient.is_finite())
+            && c.min_flank_gradient.is_finite()
+            && (0.0..1.0).contains(&c.min_incidence_cosine))
         {
             anyhow::bail!(
-                "cone_surface: stride_px must be in 1..=16, sweep_subsample in 1..=8, sweep_step_px in (0, 5] px, max_height_m > 0, radial_band [a, b] with 0 <= a < b <= 1, min_zncc in (-1, 1], min_samples >= 10, max_iterations >= 1, correlation_factor > 0 and min_flank_gradient >= 0; found {}, {}, {}, {}, {:?}, {}, {}, {}, {} and {}",
+                "cone_surface: stride_px must be in 1..=16, sweep_subsample in 1..=8, sweep_step_px in (0, 5] px, max_height_m > 0, radial_band [a, b] with 0 <= a < b <= 1, min_zncc in (-1, 1], min_samples >= 10, max_iterations >= 1, correlation_factor > 0, min_flank_gradient >= 0 and min_incidence_cosine in [0, 1); found {}, {}, {}, {}, {:?}, {}, {}, {}, {}, {} and {}",
                 c.stride_px,
                 c.sweep_subsample,
                 c.sweep_step_px,
@@ -359,7 +360,8 @@ impl LocateFileConfig {
                 c.min_samples,
                 c.max_iterations,
                 c.correlation_factor,
-                c.min_flank_gradient
+                c.min_flank_gradient,
+                c.min_incidence_cosine
             );
         }
         let t = &l.top_sweep;

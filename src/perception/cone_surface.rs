@@ -17,10 +17,13 @@
 //! circle's); a sweep of heights (steps of `sweep_step_px` of disparity at the apex) picks the
 //! one whose ZNCC over the flank's samples is highest; Levenberg-Marquardt then fits
 //! `L = a R(u(x; cx, cy, r, h)) + b` over the samples, all six parameters together, the right
-//! point's derivative in the cone's by central differences. The samples are the left pixels
+//! point's derivative in the cone's exact: the hit along the left ray differentiated
+//! implicitly, through the right camera's projection Jacobian. The samples are the left pixels
 //! of the box, on a grid, whose rays meet the flank between `radial_band` of the radius from
 //! the axis (away from the apex and from the base's silhouette, where left and right pixels
-//! mix the table in) and whose point the right camera sees (not hidden behind the cone).
+//! mix the table in), whose point the right camera sees (not hidden behind the cone), and
+//! where neither ray grazes the surface (`min_incidence_cosine`: near the silhouette one pixel
+//! spans a long stretch of the surface, and the hit's derivatives grow without bound).
 //!
 //! The covariance of `(cx, cy, r, h)` is Gauss-Newton's, `s^2 (J^T J)^-1` with `s^2` the
 //! residual variance, times `correlation_factor`: neighbouring samples' residuals are not
@@ -57,6 +60,16 @@ pub struct ConeSurfaceConfig {
     pub max_height_m: f64,
     /// The flank's samples lie this share of the radius from the axis, at least and at most.
     pub radial_band: [f64; 2],
+    /// ... and both rays meet the surface at an angle whose cosine (ray against the surface's
+    /// normal) is at least this: a ray that grazes the surface sees a long stretch of it in
+    /// one pixel, mixed with what lies behind its silhouette, and the hit along it moves
+    /// without bound with the solid's parameters (its derivative `dt/dp` grows as
+    /// `1 / cosine`), so a few such samples would outweigh the rest in `J^T J` and the
+    /// covariance would be far too small (README.md: without it, the cones of the steep-cone
+    /// calibration seeds had a mean normalised error of 22-59 before any model error; 0.1,
+    /// about 84 degrees, brought it to 3.2-4.7, and 0.2 cut whole flanks of the steepest
+    /// cones seen from above, which meet a vertical ray at about 0.2). 0: off.
+    pub min_incidence_cosine: f64,
     /// The fitted surface's ZNCC over its samples must reach this.
     pub min_zncc: f64,
     /// ... over at least this many samples. The fit is for cones seen close, whose flank
@@ -87,6 +100,7 @@ impl Default for ConeSurfaceConfig {
             sweep_step_px: 0.5,
             max_height_m: 0.2,
             radial_band: [0.15, 0.85],
+            min_incidence_cosine: 0.1,
             min_zncc: 0.8,
             min_samples: 600,
             min_flank_gradient: 0.3,
@@ -124,6 +138,7 @@ pub struct UprightSolid {
 }
 
 impl UprightSolid {
+    #[cfg(test)]
     fn params(&self) -> [f64; 4] {
         [self.centre.x, self.centre.y, self.radius_m, self.height_m]
     }
@@ -210,6 +225,68 @@ impl UprightSolid {
         best
     }
 
+    /// How the hit `t` of the ray `o + t d` ([`Self::hit`]) moves with the parameters
+    /// `[cx, cy, r, h]`: `dt/dp = -(dF/dp) / (dF/dt)` for the surface `F(t; p) = 0` the ray
+    /// meets there (implicit differentiation). `None` where the ray grazes the surface
+    /// (`dF/dt` vanishes: the hit jumps).
+    fn hit_derivatives(&self, o: &Point3<f64>, d: &Vector3<f64>, t: f64) -> Option<[f64; 4]> {
+        let (r, h) = (self.radius_m, self.height_m);
+        let x = o.x + t * d.x - self.centre.x;
+        let y = o.y + t * d.y - self.centre.y;
+        let z = o.z + t * d.z;
+        let (df_dt, df_dp) = match self.kind {
+            // F = x^2 + y^2 - (r/h)^2 (h - z)^2.
+            SolidKind::Cone => {
+                let (k2, w) = ((r / h).powi(2), h - z);
+                (
+                    2.0 * (x * d.x + y * d.y + k2 * w * d.z),
+                    [
+                        -2.0 * x,
+                        -2.0 * y,
+                        -2.0 * k2 * w * w / r,
+                        -2.0 * r * r * (1.0 - z / h) * z / (h * h),
+                    ],
+                )
+            }
+            // The top disc, F = z - h; the wall, F = x^2 + y^2 - r^2 (which hit() took).
+            SolidKind::Cylinder if self.on_top(z) => (d.z, [0.0, 0.0, 0.0, -1.0]),
+            SolidKind::Cylinder => (
+                2.0 * (x * d.x + y * d.y),
+                [-2.0 * x, -2.0 * y, -2.0 * r, 0.0],
+            ),
+        };
+        // A grazing ray: |dF/dt| tiny against the surface's scale (r per metre of ray).
+        if !(df_dt.abs() > 1e-9 * r.max(1e-3)) {
+            return None;
+        }
+        Some(df_dp.map(|g| -g / df_dt))
+    }
+
+    /// Whether a cylinder's surface point at height `z` is on its top disc (to rounding).
+    fn on_top(&self, z: f64) -> bool {
+        (z - self.height_m).abs() <= 1e-9 * self.height_m.max(1.0)
+    }
+
+    /// The cosine of the angle between the unit ray `d` and the surface's normal at its point
+    /// `p` (1: head on; 0: grazing).
+    fn incidence_cosine(&self, p: &Point3<f64>, d: &Vector3<f64>) -> f64 {
+        let (x, y) = (p.x - self.centre.x, p.y - self.centre.y);
+        let normal = match self.kind {
+            SolidKind::Cone => {
+                let k2 = (self.radius_m / self.height_m).powi(2);
+                Vector3::new(x, y, k2 * (self.height_m - p.z))
+            }
+            SolidKind::Cylinder if self.on_top(p.z) => Vector3::z(),
+            SolidKind::Cylinder => Vector3::new(x, y, 0.0),
+        };
+        let norm = normal.norm();
+        if norm > 0.0 {
+            (normal.dot(d) / norm).abs()
+        } else {
+            0.0
+        }
+    }
+
     /// Whether the surface point `p` is one a sample may use: a cone's flank between `band`
     /// of the radius from the axis (away from the apex and from the base's silhouette); a
     /// cylinder's top within `band[1]` of its radius (away from its rim), or its wall between
@@ -273,27 +350,46 @@ struct Sample {
     ray: Vector3<f64>,
 }
 
-/// The right pixel that the cone maps a sample to, where it is on the flank's band and the
-/// right camera sees it.
+/// Which surface points a sample may use: `radial_band` and `min_incidence_cosine` of
+/// [`ConeSurfaceConfig`].
+#[derive(Debug, Clone, Copy)]
+struct Gate {
+    band: [f64; 2],
+    min_cosine: f64,
+}
+
+impl Gate {
+    fn of(config: &ConeSurfaceConfig) -> Self {
+        Self {
+            band: config.radial_band,
+            min_cosine: config.min_incidence_cosine,
+        }
+    }
+}
+
+/// The right pixel that the cone maps a sample to, where it is on the flank's band, the right
+/// camera sees it and neither ray grazes the surface, and where along the left ray the cone
+/// is met.
 fn right_point(
     cone: &UprightSolid,
     left: &View,
     right: &View,
     ray: &Vector3<f64>,
-    band: [f64; 2],
-) -> Option<Point2<f64>> {
+    gate: Gate,
+) -> Option<(Point2<f64>, f64)> {
     let t = cone.hit(&left.origin, ray)?;
     let p = left.origin + ray * t;
-    if !cone.in_band(&p, band) {
+    if !cone.in_band(&p, gate.band) || cone.incidence_cosine(&p, ray) < gate.min_cosine {
         return None;
     }
     let v = p - right.origin;
     let range = v.norm();
-    let seen = cone.hit(&right.origin, &(v / range))?;
-    if (seen - range).abs() > 1e-6 {
+    let towards = v / range;
+    let seen = cone.hit(&right.origin, &towards)?;
+    if (seen - range).abs() > 1e-6 || cone.incidence_cosine(&p, &towards) < gate.min_cosine {
         return None;
     }
-    right.camera.project(&(right.from_support * p))
+    Some((right.camera.project(&(right.from_support * p))?, t))
 }
 
 /// ZNCC of two equal-length sequences; `None` when either is flat.
@@ -319,12 +415,12 @@ fn agreement(
     samples: &[Sample],
     views: [&View; 2],
     right_image: &GrayImage,
-    band: [f64; 2],
+    gate: Gate,
 ) -> (Vec<f64>, Vec<f64>) {
     let mut l = Vec::new();
     let mut r = Vec::new();
     for s in samples {
-        let Some(uv) = right_point(cone, views[0], views[1], &s.ray, band) else {
+        let Some((uv, _)) = right_point(cone, views[0], views[1], &s.ray, gate) else {
             continue;
         };
         if let Some(v) = right_image.sample_bilinear(uv.x, uv.y) {
@@ -353,31 +449,26 @@ fn linearise(
     samples: &[Sample],
     views: [&View; 2],
     right_image: &GrayImage,
-    band: [f64; 2],
+    gate: Gate,
 ) -> Option<Linearised> {
     let cone = UprightSolid::from_params(kind, &[x[0], x[1], x[2], x[3]]);
     let (a, b) = (x[4], x[5]);
-    const E: f64 = 1e-5;
+    let (left, right) = (views[0], views[1]);
     let per_sample = |s: &Sample| -> Option<([f64; 6], f64, f64, f64, f64)> {
-        let uv = right_point(&cone, views[0], views[1], &s.ray, band)?;
+        let (uv, t) = right_point(&cone, left, right, &s.ray, gate)?;
         let (value, gx, gy) = right_image.sample_bilinear_with_gradient(uv.x, uv.y)?;
         let (gx, gy) = (gx as f64, gy as f64);
+        // The right pixel moves with the parameters only through the hit along the left ray:
+        // du/dp = (du/dq) d (dt/dp), with du/dq the right camera's projection Jacobian.
+        let q = left.origin + s.ray * t;
+        let (_, j_project) = right
+            .camera
+            .project_with_jacobian(&(right.from_support * q))?;
+        let du_dt = j_project * (right.from_support.rotation * s.ray);
+        let dt_dp = cone.hit_derivatives(&left.origin, &s.ray, t)?;
         let mut jac = [0.0; 6];
-        for (k, j) in jac.iter_mut().take(4).enumerate() {
-            let shifted = |e: f64| {
-                let mut p = cone.params();
-                p[k] += e;
-                let c = UprightSolid::from_params(kind, &p);
-                // The perturbed cone's point, without the band and visibility tests (a sample
-                // at the band's edge keeps its derivative).
-                let t = c.hit(&views[0].origin, &s.ray)?;
-                let q = views[0].origin + s.ray * t;
-                views[1].camera.project(&(views[1].from_support * q))
-            };
-            let (plus, minus) = (shifted(E)?, shifted(-E)?);
-            let du = (plus.x - minus.x) / (2.0 * E);
-            let dv = (plus.y - minus.y) / (2.0 * E);
-            *j = -a * (gx * du + gy * dv);
+        for (j, dt) in jac.iter_mut().zip(dt_dp) {
+            *j = -a * (gx * du_dt.x + gy * du_dt.y) * dt;
         }
         let r_val = value as f64;
         jac[4] = -r_val;
@@ -640,7 +731,7 @@ fn optimise(
 ) -> Result<Optimised, String> {
     let name = kind.name();
     let views = [&problem.views[0], &problem.views[1]];
-    let band = config.radial_band;
+    let gate = Gate::of(config);
     let (c0, r0, range_m) = (problem.centre, problem.radius_m, problem.range_m);
     // The height sweep: the top's disparity changes by about f b / z^2 per metre of height.
     let f_b = rig.left.fx_px * rig.baseline_m();
@@ -680,7 +771,7 @@ fn optimise(
                 radius_m: r0,
                 height_m: h,
             };
-            let (l, r) = agreement(&solid, &problem.coarse, views, right_image, band);
+            let (l, r) = agreement(&solid, &problem.coarse, views, right_image, gate);
             (l.len() * sub * sub >= config.min_samples)
                 .then(|| zncc(&l, &r).map(|z| (h, z)))
                 .flatten()
@@ -695,7 +786,7 @@ fn optimise(
     // Levenberg-Marquardt on [cx, cy, r, h, a, b] from the sweep's best solid.
     let samples = &problem.samples;
     let mut x = SVector::<f64, 6>::from_row_slice(&[c0.x, c0.y, r0, h0, 1.0, 0.0]);
-    let mut at = linearise(kind, &x, samples, views, right_image, band)
+    let mut at = linearise(kind, &x, samples, views, right_image, gate)
         .ok_or_else(|| format!("its surface: the swept {name} (ZNCC {z0:.2}) holds no samples"))?;
     let mut lambda = 1e-3;
     let mut converged = false;
@@ -709,7 +800,7 @@ fn optimise(
         };
         let candidate = x + step;
         let next = (candidate[2] > 0.0 && candidate[3] > 0.0)
-            .then(|| linearise(kind, &candidate, samples, views, right_image, band))
+            .then(|| linearise(kind, &candidate, samples, views, right_image, gate))
             .flatten();
         // A step of under a micrometre: converged (the fits' standard deviations are tens of
         // micrometres at least).
@@ -949,6 +1040,12 @@ mod tests {
         let across = Vector3::new(-1.0, 0.0, 0.0);
         let t = cone.hit(&Point3::new(0.3, -0.05, 0.05), &across);
         assert!(t.is_some_and(|t| (t - (0.2 - 0.015)).abs() < 1e-9), "{t:?}");
+        // The flank's normal there leans out by atan(h / r) from the vertical: a ray straight
+        // down meets it at cos = sin(atan(r / h)), one from beside at cos(atan(r / h)).
+        let flank = Point3::new(0.115, -0.05, 0.05);
+        let lean = (0.03f64 / 0.1).atan();
+        assert!((cone.incidence_cosine(&flank, &down) - lean.sin()).abs() < 1e-12);
+        assert!((cone.incidence_cosine(&flank, &across) - lean.cos()).abs() < 1e-12);
     }
 
     #[test]
@@ -966,10 +1063,71 @@ mod tests {
         let across = Vector3::new(0.0, -1.0, 0.0);
         let t = cylinder.hit(&Point3::new(0.0, 0.3, 0.04), &across);
         assert!(t.is_some_and(|t| (t - 0.28).abs() < 1e-9), "{t:?}");
+        // Head on, top and wall; a ray along the wall grazes it.
+        assert_eq!(
+            cylinder.incidence_cosine(&Point3::new(0.015, 0.0, 0.08), &down),
+            1.0
+        );
+        assert_eq!(
+            cylinder.incidence_cosine(&Point3::new(0.0, 0.02, 0.04), &across),
+            1.0
+        );
+        assert_eq!(
+            cylinder.incidence_cosine(&Point3::new(0.02, 0.0, 0.04), &across),
+            0.0
+        );
         // Above the top, level: it misses; the top's points are in the band, its rim's not.
         assert_eq!(cylinder.hit(&Point3::new(0.0, 0.3, 0.09), &across), None);
         assert!(cylinder.in_band(&Point3::new(0.01, 0.0, 0.08), [0.15, 0.85]));
         assert!(!cylinder.in_band(&Point3::new(0.019, 0.0, 0.08), [0.15, 0.85]));
         assert!(!cylinder.in_band(&Point3::new(0.02, 0.0, 0.075), [0.15, 0.85]));
+    }
+
+    #[test]
+    fn the_hits_derivatives_match_central_differences() {
+        let cone = UprightSolid {
+            kind: SolidKind::Cone,
+            centre: Point2::new(0.01, -0.02),
+            radius_m: 0.025,
+            height_m: 0.09,
+        };
+        let cylinder = UprightSolid {
+            kind: SolidKind::Cylinder,
+            ..cone
+        };
+        let o = Point3::new(0.05, 0.1, 0.4);
+        // Rays from above towards points on the cone's flank, the cylinder's top and its wall
+        // (the wall from beside, level with its middle).
+        let rays = [
+            (cone, o, Point3::new(0.02, -0.015, 0.05)),
+            (cone, o, Point3::new(0.0, -0.03, 0.03)),
+            (cylinder, o, Point3::new(0.015, -0.01, 0.09)),
+            (
+                cylinder,
+                Point3::new(0.3, -0.02, 0.04),
+                Point3::new(0.0, -0.02, 0.04),
+            ),
+        ];
+        for (solid, o, towards) in rays {
+            let d = (towards - o).normalize();
+            let t = solid.hit(&o, &d).unwrap();
+            let exact = solid.hit_derivatives(&o, &d, t).unwrap();
+            for (k, exact) in exact.iter().enumerate() {
+                let e = 1e-6;
+                let at = |e: f64| {
+                    let mut p = solid.params();
+                    p[k] += e;
+                    UprightSolid::from_params(solid.kind, &p)
+                        .hit(&o, &d)
+                        .unwrap()
+                };
+                let numeric = (at(e) - at(-e)) / (2.0 * e);
+                assert!(
+                    (numeric - exact).abs() < 1e-6 * (1.0 + exact.abs()),
+                    "{:?} parameter {k}: {exact} against {numeric}",
+                    solid.kind
+                );
+            }
+        }
     }
 }

@@ -532,7 +532,7 @@ impl Default for ModelSigma {
             cone: [0.88, 1.28],
             cube: [0.67, 0.42],
             later_attempt: [1.82, 1.49],
-            cone_surface: [0.3, 0.34],
+            cone_surface: [0.01, 0.25],
         }
     }
 }
